@@ -1,0 +1,45 @@
+# caic: the README's two commands.
+#   make demo   set up .venv, install, run the main job on its embedded default, results in out/
+#   make test   set up .venv and the cross tools, C tests (double, float, sanitizers), the
+#               Cortex-M4F cross build under qemu, and pytest
+#   make bench  the cycle benchmark (bench/results/cycle.json)
+PYTHON ?= python3
+VENV := .venv
+VPY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+CORE := $(wildcard csrc/src/*.c csrc/include/caic/*.h)
+APT_PACKAGES := gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+
+.PHONY: demo test bench venv tools c-test cross pytest clean
+
+venv: $(STAMP)
+$(STAMP): pyproject.toml setup.py caic/_build.py $(CORE)
+	@test -x $(VPY) || $(PYTHON) -m venv $(VENV)
+	$(VPY) -m pip install --quiet --disable-pip-version-check -e '.[test]'
+	@touch $@
+
+# Debian's Cortex-M toolchain, newlib and qemu, installed once when missing
+tools:
+	@if command -v arm-none-eabi-gcc >/dev/null && command -v qemu-system-arm >/dev/null \
+	    && dpkg -s libnewlib-arm-none-eabi >/dev/null 2>&1; then :; else \
+	    echo "installing $(APT_PACKAGES)"; \
+	    $(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq \
+	        --no-install-recommends $(APT_PACKAGES) >/dev/null; fi
+
+demo: $(STAMP)
+	$(VENV)/bin/caic sim section5 --out out/section5
+
+c-test:
+	$(MAKE) -C csrc test
+cross: tools
+	$(MAKE) -C csrc cross
+pytest: $(STAMP)
+	$(VPY) -m pytest
+test: c-test cross pytest
+
+bench: $(STAMP)
+	$(VPY) bench/bench_cycle.py
+
+clean:
+	rm -rf $(VENV) csrc/build build out bench/results *.egg-info caic/_caic*.so

@@ -1,0 +1,109 @@
+"""The adaptive impedance controller of Proposition 1 for n actuators: a thin class over caic_aic."""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from caic._native import as_vector, check, dptr, ffi, lib
+from caic.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class AICParams:
+    """Gains of the law (eqs. 8-13). Units for a cable actuator: e in m, u in N.
+
+    k [1/s] >= 0 shapes x2 = k*e + de/dt; Kbar [N/m] and Dbar [N s/m] > 0 set the target impedance
+    of eq. (27); gamma1, gamma2 > 0 the adaptation gains of eqs. (8)-(9). Mbar does not enter the
+    law: it only defines what w2 estimates (M - Mbar).
+    """
+
+    k: float = 0.0
+    Kbar: float = 200.0
+    Dbar: float = 20.0
+    gamma1: float = 20.0
+    gamma2: float = 20.0
+
+
+def numbers(params, names=None) -> dict:
+    """The dataclass fields as floats; a field that is not a number raises ConfigError naming it."""
+    out = {}
+    for f in fields(params):
+        value = getattr(params, f.name)
+        try:
+            out[f.name] = float(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{f.name}: must be a number, got {value!r}") from None
+    return out
+
+
+def count(n) -> int:
+    """The actuator count as an int >= 1, else ConfigError."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ConfigError(f"n: the actuator count must be an integer >= 1, got {n!r}")
+    return int(n)
+
+
+class AIC:
+    """A bank of n adaptive impedance controllers sharing one set of gains and one period dt [s].
+
+    `law` evaluates eqs. (12)-(13) at the current estimate; `step` advances the estimate to this
+    sample (Heun over the period just ended, exact for held x; see csrc/include/caic/caic_aic.h)
+    and returns u for the coming period. Inputs are x1 = e and x2 = k*e + de/dt, scalars or (n,).
+    """
+
+    def __init__(self, params: AICParams, n: int, dt: float, w0=(0.0, 0.0, 0.0, 0.0)):
+        self.params = params
+        self.n = count(n)
+        p = numbers(params)
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            raise ConfigError(f"dt: must be a number, got {dt!r}") from None
+        self.dt = dt
+        self._cfg = ffi.new("caic_aic_cfg *", {**p, "dt_s": dt})
+        self._slots = np.zeros((2 * self.n, 8))  # caic_aic_slot: w[4], wdot[4]; two halves
+        self._s = ffi.new("caic_aic *")
+        self._cslots = ffi.cast("caic_aic_slot *", ffi.from_buffer(self._slots))
+        w0 = self._estimate(w0)
+        check(lib.caic_aic_init(self._s, self._cfg, self.n, self._cslots, dptr(w0)))
+        self._x1 = np.zeros(self.n)
+        self._x2 = np.zeros(self.n)
+        self._px1 = dptr(self._x1)
+        self._px2 = dptr(self._x2)
+
+    def _estimate(self, w0) -> np.ndarray:
+        w = np.empty((self.n, 4))
+        try:
+            w[...] = np.asarray(w0, dtype=np.float64)
+        except (ValueError, TypeError) as exc:
+            raise ConfigError(f"w0: expected shape (4,) or ({self.n}, 4), got "
+                              f"{np.shape(w0)}") from exc
+        return w
+
+    @property
+    def w(self) -> np.ndarray:
+        """(n, 4) copy of the current estimates (w11, w12, w13, w2)."""
+        half = self._s.cur * self.n
+        return self._slots[half:half + self.n, :4].copy()
+
+    def reset(self, w0) -> None:
+        """Back to the estimates w0, shape (4,) or (n, 4); the next step is a first one again."""
+        check(lib.caic_aic_reset(self._s, dptr(self._estimate(w0))))
+
+    def law(self, x1, x2):
+        """u (n,) and dw/dt (n, 4) of eqs. (12)-(13) at the current estimate; no state change."""
+        a1, p1 = as_vector("x1", x1, self.n, self._x1, self._px1)
+        a2, p2 = as_vector("x2", x2, self.n, self._x2, self._px2)
+        u = np.empty(self.n)
+        wdot = np.empty((self.n, 4))
+        check(lib.caic_aic_law(self._s, p1, p2, dptr(u), dptr(wdot)), {"x1": a1, "x2": a2})
+        return u, wdot
+
+    def step(self, x1, x2) -> np.ndarray:
+        """One control period: advance the estimates to this sample and return u (n,) [N]."""
+        a1, p1 = as_vector("x1", x1, self.n, self._x1, self._px1)
+        a2, p2 = as_vector("x2", x2, self.n, self._x2, self._px2)
+        u = np.empty(self.n)
+        check(lib.caic_aic_step(self._s, p1, p2, dptr(u)), {"x1": a1, "x2": a2})
+        return u

@@ -1,0 +1,58 @@
+"""The `caic` command: the only place that composes controllers, drivers and plants."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def _positive(name):
+    def parse(text):
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        if not v > 0 or v != v or v == float("inf"):
+            raise argparse.ArgumentTypeError(f"{name} must be a finite number > 0, got {text}")
+        return v
+    return parse
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="caic",
+        description="Coordinated Adaptive Impedance Control: simulations and runs.")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sim = sub.add_parser("sim", help="software simulations of the paper's experiments",
+                         description="Software simulations of the paper's experiments.")
+    simsub = sim.add_subparsers(dest="scenario", required=True, metavar="SCENARIO")
+    s5 = simsub.add_parser(
+        "section5", help="the single actuator of Section V (Fig. 4)",
+        description="Simulate the single actuator of the paper's Section V: plant eq. (2) with "
+                    "M=5 kg, D=100 N s/m, K=4000 N/m, G=-10 N, the unknown load for 2<=t<3 s, "
+                    "e(0)=25 mm; AIC with k=0, Kbar=200, Dbar=20, gamma=(20,20), w(0)=0. "
+                    "Writes timeseries.csv, metrics.json and section5.png (Fig. 4's panels).")
+    mode = s5.add_mutually_exclusive_group()
+    mode.add_argument("--period", type=_positive("--period"), default=0.01, metavar="S",
+                      help="control period in s; the law is sampled with zero-order hold "
+                           "(default 0.01)")
+    mode.add_argument("--continuous", action="store_true",
+                      help="evaluate the law inside the plant integrator (continuous time)")
+    s5.add_argument("--duration", type=_positive("--duration"), default=4.0, metavar="S",
+                    help="simulated time in s (default 4)")
+    s5.add_argument("--plant-step", type=_positive("--plant-step"), default=1e-4, metavar="S",
+                    help="RK4 step of the plant in s, at most 1e-4 (default 1e-4)")
+    s5.add_argument("--out", default="out/section5", metavar="DIR",
+                    help="output directory (default out/section5)")
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.command == "sim" and args.scenario == "section5":
+        from caic.cli import section5
+        return section5.main(args)
+    return 2  # argparse rejects anything else before this
+
+
+if __name__ == "__main__":
+    sys.exit(main())

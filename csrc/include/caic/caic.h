@@ -1,0 +1,9 @@
+/** @file caic.h @brief Everything the caic core exports. */
+#ifndef CAIC_H
+#define CAIC_H
+
+#include "caic/caic_types.h"
+#include "caic/caic_aic.h"
+#include "caic/caic_pid.h"
+
+#endif /* CAIC_H */

@@ -1,0 +1,58 @@
+/**
+ * @file caic_types.h
+ * @brief The one floating type, the status codes and the helpers every module shares.
+ *
+ * `caic_real` is double unless the build defines CAIC_REAL_FLOAT (MCU builds). Literals go through
+ * CAIC_R() so that a float build never promotes to double.
+ */
+#ifndef CAIC_TYPES_H
+#define CAIC_TYPES_H
+
+#include <math.h>
+#include <stddef.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#ifdef CAIC_REAL_FLOAT
+typedef float caic_real;
+#define CAIC_R(x) x##f
+#else
+typedef double caic_real;
+#define CAIC_R(x) x
+#endif
+
+/** Every operation returns one of these. Config errors name the field that is wrong. */
+typedef enum {
+    CAIC_OK = 0,
+    CAIC_ERR_NULL = 1,          /**< a required pointer is NULL */
+    CAIC_ERR_COUNT = 2,         /**< actuator count n is zero */
+    CAIC_ERR_NONFINITE = 3,     /**< an input is NaN or infinite; state and outputs untouched */
+    CAIC_ERR_OVERFLOW = 4,      /**< finite inputs gave a non-finite result; state untouched */
+    CAIC_ERR_DT = 5,            /**< dt_s must be finite and > 0 */
+    CAIC_ERR_AIC_K = 10,        /**< k must be finite and >= 0 */
+    CAIC_ERR_AIC_KBAR = 11,     /**< Kbar must be finite and > 0 */
+    CAIC_ERR_AIC_DBAR = 12,     /**< Dbar must be finite and > 0 */
+    CAIC_ERR_AIC_GAMMA1 = 13,   /**< gamma1 must be finite and > 0 */
+    CAIC_ERR_AIC_GAMMA2 = 14,   /**< gamma2 must be finite and > 0 */
+    CAIC_ERR_AIC_W0 = 15,       /**< the initial estimate must be finite */
+    CAIC_ERR_PID_KP = 20,       /**< kp must be finite and >= 0 */
+    CAIC_ERR_PID_KI = 21,       /**< ki must be finite and >= 0 */
+    CAIC_ERR_PID_KD = 22,       /**< kd must be finite and >= 0 */
+    CAIC_ERR_PID_TAU_D = 23,    /**< tau_d_s must be finite and >= 0 */
+    CAIC_ERR_PID_OUT_MIN = 24,  /**< out_min must be finite */
+    CAIC_ERR_PID_OUT_MAX = 25   /**< out_max must be finite and > out_min */
+} caic_status;
+
+/** A short English description of a status (static storage, never NULL). */
+const char *caic_status_str(caic_status st);
+
+/** True when x is neither NaN nor infinite. */
+#define CAIC_FINITE(x) (isfinite(x))
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* CAIC_TYPES_H */

@@ -1,0 +1,265 @@
+/* The AIC law of eqs. (8)-(13) in closed form; see caic_aic.h for the discretisation. */
+#include "caic/caic_aic.h"
+
+/* Everything the law needs that depends on x alone (PAPER_NOTES, "Closed forms"). With these,
+ * s, beta2, u and dw2/dt are affine in the estimate, and dw1/dt does not depend on it. */
+typedef struct {
+    caic_real x1, x2;
+    caic_real s0;      /* Kbar*x1 + Dbar*x2 + phi . beta1 */
+    caic_real b20;     /* beta2 at w1 = 0 */
+    caic_real c[3];    /* d beta2 / d w1 = gamma2*(x2, x1*x2, x2^2/2): row 4 of dbeta/dw */
+    caic_real dw1[3];  /* dw1/dt = -(dbeta1/dx1*v1 - dbeta1/dx2*v2) */
+    caic_real a;       /* gamma2*v1*x2 */
+    caic_real q;       /* Kbar + gamma1*x1*x2 */
+    caic_real g2v2;    /* gamma2*v2 */
+    caic_real p;       /* c . dw1 */
+} aic_at_x;
+
+static inline void aic_prepare(const caic_aic_cfg *c, caic_real x1, caic_real x2, aic_at_x *X)
+{
+    const caic_real half = CAIC_R(0.5);
+    const caic_real x22 = x2 * x2;
+    const caic_real x1x2 = x1 * x2;
+    const caic_real v1 = x2 - c->k * x1;             /* dx1/dt of eq. (5) */
+    const caic_real v2 = c->Kbar * x1 + c->Dbar * x2; /* the target feedback of eq. (27) */
+    const caic_real g1 = c->gamma1, g2 = c->gamma2;
+    X->x1 = x1;
+    X->x2 = x2;
+    /* phi . beta1 = gamma1*(x2 + x1*x1*x2 + x2^3/2) */
+    X->s0 = v2 + g1 * (x2 + x1 * x1x2 + half * x22 * x2);
+    X->b20 = g2 * (c->Kbar * x1x2 + half * c->Dbar * x22
+                   + g1 * (half * x22 + half * x1x2 * x1x2 + CAIC_R(0.125) * x22 * x22));
+    X->c[0] = g2 * x2;
+    X->c[1] = g2 * x1x2;
+    X->c[2] = half * g2 * x22;
+    X->dw1[0] = g1 * v2;
+    X->dw1[1] = g1 * (x1 * v2 - x2 * v1);
+    X->dw1[2] = g1 * x2 * v2;
+    X->a = g2 * v1 * x2;
+    X->q = c->Kbar + g1 * x1x2;
+    X->g2v2 = g2 * v2;
+    X->p = X->c[0] * X->dw1[0] + X->c[1] * X->dw1[1] + X->c[2] * X->dw1[2];
+}
+
+/* s of eq. (13) at estimate w1 */
+static inline caic_real aic_s(const aic_at_x *X, const caic_real *w)
+{
+    return X->s0 + w[0] + X->x1 * w[1] + X->x2 * w[2];
+}
+
+/* dw2/dt of eq. (12) at s = aic_s(X, w): -r4 + (row 4 of dbeta/dw) . r(1:3), r(1:3) = -dw1/dt */
+static inline caic_real aic_dw2(const aic_at_x *X, caic_real s, const caic_real *w)
+{
+    return X->g2v2 * s - X->a * (X->q + w[1]) - X->p;
+}
+
+/* u and dw/dt at (x, w) */
+static inline caic_real aic_eval(const aic_at_x *X, const caic_real *w, caic_real *wdot)
+{
+    const caic_real s = aic_s(X, w);
+    const caic_real beta2 = X->b20 + X->c[0] * w[0] + X->c[1] * w[1] + X->c[2] * w[2];
+    wdot[0] = X->dw1[0];
+    wdot[1] = X->dw1[1];
+    wdot[2] = X->dw1[2];
+    wdot[3] = aic_dw2(X, s, w);
+    return -(w[3] + beta2) * s;
+}
+
+/* 0 when every one of v[0..n) is finite, NaN otherwise: (v - v) is NaN exactly for NaN and inf,
+ * so a sum of such terms checks many values without a branch per value. */
+static inline caic_real nonfinite_mark(const caic_real *v, size_t n)
+{
+    caic_real z = CAIC_R(0.0);
+    size_t i;
+    for (i = 0; i < n; ++i) {
+        z += v[i] - v[i];
+    }
+    return z;
+}
+
+static int all_finite(const caic_real *v, size_t n) { return nonfinite_mark(v, n) == CAIC_R(0.0); }
+
+static int pos_finite(caic_real v) { return CAIC_FINITE(v) && v > CAIC_R(0.0); }
+
+caic_status caic_aic_check(const caic_aic_cfg *cfg)
+{
+    if (cfg == NULL) {
+        return CAIC_ERR_NULL;
+    }
+    if (!(CAIC_FINITE(cfg->k) && cfg->k >= CAIC_R(0.0))) {
+        return CAIC_ERR_AIC_K;
+    }
+    if (!pos_finite(cfg->Kbar)) {
+        return CAIC_ERR_AIC_KBAR;
+    }
+    if (!pos_finite(cfg->Dbar)) {
+        return CAIC_ERR_AIC_DBAR;
+    }
+    if (!pos_finite(cfg->gamma1)) {
+        return CAIC_ERR_AIC_GAMMA1;
+    }
+    if (!pos_finite(cfg->gamma2)) {
+        return CAIC_ERR_AIC_GAMMA2;
+    }
+    if (!pos_finite(cfg->dt_s)) {
+        return CAIC_ERR_DT;
+    }
+    return CAIC_OK;
+}
+
+static void aic_load(caic_aic *s, const caic_real *w0)
+{
+    size_t i;
+    int j;
+    caic_aic_slot *cur = s->buf + (size_t)s->cur * s->n;
+    for (i = 0; i < s->n; ++i) {
+        for (j = 0; j < 4; ++j) {
+            cur[i].w[j] = w0[4 * i + (size_t)j];
+            cur[i].wdot[j] = CAIC_R(0.0);
+        }
+    }
+    s->primed = 0u;
+}
+
+caic_status caic_aic_init(caic_aic *s, const caic_aic_cfg *cfg, size_t n, caic_aic_slot *buf,
+                          const caic_real *w0)
+{
+    caic_status st;
+    if (s == NULL || buf == NULL || w0 == NULL) {
+        return CAIC_ERR_NULL;
+    }
+    st = caic_aic_check(cfg);
+    if (st != CAIC_OK) {
+        return st;
+    }
+    if (n == 0u) {
+        return CAIC_ERR_COUNT;
+    }
+    if (!all_finite(w0, 4u * n)) {
+        return CAIC_ERR_AIC_W0;
+    }
+    s->cfg = *cfg;
+    s->n = n;
+    s->buf = buf;
+    s->cur = 0u;
+    s->half_dt = CAIC_R(0.5) * cfg->dt_s;
+    aic_load(s, w0);
+    return CAIC_OK;
+}
+
+caic_status caic_aic_reset(caic_aic *s, const caic_real *w0)
+{
+    if (s == NULL || w0 == NULL) {
+        return CAIC_ERR_NULL;
+    }
+    if (!all_finite(w0, 4u * s->n)) {
+        return CAIC_ERR_AIC_W0;
+    }
+    aic_load(s, w0);
+    return CAIC_OK;
+}
+
+static caic_status check_inputs(const caic_aic *s, const caic_real *x1, const caic_real *x2,
+                                const caic_real *u)
+{
+    if (s == NULL || x1 == NULL || x2 == NULL || u == NULL) {
+        return CAIC_ERR_NULL;
+    }
+    if (nonfinite_mark(x1, s->n) + nonfinite_mark(x2, s->n) != CAIC_R(0.0)) {
+        return CAIC_ERR_NONFINITE;
+    }
+    return CAIC_OK;
+}
+
+caic_status caic_aic_law(const caic_aic *s, const caic_real *x1, const caic_real *x2, caic_real *u,
+                         caic_real *wdot)
+{
+    const caic_aic_slot *cur;
+    aic_at_x X;
+    size_t i;
+    caic_real z = CAIC_R(0.0);
+    caic_status st = check_inputs(s, x1, x2, u);
+    if (st != CAIC_OK) {
+        return st;
+    }
+    cur = s->buf + (size_t)s->cur * s->n;
+    for (i = 0; i < s->n; ++i) {
+        caic_real wd[4];
+        caic_real ui;
+        aic_prepare(&s->cfg, x1[i], x2[i], &X);
+        ui = aic_eval(&X, cur[i].w, wd);
+        z += (ui - ui) + nonfinite_mark(wd, 4u);
+        u[i] = ui;
+        if (wdot != NULL) {
+            wdot[4 * i + 0] = wd[0];
+            wdot[4 * i + 1] = wd[1];
+            wdot[4 * i + 2] = wd[2];
+            wdot[4 * i + 3] = wd[3];
+        }
+    }
+    return z == CAIC_R(0.0) ? CAIC_OK : CAIC_ERR_OVERFLOW;
+}
+
+caic_status caic_aic_step(caic_aic *s, const caic_real *x1, const caic_real *x2, caic_real *u)
+{
+    const caic_aic_slot *a;
+    caic_aic_slot *b;
+    caic_aic_cfg c;
+    caic_real h, dt;
+    size_t i, n;
+    caic_real z = CAIC_R(0.0);
+    caic_status st = check_inputs(s, x1, x2, u);
+    if (st != CAIC_OK) {
+        return st;
+    }
+    c = s->cfg;
+    n = s->n;
+    h = s->half_dt;
+    dt = c.dt_s;
+    a = s->buf + (size_t)s->cur * n;
+    b = s->buf + (size_t)(s->cur ^ 1u) * n;
+    for (i = 0; i < n; ++i) {
+        aic_at_x X;
+        caic_real w[4];
+        caic_real ui;
+        aic_prepare(&c, x1[i], x2[i], &X);
+        if (s->primed) {
+            /* Heun over [t_{k-1}, t_k]: k1 = wdot at the last sample (stored), predictor
+             * w + dt*k1, k2 at this sample; dw1/dt at this sample does not depend on w. */
+            caic_real wp[3];
+            wp[0] = a[i].w[0] + dt * a[i].wdot[0];
+            wp[1] = a[i].w[1] + dt * a[i].wdot[1];
+            wp[2] = a[i].w[2] + dt * a[i].wdot[2];
+            w[0] = a[i].w[0] + h * (a[i].wdot[0] + X.dw1[0]);
+            w[1] = a[i].w[1] + h * (a[i].wdot[1] + X.dw1[1]);
+            w[2] = a[i].w[2] + h * (a[i].wdot[2] + X.dw1[2]);
+            w[3] = a[i].w[3] + h * (a[i].wdot[3] + aic_dw2(&X, aic_s(&X, wp), wp));
+        } else {
+            w[0] = a[i].w[0];
+            w[1] = a[i].w[1];
+            w[2] = a[i].w[2];
+            w[3] = a[i].w[3];
+        }
+        ui = aic_eval(&X, w, b[i].wdot);
+        b[i].w[0] = w[0];
+        b[i].w[1] = w[1];
+        b[i].w[2] = w[2];
+        b[i].w[3] = w[3];
+        z += (ui - ui) + nonfinite_mark(w, 4u) + nonfinite_mark(b[i].wdot, 4u);
+        u[i] = ui;
+    }
+    if (z != CAIC_R(0.0)) {
+        return CAIC_ERR_OVERFLOW;
+    }
+    s->cur ^= 1u;
+    s->primed = 1u;
+    return CAIC_OK;
+}
+
+const caic_real *caic_aic_estimate(const caic_aic *s, size_t i)
+{
+    if (s == NULL || i >= s->n) {
+        return NULL;
+    }
+    return s->buf[(size_t)s->cur * s->n + i].w;
+}

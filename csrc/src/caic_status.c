@@ -1,0 +1,26 @@
+#include "caic/caic_types.h"
+
+const char *caic_status_str(caic_status st)
+{
+    switch (st) {
+    case CAIC_OK: return "ok";
+    case CAIC_ERR_NULL: return "a required pointer is NULL";
+    case CAIC_ERR_COUNT: return "n: the actuator count must be at least 1";
+    case CAIC_ERR_NONFINITE: return "an input is NaN or infinite";
+    case CAIC_ERR_OVERFLOW: return "finite inputs gave a non-finite result";
+    case CAIC_ERR_DT: return "dt: the period must be finite and > 0";
+    case CAIC_ERR_AIC_K: return "k: must be finite and >= 0";
+    case CAIC_ERR_AIC_KBAR: return "Kbar: must be finite and > 0";
+    case CAIC_ERR_AIC_DBAR: return "Dbar: must be finite and > 0";
+    case CAIC_ERR_AIC_GAMMA1: return "gamma1: must be finite and > 0";
+    case CAIC_ERR_AIC_GAMMA2: return "gamma2: must be finite and > 0";
+    case CAIC_ERR_AIC_W0: return "w0: the initial estimate must be finite";
+    case CAIC_ERR_PID_KP: return "kp: must be finite and >= 0";
+    case CAIC_ERR_PID_KI: return "ki: must be finite and >= 0";
+    case CAIC_ERR_PID_KD: return "kd: must be finite and >= 0";
+    case CAIC_ERR_PID_TAU_D: return "tau_d: must be finite and >= 0";
+    case CAIC_ERR_PID_OUT_MIN: return "out_min: must be finite";
+    case CAIC_ERR_PID_OUT_MAX: return "out_max: must be finite and > out_min";
+    }
+    return "unknown status";
+}

@@ -1,0 +1,8 @@
+#ifndef TESTS_H
+#define TESTS_H
+#include "ctest.h"
+extern const ctest_case aic_cases[];
+extern const int aic_case_count;
+extern const ctest_case pid_cases[];
+extern const int pid_case_count;
+#endif
