@@ -6,7 +6,7 @@ import numpy as np
 from caic._caic import ffi, lib
 from caic.errors import CaicError, ConfigError, NonFiniteError
 
-__all__ = ["ffi", "lib", "check", "as_vector", "dptr"]
+__all__ = ["ffi", "lib", "check", "dptr", "Vector"]
 
 _CONFIG = {
     lib.CAIC_ERR_COUNT, lib.CAIC_ERR_DT,
@@ -44,18 +44,40 @@ def dptr(arr: np.ndarray):
     return ffi.from_buffer("double[]", arr)
 
 
-def as_vector(name: str, x, n: int, scratch: np.ndarray, scratch_ptr):
-    """(array, pointer) for an input that must be (n,) float64.
+_F64 = np.dtype(np.float64)
 
-    A C-contiguous float64 (n,) array is used in place; anything else (scalars, lists, other dtypes
-    or strides) is broadcast into the caller's scratch buffer. A shape that does not broadcast
-    raises ValueError naming the argument.
+
+class Vector:
+    """One (n,) float64 input of a C call, passed without copying where it can be.
+
+    A C-contiguous float64 (n,) array is handed to C in place; the pointer made for the last such
+    array is kept, so a caller that updates one measurement array in place each cycle pays for no
+    conversion at all. Anything else (scalars, lists, other dtypes or strides) is broadcast into a
+    scratch buffer owned here. A shape that does not broadcast raises ValueError naming the input.
     """
-    if type(x) is np.ndarray and x.dtype == np.float64 and x.shape == (n,) and x.flags.c_contiguous:
-        return x, ffi.from_buffer("double[]", x)
-    try:
-        scratch[...] = x
-    except (ValueError, TypeError) as exc:
-        shape = np.shape(x) if not isinstance(x, (str, bytes)) else "a string"
-        raise ValueError(f"{name}: expected a number or shape ({n},), got {shape}") from exc
-    return scratch, scratch_ptr
+
+    __slots__ = ("name", "shape", "scratch", "scratch_ptr", "last", "last_ptr")
+
+    def __init__(self, name: str, n: int):
+        self.name = name
+        self.shape = (n,)
+        self.scratch = np.zeros(n)
+        self.scratch_ptr = ffi.from_buffer("double[]", self.scratch)
+        self.last = None
+        self.last_ptr = None
+
+    def pointer(self, x):
+        """(array actually passed, its `double *`)."""
+        if x is self.last:
+            return x, self.last_ptr
+        if (type(x) is np.ndarray and x.dtype is _F64 and x.shape == self.shape
+                and x.flags.c_contiguous):
+            self.last, self.last_ptr = x, ffi.from_buffer("double[]", x)
+            return x, self.last_ptr
+        try:
+            self.scratch[...] = x
+        except (ValueError, TypeError) as exc:
+            shape = "a string" if isinstance(x, (str, bytes)) else np.shape(x)
+            raise ValueError(f"{self.name}: expected a number or shape {self.shape}, "
+                             f"got {shape}") from exc
+        return self.scratch, self.scratch_ptr

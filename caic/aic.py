@@ -5,7 +5,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from caic._native import as_vector, check, dptr, ffi, lib
+from caic._native import Vector, check, dptr, ffi, lib
 from caic.errors import ConfigError
 
 
@@ -67,10 +67,12 @@ class AIC:
         self._cslots = ffi.cast("caic_aic_slot *", ffi.from_buffer(self._slots))
         w0 = self._estimate(w0)
         check(lib.caic_aic_init(self._s, self._cfg, self.n, self._cslots, dptr(w0)))
-        self._x1 = np.zeros(self.n)
-        self._x2 = np.zeros(self.n)
-        self._px1 = dptr(self._x1)
-        self._px2 = dptr(self._x2)
+        self._x1 = Vector("x1", self.n)
+        self._x2 = Vector("x2", self.n)
+        self._u = np.zeros(self.n)
+        self._wdot = np.zeros((self.n, 4))
+        self._pu = dptr(self._u)
+        self._pwdot = dptr(self._wdot)
 
     def _estimate(self, w0) -> np.ndarray:
         w = np.empty((self.n, 4))
@@ -93,17 +95,18 @@ class AIC:
 
     def law(self, x1, x2):
         """u (n,) and dw/dt (n, 4) of eqs. (12)-(13) at the current estimate; no state change."""
-        a1, p1 = as_vector("x1", x1, self.n, self._x1, self._px1)
-        a2, p2 = as_vector("x2", x2, self.n, self._x2, self._px2)
-        u = np.empty(self.n)
-        wdot = np.empty((self.n, 4))
-        check(lib.caic_aic_law(self._s, p1, p2, dptr(u), dptr(wdot)), {"x1": a1, "x2": a2})
-        return u, wdot
+        a1, p1 = self._x1.pointer(x1)
+        a2, p2 = self._x2.pointer(x2)
+        st = lib.caic_aic_law(self._s, p1, p2, self._pu, self._pwdot)
+        if st:
+            check(st, {"x1": a1, "x2": a2})
+        return self._u.copy(), self._wdot.copy()
 
     def step(self, x1, x2) -> np.ndarray:
         """One control period: advance the estimates to this sample and return u (n,) [N]."""
-        a1, p1 = as_vector("x1", x1, self.n, self._x1, self._px1)
-        a2, p2 = as_vector("x2", x2, self.n, self._x2, self._px2)
-        u = np.empty(self.n)
-        check(lib.caic_aic_step(self._s, p1, p2, dptr(u)), {"x1": a1, "x2": a2})
-        return u
+        a1, p1 = self._x1.pointer(x1)
+        a2, p2 = self._x2.pointer(x2)
+        st = lib.caic_aic_step(self._s, p1, p2, self._pu)
+        if st:
+            check(st, {"x1": a1, "x2": a2})
+        return self._u.copy()

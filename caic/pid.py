@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from caic._native import as_vector, check, dptr, ffi, lib
+from caic._native import Vector, check, dptr, ffi, lib
 from caic.aic import count, numbers
 from caic.errors import ConfigError
 
@@ -47,12 +47,12 @@ class ForcePID:
         self._s = ffi.new("caic_pid *")
         self._cslots = ffi.cast("caic_pid_slot *", ffi.from_buffer(self._slots))
         check(lib.caic_pid_init(self._s, self._cfg, self.n, self._cslots))
-        self._sp = np.zeros(self.n)
-        self._y = np.zeros(self.n)
+        self._sp = Vector("setpoint", self.n)
+        self._y = Vector("measured", self.n)
         self._sat = np.zeros(self.n, dtype=np.uint8)
-        self._psp = dptr(self._sp)
-        self._py = dptr(self._y)
         self._psat = ffi.from_buffer("uint8_t[]", self._sat)
+        self._out = np.zeros(self.n)
+        self._pout = dptr(self._out)
 
     def reset(self) -> None:
         """Zero integrators, filters and outputs; the next sample is a first one again."""
@@ -67,8 +67,8 @@ class ForcePID:
     def step(self, setpoint, measured, saturated=None) -> np.ndarray:
         """One sample: the command (n,). `saturated` (bool, scalar or (n,)) flags actuators that
         are saturated downstream, so their integrators stop growing in the output's direction."""
-        a_sp, p_sp = as_vector("setpoint", setpoint, self.n, self._sp, self._psp)
-        a_y, p_y = as_vector("measured", measured, self.n, self._y, self._py)
+        a_sp, p_sp = self._sp.pointer(setpoint)
+        a_y, p_y = self._y.pointer(measured)
         if saturated is None:
             p_sat = ffi.NULL
         else:
@@ -78,7 +78,7 @@ class ForcePID:
                 raise ValueError(f"saturated: expected a bool or shape ({self.n},), got "
                                  f"{np.shape(saturated)}") from exc
             p_sat = self._psat
-        out = np.empty(self.n)
-        check(lib.caic_pid_step(self._s, p_sp, p_y, p_sat, dptr(out)),
-              {"setpoint": a_sp, "measured": a_y})
-        return out
+        st = lib.caic_pid_step(self._s, p_sp, p_y, p_sat, self._pout)
+        if st:
+            check(st, {"setpoint": a_sp, "measured": a_y})
+        return self._out.copy()

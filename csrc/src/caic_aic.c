@@ -2,43 +2,45 @@
 #include "caic/caic_aic.h"
 
 /* Everything the law needs that depends on x alone (PAPER_NOTES, "Closed forms"). With these,
- * s, beta2, u and dw2/dt are affine in the estimate, and dw1/dt does not depend on it. */
+ * s, beta2, u and dw2/dt are affine in the estimate, and dw1/dt does not depend on it.
+ * Row 4 of dbeta/dw is c = gamma2*x2*(1, x1, x2/2), so c . v = c0*(v0 + x1*v1 + hx2*v2). */
 typedef struct {
-    caic_real x1, x2;
-    caic_real s0;      /* Kbar*x1 + Dbar*x2 + phi . beta1 */
-    caic_real b20;     /* beta2 at w1 = 0 */
-    caic_real c[3];    /* d beta2 / d w1 = gamma2*(x2, x1*x2, x2^2/2): row 4 of dbeta/dw */
-    caic_real dw1[3];  /* dw1/dt = -(dbeta1/dx1*v1 - dbeta1/dx2*v2) */
-    caic_real a;       /* gamma2*v1*x2 */
-    caic_real q;       /* Kbar + gamma1*x1*x2 */
-    caic_real g2v2;    /* gamma2*v2 */
-    caic_real p;       /* c . dw1 */
+    caic_real x1, x2, hx2; /* hx2 = x2/2 */
+    caic_real s0;          /* Kbar*x1 + Dbar*x2 + phi . beta1 */
+    caic_real b20;         /* beta2 at w1 = 0 */
+    caic_real c0;          /* gamma2*x2 */
+    caic_real dw1[3];      /* dw1/dt = -(dbeta1/dx1*v1 - dbeta1/dx2*v2) */
+    caic_real a;           /* gamma2*v1*x2 */
+    caic_real q;           /* Kbar + gamma1*x1*x2 */
+    caic_real g2v2;        /* gamma2*v2 */
+    caic_real p;           /* c . dw1 */
 } aic_at_x;
 
 static inline void aic_prepare(const caic_aic_cfg *c, caic_real x1, caic_real x2, aic_at_x *X)
 {
     const caic_real half = CAIC_R(0.5);
+    const caic_real x1s = x1 * x1;
     const caic_real x22 = x2 * x2;
-    const caic_real x1x2 = x1 * x2;
     const caic_real v1 = x2 - c->k * x1;             /* dx1/dt of eq. (5) */
     const caic_real v2 = c->Kbar * x1 + c->Dbar * x2; /* the target feedback of eq. (27) */
-    const caic_real g1 = c->gamma1, g2 = c->gamma2;
+    const caic_real g1 = c->gamma1;
+    const caic_real g1x2 = g1 * x2;
     X->x1 = x1;
     X->x2 = x2;
-    /* phi . beta1 = gamma1*(x2 + x1*x1*x2 + x2^3/2) */
-    X->s0 = v2 + g1 * (x2 + x1 * x1x2 + half * x22 * x2);
-    X->b20 = g2 * (c->Kbar * x1x2 + half * c->Dbar * x22
-                   + g1 * (half * x22 + half * x1x2 * x1x2 + CAIC_R(0.125) * x22 * x22));
-    X->c[0] = g2 * x2;
-    X->c[1] = g2 * x1x2;
-    X->c[2] = half * g2 * x22;
+    X->hx2 = half * x2;
+    X->c0 = c->gamma2 * x2;
+    /* phi . beta1 = gamma1*x2*(1 + x1^2 + x2^2/2) */
+    X->s0 = v2 + g1x2 * (CAIC_R(1.0) + x1s + half * x22);
+    /* beta2(w1 = 0) = gamma2*x2*(Kbar*x1 + Dbar*x2/2 + gamma1*x2*(1/2 + x1^2/2 + x2^2/8)) */
+    X->b20 = X->c0 * (c->Kbar * x1 + c->Dbar * X->hx2
+                      + g1x2 * (half + half * x1s + CAIC_R(0.125) * x22));
     X->dw1[0] = g1 * v2;
     X->dw1[1] = g1 * (x1 * v2 - x2 * v1);
-    X->dw1[2] = g1 * x2 * v2;
-    X->a = g2 * v1 * x2;
-    X->q = c->Kbar + g1 * x1x2;
-    X->g2v2 = g2 * v2;
-    X->p = X->c[0] * X->dw1[0] + X->c[1] * X->dw1[1] + X->c[2] * X->dw1[2];
+    X->dw1[2] = g1x2 * v2;
+    X->a = X->c0 * v1;
+    X->q = c->Kbar + g1x2 * x1;
+    X->g2v2 = c->gamma2 * v2;
+    X->p = X->c0 * (X->dw1[0] + x1 * X->dw1[1] + X->hx2 * X->dw1[2]);
 }
 
 /* s of eq. (13) at estimate w1 */
@@ -57,7 +59,7 @@ static inline caic_real aic_dw2(const aic_at_x *X, caic_real s, const caic_real 
 static inline caic_real aic_eval(const aic_at_x *X, const caic_real *w, caic_real *wdot)
 {
     const caic_real s = aic_s(X, w);
-    const caic_real beta2 = X->b20 + X->c[0] * w[0] + X->c[1] * w[1] + X->c[2] * w[2];
+    const caic_real beta2 = X->b20 + X->c0 * (w[0] + X->x1 * w[1] + X->hx2 * w[2]);
     wdot[0] = X->dw1[0];
     wdot[1] = X->dw1[1];
     wdot[2] = X->dw1[2];
@@ -75,6 +77,16 @@ static inline caic_real nonfinite_mark(const caic_real *v, size_t n)
         z += v[i] - v[i];
     }
     return z;
+}
+
+/* 0 when u, w[4] and wdot[4] of one actuator are all finite, NaN otherwise. The values are summed
+ * first (one subtraction, no long dependency chain): a non-finite value always makes the sum
+ * non-finite; finite values only do so past 1/9 of the largest caic_real, far beyond any physical
+ * force or estimate, which is then reported as an overflow too. */
+static inline caic_real nonfinite_mark9(caic_real u, const caic_real *w, const caic_real *wd)
+{
+    const caic_real sum = ((u + w[0]) + (w[1] + w[2])) + ((w[3] + wd[0]) + (wd[1] + wd[2])) + wd[3];
+    return sum - sum;
 }
 
 static int all_finite(const caic_real *v, size_t n) { return nonfinite_mark(v, n) == CAIC_R(0.0); }
@@ -188,7 +200,7 @@ caic_status caic_aic_law(const caic_aic *s, const caic_real *x1, const caic_real
         caic_real ui;
         aic_prepare(&s->cfg, x1[i], x2[i], &X);
         ui = aic_eval(&X, cur[i].w, wd);
-        z += (ui - ui) + nonfinite_mark(wd, 4u);
+        z += nonfinite_mark9(ui, cur[i].w, wd);
         u[i] = ui;
         if (wdot != NULL) {
             wdot[4 * i + 0] = wd[0];
@@ -245,7 +257,7 @@ caic_status caic_aic_step(caic_aic *s, const caic_real *x1, const caic_real *x2,
         b[i].w[1] = w[1];
         b[i].w[2] = w[2];
         b[i].w[3] = w[3];
-        z += (ui - ui) + nonfinite_mark(w, 4u) + nonfinite_mark(b[i].wdot, 4u);
+        z += nonfinite_mark9(ui, w, b[i].wdot);
         u[i] = ui;
     }
     if (z != CAIC_R(0.0)) {
