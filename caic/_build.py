@@ -15,7 +15,11 @@ typedef enum {
     CAIC_ERR_AIC_K = 10, CAIC_ERR_AIC_KBAR = 11, CAIC_ERR_AIC_DBAR = 12, CAIC_ERR_AIC_GAMMA1 = 13,
     CAIC_ERR_AIC_GAMMA2 = 14, CAIC_ERR_AIC_W0 = 15,
     CAIC_ERR_PID_KP = 20, CAIC_ERR_PID_KI = 21, CAIC_ERR_PID_KD = 22, CAIC_ERR_PID_TAU_D = 23,
-    CAIC_ERR_PID_OUT_MIN = 24, CAIC_ERR_PID_OUT_MAX = 25
+    CAIC_ERR_PID_OUT_MIN = 24, CAIC_ERR_PID_OUT_MAX = 25,
+    CAIC_ERR_KIN_R = 30, CAIC_ERR_KIN_L = 31, CAIC_ERR_KIN_PHI = 32,
+    CAIC_ERR_COORD_DT = 40, CAIC_ERR_COORD_TAU_V = 41, CAIC_ERR_COORD_TENSION_MIN = 42,
+    CAIC_ERR_COORD_LOAD_SUM_MAX = 43, CAIC_ERR_COORD_TORQUE_ARM = 44,
+    CAIC_ERR_COORD_TORQUE_TOL = 45, CAIC_ERR_COORD_PRELOAD = 46
 } caic_status;
 
 const char *caic_status_str(caic_status st);
@@ -44,9 +48,44 @@ caic_status caic_pid_init(caic_pid *s, const caic_pid_cfg *cfg, size_t n, caic_p
 void caic_pid_reset(caic_pid *s);
 caic_status caic_pid_step(caic_pid *s, const caic_real *setpoint, const caic_real *measured,
                           const uint8_t *saturated, caic_real *out);
+
+#define CAIC_KIN_MAX_SEG 12
+typedef struct { caic_real R_m, L_m, phi_rad; } caic_kin_segment;
+typedef struct { size_t n_seg; caic_kin_segment seg[12]; } caic_kin_chain;
+caic_status caic_kin_init(caic_kin_chain *c, const caic_kin_segment *segs, size_t n_seg);
+caic_status caic_kin_lengths(const caic_kin_chain *c, const caic_real *theta, caic_real *l);
+caic_status caic_kin_rates(const caic_kin_chain *c, const caic_real *theta,
+                           const caic_real *theta_dot, caic_real *l, caic_real *ldot);
+caic_status caic_kin_jacobian(const caic_kin_chain *c, const caic_real *theta, caic_real *J);
+
+#define CAIC_COORD_MAX 36
+#define CAIC_COORD_TENSION_LOW 1
+#define CAIC_COORD_LOAD_SUM 2
+#define CAIC_COORD_TORQUE 4
+#define CAIC_COORD_CMD_SAT 8
+typedef struct {
+    caic_aic_cfg aic; caic_pid_cfg pid; caic_real tau_v_s, tension_min_N, load_sum_max_N,
+    torque_arm_m, torque_tol_Nm;
+} caic_coord_cfg;
+typedef struct { caic_real l_prev, v; } caic_coord_rate;
+typedef struct {
+    const caic_real *l_m; const caic_real *T_N; const caic_real *ld_m; const caic_real *ld_dot_mps;
+    const uint8_t *saturated;
+} caic_coord_in;
+typedef struct {
+    caic_real *cmd; caic_real *u_N; caic_real *T_nom_N; caic_real *e_m; caic_real *edot_mps;
+    uint16_t *flags;
+} caic_coord_out;
+typedef struct { caic_aic aic; caic_pid pid; ...; } caic_coord;
+caic_status caic_coord_check(const caic_coord_cfg *cfg);
+caic_status caic_coord_init(caic_coord *s, const caic_coord_cfg *cfg, size_t m,
+                            const caic_real *preload_N, const caic_real *w0);
+caic_status caic_coord_reset(caic_coord *s, const caic_real *w0);
+caic_status caic_coord_step(caic_coord *s, const caic_coord_in *in, caic_coord_out *out);
 """
 
-SOURCES = ["csrc/src/caic_aic.c", "csrc/src/caic_pid.c", "csrc/src/caic_status.c"]
+SOURCES = ["csrc/src/caic_aic.c", "csrc/src/caic_pid.c", "csrc/src/caic_kin.c",
+           "csrc/src/caic_coord.c", "csrc/src/caic_status.c"]
 
 ffibuilder = FFI()
 ffibuilder.cdef(CDEF)

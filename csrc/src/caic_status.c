@@ -21,6 +21,16 @@ const char *caic_status_str(caic_status st)
     case CAIC_ERR_PID_TAU_D: return "tau_d: must be finite and >= 0";
     case CAIC_ERR_PID_OUT_MIN: return "out_min: must be finite";
     case CAIC_ERR_PID_OUT_MAX: return "out_max: must be finite and > out_min";
+    case CAIC_ERR_KIN_R: return "R: a segment's disc radius must be finite and > 0";
+    case CAIC_ERR_KIN_L: return "L: a segment's half-hinge length must be finite and > 0";
+    case CAIC_ERR_KIN_PHI: return "phi: a segment's cable offset angle must be finite";
+    case CAIC_ERR_COORD_DT: return "dt: the force loop must run at the law's period";
+    case CAIC_ERR_COORD_TAU_V: return "tau_v: must be finite and >= 0";
+    case CAIC_ERR_COORD_TENSION_MIN: return "tension_min: must be finite";
+    case CAIC_ERR_COORD_LOAD_SUM_MAX: return "load_sum_max: must be finite";
+    case CAIC_ERR_COORD_TORQUE_ARM: return "torque_arm: must be finite and >= 0";
+    case CAIC_ERR_COORD_TORQUE_TOL: return "torque_tol: must be finite and >= 0";
+    case CAIC_ERR_COORD_PRELOAD: return "preload: every preload must be finite";
     }
     return "unknown status";
 }

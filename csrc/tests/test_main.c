@@ -11,6 +11,8 @@ int main(void)
            sizeof(caic_real) == sizeof(float) ? "float" : "double");
     ctest_run("aic", aic_cases, aic_case_count, &passed, &failed);
     ctest_run("pid", pid_cases, pid_case_count, &passed, &failed);
+    ctest_run("kin", kin_cases, kin_case_count, &passed, &failed);
+    ctest_run("coord", coord_cases, coord_case_count, &passed, &failed);
     printf("%d passed, %d failed\n", passed, failed);
     return failed == 0 ? 0 : 1;
 }

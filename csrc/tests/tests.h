@@ -5,4 +5,8 @@ extern const ctest_case aic_cases[];
 extern const int aic_case_count;
 extern const ctest_case pid_cases[];
 extern const int pid_case_count;
+extern const ctest_case kin_cases[];
+extern const int kin_case_count;
+extern const ctest_case coord_cases[];
+extern const int coord_case_count;
 #endif

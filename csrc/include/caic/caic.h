@@ -5,5 +5,7 @@
 #include "caic/caic_types.h"
 #include "caic/caic_aic.h"
 #include "caic/caic_pid.h"
+#include "caic/caic_kin.h"
+#include "caic/caic_coord.h"
 
 #endif /* CAIC_H */

@@ -3,7 +3,8 @@
  * @brief The one floating type, the status codes and the helpers every module shares.
  *
  * `caic_real` is double unless the build defines CAIC_REAL_FLOAT (MCU builds). Literals go through
- * CAIC_R() so that a float build never promotes to double.
+ * CAIC_R() and math calls through CAIC_SIN/CAIC_COS/CAIC_SQRT, so that a float build never
+ * promotes to double.
  */
 #ifndef CAIC_TYPES_H
 #define CAIC_TYPES_H
@@ -18,9 +19,15 @@ extern "C" {
 #ifdef CAIC_REAL_FLOAT
 typedef float caic_real;
 #define CAIC_R(x) x##f
+#define CAIC_SIN sinf
+#define CAIC_COS cosf
+#define CAIC_SQRT sqrtf
 #else
 typedef double caic_real;
 #define CAIC_R(x) x
+#define CAIC_SIN sin
+#define CAIC_COS cos
+#define CAIC_SQRT sqrt
 #endif
 
 /** Every operation returns one of these. Config errors name the field that is wrong. */
@@ -42,7 +49,17 @@ typedef enum {
     CAIC_ERR_PID_KD = 22,       /**< kd must be finite and >= 0 */
     CAIC_ERR_PID_TAU_D = 23,    /**< tau_d_s must be finite and >= 0 */
     CAIC_ERR_PID_OUT_MIN = 24,  /**< out_min must be finite */
-    CAIC_ERR_PID_OUT_MAX = 25   /**< out_max must be finite and > out_min */
+    CAIC_ERR_PID_OUT_MAX = 25,  /**< out_max must be finite and > out_min */
+    CAIC_ERR_KIN_R = 30,        /**< a segment's R_m must be finite and > 0 */
+    CAIC_ERR_KIN_L = 31,        /**< a segment's L_m must be finite and > 0 */
+    CAIC_ERR_KIN_PHI = 32,      /**< a segment's phi_rad must be finite */
+    CAIC_ERR_COORD_DT = 40,     /**< pid.dt_s must equal aic.dt_s */
+    CAIC_ERR_COORD_TAU_V = 41,  /**< tau_v_s must be finite and >= 0 */
+    CAIC_ERR_COORD_TENSION_MIN = 42,  /**< tension_min_N must be finite */
+    CAIC_ERR_COORD_LOAD_SUM_MAX = 43, /**< load_sum_max_N must be finite */
+    CAIC_ERR_COORD_TORQUE_ARM = 44,   /**< torque_arm_m must be finite and >= 0 */
+    CAIC_ERR_COORD_TORQUE_TOL = 45,   /**< torque_tol_Nm must be finite and >= 0 */
+    CAIC_ERR_COORD_PRELOAD = 46       /**< every preload must be finite */
 } caic_status;
 
 /** A short English description of a status (static storage, never NULL). */

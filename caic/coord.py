@@ -1,0 +1,115 @@
+"""The CAIC coordinator (Fig. 5): a thin class over caic_coord (csrc/), one C call per cycle."""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from caic._native import Vector, check, dptr, ffi, lib
+from caic.aic import AICParams, count, numbers
+from caic.errors import ConfigError
+from caic.pid import PIDParams
+
+TENSION_LOW = lib.CAIC_COORD_TENSION_LOW
+LOAD_SUM = lib.CAIC_COORD_LOAD_SUM
+TORQUE = lib.CAIC_COORD_TORQUE
+CMD_SAT = lib.CAIC_COORD_CMD_SAT
+
+
+class CAICOutput(NamedTuple):
+    cmd: np.ndarray      # motor commands (positive winds the cable in), within the PID limits
+    u: np.ndarray        # AIC outputs [N]
+    T_nom: np.ndarray    # nominal tensions preload - u [N]
+    e: np.ndarray        # length errors l - l_d [m]
+    edot: np.ndarray     # estimated error rates [m/s]
+    flags: np.ndarray    # CAIC_COORD_* bits per actuator (TENSION_LOW, LOAD_SUM, TORQUE, CMD_SAT)
+
+
+class CAIC:
+    """m cable actuators under coordinated adaptive impedance control, period dt [s].
+
+    Per cycle: length-error rate estimate, AIC law, nominal tension preload - u, force PID to the
+    motor command, and the constraint monitor of eqs. (31)/(36); see csrc/include/caic/caic_coord.h.
+    Position- and tension-based CAIC are the same class with different gains.
+    """
+
+    def __init__(self, aic: AICParams, pid: PIDParams, n: int, dt: float, preload,
+                 w0=(0.0, 0.0, 0.0, 0.0), tau_v: float = 0.02, tension_min: float = 10.0,
+                 load_sum_max: float = 500.0, torque_arm: float = 0.0, torque_tol: float = 0.0):
+        self.n = count(n)
+        if self.n > lib.CAIC_COORD_MAX:
+            raise ConfigError(f"n: at most {lib.CAIC_COORD_MAX} actuators, got {n}")
+        a, p = numbers(aic), numbers(pid)
+        extra = {}
+        for name, v in (("dt", dt), ("tau_v", tau_v), ("tension_min", tension_min),
+                        ("load_sum_max", load_sum_max), ("torque_arm", torque_arm),
+                        ("torque_tol", torque_tol)):
+            try:
+                extra[name] = float(v)
+            except (TypeError, ValueError):
+                raise ConfigError(f"{name}: must be a number, got {v!r}") from None
+        self.dt = extra["dt"]
+        self._cfg = ffi.new("caic_coord_cfg *", {
+            "aic": {**a, "dt_s": self.dt},
+            "pid": {"kp": p["kp"], "ki": p["ki"], "kd": p["kd"], "tau_d_s": p["tau_d"],
+                    "out_min": p["out_min"], "out_max": p["out_max"], "dt_s": self.dt},
+            "tau_v_s": extra["tau_v"], "tension_min_N": extra["tension_min"],
+            "load_sum_max_N": extra["load_sum_max"], "torque_arm_m": extra["torque_arm"],
+            "torque_tol_Nm": extra["torque_tol"]})
+        pre = np.empty(self.n)
+        try:
+            pre[...] = np.asarray(preload, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ConfigError(f"preload: expected a number or shape ({self.n},)") from None
+        self.preload = pre
+        self._s = ffi.new("caic_coord *")
+        check(lib.caic_coord_init(self._s, self._cfg, self.n, dptr(pre), dptr(self._w0(w0))))
+        self._in = {k: Vector(k, self.n) for k in ("l", "T", "ld", "ld_dot")}
+        self._sat = np.zeros(self.n, dtype=np.uint8)
+        self._psat = ffi.from_buffer("uint8_t[]", self._sat)
+        self._out = {k: np.zeros(self.n) for k in ("cmd", "u", "T_nom", "e", "edot")}
+        self._flags = np.zeros(self.n, dtype=np.uint16)
+        self._cin = ffi.new("caic_coord_in *")
+        self._cout = ffi.new("caic_coord_out *", {
+            "cmd": dptr(self._out["cmd"]), "u_N": dptr(self._out["u"]),
+            "T_nom_N": dptr(self._out["T_nom"]), "e_m": dptr(self._out["e"]),
+            "edot_mps": dptr(self._out["edot"]),
+            "flags": ffi.from_buffer("uint16_t[]", self._flags)})
+
+    def _w0(self, w0) -> np.ndarray:
+        w = np.empty((self.n, 4))
+        try:
+            w[...] = np.asarray(w0, dtype=np.float64)
+        except (ValueError, TypeError) as exc:
+            raise ConfigError(f"w0: expected shape (4,) or ({self.n}, 4)") from exc
+        return w
+
+    @property
+    def w(self) -> np.ndarray:
+        """(n, 4) copy of the AIC estimates."""
+        aic = self._s.aic
+        half = aic.cur * self.n
+        return np.array([[aic.buf[half + i].w[j] for j in range(4)] for i in range(self.n)])
+
+    def reset(self, w0) -> None:
+        """Estimates back to w0; force loops and rate filters cleared."""
+        check(lib.caic_coord_reset(self._s, dptr(self._w0(w0))))
+
+    def step(self, l, T, ld, ld_dot, saturated=None) -> CAICOutput:
+        """One cycle from measured lengths l [m], tensions T [N], desired lengths ld [m] and
+        rates ld_dot [m/s]; `saturated` flags actuators saturated downstream."""
+        arrays = {}
+        for name, x in (("l", l), ("T", T), ("ld", ld), ("ld_dot", ld_dot)):
+            arrays[name], p = self._in[name].pointer(x)
+            setattr(self._cin, {"l": "l_m", "T": "T_N", "ld": "ld_m", "ld_dot": "ld_dot_mps"}[name], p)
+        if saturated is None:
+            self._cin.saturated = ffi.NULL
+        else:
+            self._sat[...] = np.asarray(saturated, dtype=bool)
+            self._cin.saturated = self._psat
+        st = lib.caic_coord_step(self._s, self._cin, self._cout)
+        if st:
+            check(st, arrays)
+        o = self._out
+        return CAICOutput(o["cmd"].copy(), o["u"].copy(), o["T_nom"].copy(), o["e"].copy(),
+                          o["edot"].copy(), self._flags.copy())

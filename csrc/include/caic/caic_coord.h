@@ -1,0 +1,107 @@
+/**
+ * @file caic_coord.h
+ * @brief The CAIC coordinator: one call per control cycle for m cable actuators (Fig. 5).
+ *
+ * Per actuator, every cycle, in this order:
+ *   1. read: measured cable length l (encoder), tension T, desired length l_d and its rate;
+ *   2. estimate: e = l - l_d; de/dt = v - dl_d/dt with v the measured length rate through a
+ *      first-order filter (time constant tau_v_s; on the first cycle v = dl_d/dt, so no kick);
+ *   3. law: the AIC bank at x1 = e, x2 = k*e + de/dt gives u [N] (caic_aic.h);
+ *   4. nominal tension T_nom = preload - u: u acts along +l (eq. 2) and a cable's tension
+ *      shortens it, so more tension is the opposite of u (PAPER_NOTES, "Signs and units");
+ *   5. force loop: the PID on T_nom - T gives the motor command (positive winds the cable in);
+ *      its output limits are the command limits, so command saturation stops its integrator
+ *      (caic_pid.h); a downstream flag (e.g. a drive's current limit) does too;
+ *   6. monitor: the compound constraints of eqs. (31)/(36) with F_e,i = T_i - preload_i:
+ *      T_i > tension_min, sum F_e <= load_sum_max, |R * sum F_e| <= torque_tol.
+ * Position-based and tension-based CAIC are this same code with different gains.
+ * All state (law, force loop, rate filter) is double-buffered: an error leaves it as it was.
+ * The struct holds pointers into itself: initialise it in place and do not copy it.
+ */
+#ifndef CAIC_COORD_H
+#define CAIC_COORD_H
+
+#include <stdint.h>
+
+#include "caic/caic_aic.h"
+#include "caic/caic_pid.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/** The most actuators one coordinator runs. */
+#define CAIC_COORD_MAX 36
+
+/** Status flags per actuator (bit set = condition holds this cycle). */
+#define CAIC_COORD_TENSION_LOW 0x01u  /**< T_i <= tension_min_N */
+#define CAIC_COORD_LOAD_SUM 0x02u     /**< sum of F_e over all actuators > load_sum_max_N */
+#define CAIC_COORD_TORQUE 0x04u       /**< |torque_arm_m * sum F_e| > torque_tol_Nm */
+#define CAIC_COORD_CMD_SAT 0x08u      /**< the command is at a limit */
+
+typedef struct {
+    caic_aic_cfg aic;         /**< the law; aic.dt_s is the cycle */
+    caic_pid_cfg pid;         /**< the force loop; pid.dt_s must equal aic.dt_s */
+    caic_real tau_v_s;        /**< [s] length-rate filter time constant, >= 0 */
+    caic_real tension_min_N;  /**< [N] eq. (36) floor (10 N in the paper) */
+    caic_real load_sum_max_N; /**< [N] eq. (36) bound on the sum of loads (500 N) */
+    caic_real torque_arm_m;   /**< [m] R of eq. (36), >= 0 */
+    caic_real torque_tol_Nm;  /**< [N m] tolerance on the torque balance of eq. (36), >= 0 */
+} caic_coord_cfg;
+
+typedef struct {
+    caic_real l_prev; /**< [m] last measured length */
+    caic_real v;      /**< [m/s] filtered length rate */
+} caic_coord_rate;
+
+typedef struct {
+    const caic_real *l_m;        /**< measured lengths [m] */
+    const caic_real *T_N;        /**< measured tensions [N] */
+    const caic_real *ld_m;       /**< desired lengths [m] */
+    const caic_real *ld_dot_mps; /**< desired length rates [m/s] */
+    const uint8_t *saturated;    /**< downstream saturation flags, or NULL */
+} caic_coord_in;
+
+/** Outputs; every pointer but cmd may be NULL. */
+typedef struct {
+    caic_real *cmd;       /**< motor commands, within the PID's output limits */
+    caic_real *u_N;       /**< AIC outputs [N] */
+    caic_real *T_nom_N;   /**< nominal tensions [N] */
+    caic_real *e_m;       /**< length errors [m] */
+    caic_real *edot_mps;  /**< estimated error rates [m/s] */
+    uint16_t *flags;      /**< CAIC_COORD_* per actuator */
+} caic_coord_out;
+
+typedef struct {
+    caic_coord_cfg cfg;
+    size_t m;
+    caic_real preload_N[CAIC_COORD_MAX];
+    caic_aic aic;
+    caic_pid pid;
+    caic_aic_slot aic_buf[2 * CAIC_COORD_MAX];
+    caic_pid_slot pid_buf[2 * CAIC_COORD_MAX];
+    caic_coord_rate rate[2 * CAIC_COORD_MAX];
+    unsigned cur;
+    unsigned primed;
+    caic_real v_a; /**< derived: tau_v/(tau_v + dt) */
+} caic_coord;
+
+/** Check a config; CAIC_ERR_COORD_*, CAIC_ERR_AIC_*, CAIC_ERR_PID_* name the bad field. */
+caic_status caic_coord_check(const caic_coord_cfg *cfg);
+
+/** Set up m actuators (1..CAIC_COORD_MAX) with preloads [N] and initial estimates w0[m*4].
+ * On error *s is unchanged. */
+caic_status caic_coord_init(caic_coord *s, const caic_coord_cfg *cfg, size_t m,
+                            const caic_real *preload_N, const caic_real *w0);
+
+/** Back to estimates w0[m*4], force loops and rate filters cleared. */
+caic_status caic_coord_reset(caic_coord *s, const caic_real *w0);
+
+/** One control cycle for all m actuators (see the file comment). */
+caic_status caic_coord_step(caic_coord *s, const caic_coord_in *in, caic_coord_out *out);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* CAIC_COORD_H */

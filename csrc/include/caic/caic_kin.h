@@ -1,0 +1,54 @@
+/**
+ * @file caic_kin.h
+ * @brief Cable kinematics of a chain of 2-DOF cable-driven segments (eqs. 1, 33-35).
+ *
+ * Segment j (1-based) is a universal joint at half-length L_j: disc j sits L_j beyond the joint,
+ * the joint L_j above disc j-1, and T_j(theta1, theta2) of eq. (1) takes disc j's frame to disc
+ * j-1's (a rotation -theta1 about y, then theta2 about x). Segment j has three cables at angles
+ * phi_j + 2*pi*c/3 (c = 0, 1, 2): each ends on disc j at radius R_j and passes through a guide hole
+ * at the same angle in every disc below it (radius R_1 in the base disc 0, R_k in disc k), so its
+ * length is the sum of the straight runs between consecutive discs (eq. 33 for one segment).
+ * Joint angles are ordered (theta1, theta2) per segment; cables by segment, then c.
+ * Rates use the analytic velocity of every disc frame (no differences); the Jacobian is d l/d theta.
+ */
+#ifndef CAIC_KIN_H
+#define CAIC_KIN_H
+
+#include "caic/caic_types.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/** The most segments a chain may have (stack use grows with it). */
+#define CAIC_KIN_MAX_SEG 12
+
+typedef struct {
+    caic_real R_m;     /**< [m] radius of the segment's moving disc (cable circle), > 0 */
+    caic_real L_m;     /**< [m] half-length of the universal joint, > 0 */
+    caic_real phi_rad; /**< [rad] angle of the segment's first cable from x, finite */
+} caic_kin_segment;
+
+typedef struct {
+    size_t n_seg;
+    caic_kin_segment seg[CAIC_KIN_MAX_SEG];
+} caic_kin_chain;
+
+/** Validate and copy n_seg segments (1..CAIC_KIN_MAX_SEG); on error *c is unchanged. */
+caic_status caic_kin_init(caic_kin_chain *c, const caic_kin_segment *segs, size_t n_seg);
+
+/** Cable lengths l[3*n_seg] [m] at joint angles theta[2*n_seg] [rad]. */
+caic_status caic_kin_lengths(const caic_kin_chain *c, const caic_real *theta, caic_real *l);
+
+/** Lengths l[3*n_seg] and rates ldot[3*n_seg] [m/s] at theta and theta_dot[2*n_seg] [rad/s]. */
+caic_status caic_kin_rates(const caic_kin_chain *c, const caic_real *theta,
+                           const caic_real *theta_dot, caic_real *l, caic_real *ldot);
+
+/** The Jacobian J = dl/dtheta, row-major (3*n_seg) x (2*n_seg) [m/rad]. */
+caic_status caic_kin_jacobian(const caic_kin_chain *c, const caic_real *theta, caic_real *J);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* CAIC_KIN_H */

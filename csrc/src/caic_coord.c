@@ -1,0 +1,143 @@
+/* The CAIC coordinator; see caic_coord.h for the cycle. */
+#include "caic/caic_coord.h"
+
+static int finite_nonneg(caic_real v) { return CAIC_FINITE(v) && v >= CAIC_R(0.0); }
+
+caic_status caic_coord_check(const caic_coord_cfg *cfg)
+{
+    caic_status st;
+    if (cfg == NULL) return CAIC_ERR_NULL;
+    st = caic_aic_check(&cfg->aic);
+    if (st != CAIC_OK) return st;
+    st = caic_pid_check(&cfg->pid);
+    if (st != CAIC_OK) return st;
+    if (cfg->pid.dt_s != cfg->aic.dt_s) return CAIC_ERR_COORD_DT;
+    if (!finite_nonneg(cfg->tau_v_s)) return CAIC_ERR_COORD_TAU_V;
+    if (!CAIC_FINITE(cfg->tension_min_N)) return CAIC_ERR_COORD_TENSION_MIN;
+    if (!CAIC_FINITE(cfg->load_sum_max_N)) return CAIC_ERR_COORD_LOAD_SUM_MAX;
+    if (!finite_nonneg(cfg->torque_arm_m)) return CAIC_ERR_COORD_TORQUE_ARM;
+    if (!finite_nonneg(cfg->torque_tol_Nm)) return CAIC_ERR_COORD_TORQUE_TOL;
+    return CAIC_OK;
+}
+
+static void clear_rates(caic_coord *s)
+{
+    size_t i;
+    caic_coord_rate *r = s->rate + (size_t)s->cur * s->m;
+    for (i = 0; i < s->m; ++i) {
+        r[i].l_prev = CAIC_R(0.0);
+        r[i].v = CAIC_R(0.0);
+    }
+    s->primed = 0u;
+}
+
+caic_status caic_coord_init(caic_coord *s, const caic_coord_cfg *cfg, size_t m,
+                            const caic_real *preload_N, const caic_real *w0)
+{
+    caic_status st;
+    size_t i;
+    caic_aic aic;
+    caic_pid pid;
+    if (s == NULL || preload_N == NULL || w0 == NULL) return CAIC_ERR_NULL;
+    st = caic_coord_check(cfg);
+    if (st != CAIC_OK) return st;
+    if (m == 0u || m > CAIC_COORD_MAX) return CAIC_ERR_COUNT;
+    for (i = 0; i < m; ++i) {
+        if (!CAIC_FINITE(preload_N[i])) return CAIC_ERR_COORD_PRELOAD;
+    }
+    /* validate the banks on local structs first, so a bad w0 leaves *s untouched */
+    st = caic_aic_init(&aic, &cfg->aic, m, s->aic_buf, w0);
+    if (st != CAIC_OK) return st;
+    st = caic_pid_init(&pid, &cfg->pid, m, s->pid_buf);
+    if (st != CAIC_OK) return st;
+    s->cfg = *cfg;
+    s->m = m;
+    s->aic = aic;
+    s->pid = pid;
+    for (i = 0; i < m; ++i) s->preload_N[i] = preload_N[i];
+    s->cur = 0u;
+    s->v_a = cfg->tau_v_s / (cfg->tau_v_s + cfg->aic.dt_s);
+    clear_rates(s);
+    return CAIC_OK;
+}
+
+caic_status caic_coord_reset(caic_coord *s, const caic_real *w0)
+{
+    caic_status st;
+    if (s == NULL) return CAIC_ERR_NULL;
+    st = caic_aic_reset(&s->aic, w0);
+    if (st != CAIC_OK) return st;
+    caic_pid_reset(&s->pid);
+    clear_rates(s);
+    return CAIC_OK;
+}
+
+caic_status caic_coord_step(caic_coord *s, const caic_coord_in *in, caic_coord_out *out)
+{
+    caic_real x1[CAIC_COORD_MAX] = {CAIC_R(0.0)}, x2[CAIC_COORD_MAX] = {CAIC_R(0.0)};
+    caic_real u[CAIC_COORD_MAX], tnom[CAIC_COORD_MAX];
+    const caic_coord_rate *ra;
+    caic_coord_rate *rb;
+    caic_real z = CAIC_R(0.0), dt, sum = CAIC_R(0.0);
+    unsigned aic_cur, aic_primed;
+    uint16_t common = 0u;
+    caic_status st;
+    size_t i, m;
+    if (s == NULL || in == NULL || out == NULL || out->cmd == NULL || in->l_m == NULL ||
+        in->T_N == NULL || in->ld_m == NULL || in->ld_dot_mps == NULL) {
+        return CAIC_ERR_NULL;
+    }
+    m = s->m;
+    for (i = 0; i < m; ++i) {
+        z += (in->l_m[i] - in->l_m[i]) + (in->T_N[i] - in->T_N[i]) + (in->ld_m[i] - in->ld_m[i]) +
+             (in->ld_dot_mps[i] - in->ld_dot_mps[i]);
+    }
+    if (z != CAIC_R(0.0)) return CAIC_ERR_NONFINITE;
+    dt = s->cfg.aic.dt_s;
+    ra = s->rate + (size_t)s->cur * m;
+    rb = s->rate + (size_t)(s->cur ^ 1u) * m;
+    /* estimate */
+    for (i = 0; i < m; ++i) {
+        const caic_real l = in->l_m[i];
+        const caic_real v = s->primed ? s->v_a * ra[i].v + (CAIC_R(1.0) - s->v_a) * (l - ra[i].l_prev) / dt
+                                      : in->ld_dot_mps[i];
+        rb[i].l_prev = l;
+        rb[i].v = v;
+        x1[i] = l - in->ld_m[i];
+        x2[i] = s->cfg.aic.k * x1[i] + (v - in->ld_dot_mps[i]);
+        z += v - v;
+    }
+    if (z != CAIC_R(0.0)) return CAIC_ERR_OVERFLOW;
+    /* law */
+    aic_cur = s->aic.cur;
+    aic_primed = s->aic.primed;
+    st = caic_aic_step(&s->aic, x1, x2, u);
+    if (st != CAIC_OK) return st;
+    /* nominal tension, then the force loop */
+    for (i = 0; i < m; ++i) tnom[i] = s->preload_N[i] - u[i];
+    st = caic_pid_step(&s->pid, tnom, in->T_N, in->saturated, out->cmd);
+    if (st != CAIC_OK) {
+        s->aic.cur = aic_cur; /* the old half is untouched: flipping back undoes the law's step */
+        s->aic.primed = aic_primed;
+        return st;
+    }
+    s->cur ^= 1u;
+    s->primed = 1u;
+    /* monitor eqs. (31)/(36) */
+    for (i = 0; i < m; ++i) sum += in->T_N[i] - s->preload_N[i];
+    if (sum > s->cfg.load_sum_max_N) common |= CAIC_COORD_LOAD_SUM;
+    if (s->cfg.torque_arm_m * (sum < CAIC_R(0.0) ? -sum : sum) > s->cfg.torque_tol_Nm) common |= CAIC_COORD_TORQUE;
+    for (i = 0; i < m; ++i) {
+        if (out->u_N != NULL) out->u_N[i] = u[i];
+        if (out->T_nom_N != NULL) out->T_nom_N[i] = tnom[i];
+        if (out->e_m != NULL) out->e_m[i] = x1[i];
+        if (out->edot_mps != NULL) out->edot_mps[i] = x2[i] - s->cfg.aic.k * x1[i];
+        if (out->flags != NULL) {
+            uint16_t f = common;
+            if (in->T_N[i] <= s->cfg.tension_min_N) f |= CAIC_COORD_TENSION_LOW;
+            if (out->cmd[i] >= s->cfg.pid.out_max || out->cmd[i] <= s->cfg.pid.out_min) f |= CAIC_COORD_CMD_SAT;
+            out->flags[i] = f;
+        }
+    }
+    return CAIC_OK;
+}

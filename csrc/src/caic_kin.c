@@ -1,0 +1,190 @@
+/* Chain cable kinematics; see caic_kin.h for the geometry and conventions. */
+#include "caic/caic_kin.h"
+
+#define TWO_PI_3 CAIC_R(2.0943951023931955)
+
+typedef struct {
+    caic_real o[3];    /* origin in the base frame */
+    caic_real r[3][3]; /* rotation to the base frame (columns: the disc's axes) */
+    caic_real w[3];    /* angular velocity */
+    caic_real v[3];    /* velocity of the origin */
+} disc_frame;
+
+static void cross(const caic_real *a, const caic_real *b, caic_real *out)
+{
+    out[0] = a[1] * b[2] - a[2] * b[1];
+    out[1] = a[2] * b[0] - a[0] * b[2];
+    out[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+/* Frames (and, if td is not NULL, velocities) of discs 0..n_seg. */
+static void chain_frames(const caic_kin_chain *c, const caic_real *th, const caic_real *td,
+                         disc_frame *f)
+{
+    size_t j;
+    int a, b, k;
+    for (a = 0; a < 3; ++a) {
+        f[0].o[a] = f[0].w[a] = f[0].v[a] = CAIC_R(0.0);
+        for (b = 0; b < 3; ++b) f[0].r[a][b] = a == b ? CAIC_R(1.0) : CAIC_R(0.0);
+    }
+    for (j = 0; j < c->n_seg; ++j) {
+        const caic_real L = c->seg[j].L_m;
+        const caic_real s1 = CAIC_SIN(th[2 * j]), c1 = CAIC_COS(th[2 * j]);
+        const caic_real s2 = CAIC_SIN(th[2 * j + 1]), c2 = CAIC_COS(th[2 * j + 1]);
+        /* the rotation of eq. (1), in the parent frame */
+        const caic_real q[3][3] = {{c1, -s1 * s2, -s1 * c2}, {CAIC_R(0.0), c2, -s2}, {s1, c1 * s2, c1 * c2}};
+        const disc_frame *p = &f[j];
+        disc_frame *d = &f[j + 1];
+        caic_real joint[3], wrel[3], tmp[3], arm[3];
+        for (a = 0; a < 3; ++a) {
+            for (b = 0; b < 3; ++b) {
+                d->r[a][b] = CAIC_R(0.0);
+                for (k = 0; k < 3; ++k) d->r[a][b] += p->r[a][k] * q[k][b];
+            }
+            joint[a] = p->o[a] + L * p->r[a][2];
+            d->o[a] = joint[a] + L * d->r[a][2];
+        }
+        if (td == NULL) {
+            continue;
+        }
+        /* relative angular velocity in the parent frame: -theta1' about y, theta2' about the
+         * once-rotated x axis (c1, 0, s1) */
+        wrel[0] = td[2 * j + 1] * c1;
+        wrel[1] = -td[2 * j];
+        wrel[2] = td[2 * j + 1] * s1;
+        for (a = 0; a < 3; ++a) {
+            d->w[a] = p->w[a];
+            for (k = 0; k < 3; ++k) d->w[a] += p->r[a][k] * wrel[k];
+            arm[a] = joint[a] - p->o[a];
+        }
+        cross(p->w, arm, tmp); /* velocity of the joint centre */
+        for (a = 0; a < 3; ++a) {
+            joint[a] = d->o[a] - joint[a]; /* now: from the joint centre to disc j's origin */
+            d->v[a] = p->v[a] + tmp[a];
+        }
+        cross(d->w, joint, tmp);
+        for (a = 0; a < 3; ++a) d->v[a] += tmp[a];
+    }
+}
+
+/* A point at radius rad, angle ang on disc f: position and, if vel is not NULL, velocity. */
+static void disc_point(const disc_frame *f, caic_real rad, caic_real ang, caic_real *pos, caic_real *vel)
+{
+    const caic_real x = rad * CAIC_COS(ang), y = rad * CAIC_SIN(ang);
+    caic_real rel[3], wr[3];
+    int a;
+    for (a = 0; a < 3; ++a) {
+        rel[a] = f->r[a][0] * x + f->r[a][1] * y;
+        pos[a] = f->o[a] + rel[a];
+    }
+    if (vel != NULL) {
+        cross(f->w, rel, wr);
+        for (a = 0; a < 3; ++a) vel[a] = f->v[a] + wr[a];
+    }
+}
+
+static caic_status check_chain(const caic_kin_chain *c, const caic_real *v, size_t n)
+{
+    size_t i;
+    caic_real z = CAIC_R(0.0);
+    if (c == NULL || v == NULL) {
+        return CAIC_ERR_NULL;
+    }
+    for (i = 0; i < n; ++i) z += v[i] - v[i];
+    return z == CAIC_R(0.0) ? CAIC_OK : CAIC_ERR_NONFINITE;
+}
+
+/* lengths (and rates if td) of every cable from the frames */
+static void cable_runs(const caic_kin_chain *c, const disc_frame *f, int with_rates, caic_real *l,
+                       caic_real *ldot)
+{
+    size_t j, k;
+    int cab, a;
+    for (j = 0; j < c->n_seg; ++j) {
+        for (cab = 0; cab < 3; ++cab) {
+            const caic_real ang = c->seg[j].phi_rad + TWO_PI_3 * (caic_real)cab;
+            caic_real prev[3], pv[3], cur[3], cv[3], len = CAIC_R(0.0), rate = CAIC_R(0.0);
+            disc_point(&f[0], c->seg[0].R_m, ang, prev, with_rates ? pv : NULL);
+            for (k = 1; k <= j + 1; ++k) {
+                caic_real d[3], dv[3], run;
+                disc_point(&f[k], c->seg[k - 1].R_m, ang, cur, with_rates ? cv : NULL);
+                for (a = 0; a < 3; ++a) d[a] = cur[a] - prev[a];
+                run = CAIC_SQRT(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+                len += run;
+                if (with_rates) {
+                    for (a = 0; a < 3; ++a) dv[a] = cv[a] - pv[a];
+                    rate += (d[0] * dv[0] + d[1] * dv[1] + d[2] * dv[2]) / run;
+                    for (a = 0; a < 3; ++a) pv[a] = cv[a];
+                }
+                for (a = 0; a < 3; ++a) prev[a] = cur[a];
+            }
+            l[3 * j + (size_t)cab] = len;
+            if (with_rates) ldot[3 * j + (size_t)cab] = rate;
+        }
+    }
+}
+
+caic_status caic_kin_init(caic_kin_chain *c, const caic_kin_segment *segs, size_t n_seg)
+{
+    size_t j;
+    if (c == NULL || segs == NULL) {
+        return CAIC_ERR_NULL;
+    }
+    if (n_seg == 0u || n_seg > CAIC_KIN_MAX_SEG) {
+        return CAIC_ERR_COUNT;
+    }
+    for (j = 0; j < n_seg; ++j) {
+        if (!(CAIC_FINITE(segs[j].R_m) && segs[j].R_m > CAIC_R(0.0))) return CAIC_ERR_KIN_R;
+        if (!(CAIC_FINITE(segs[j].L_m) && segs[j].L_m > CAIC_R(0.0))) return CAIC_ERR_KIN_L;
+        if (!CAIC_FINITE(segs[j].phi_rad)) return CAIC_ERR_KIN_PHI;
+    }
+    c->n_seg = n_seg;
+    for (j = 0; j < n_seg; ++j) c->seg[j] = segs[j];
+    return CAIC_OK;
+}
+
+caic_status caic_kin_lengths(const caic_kin_chain *c, const caic_real *theta, caic_real *l)
+{
+    disc_frame f[CAIC_KIN_MAX_SEG + 1];
+    caic_status st = check_chain(c, theta, c != NULL ? 2u * c->n_seg : 0u);
+    if (st != CAIC_OK) return st;
+    if (l == NULL) return CAIC_ERR_NULL;
+    chain_frames(c, theta, NULL, f);
+    cable_runs(c, f, 0, l, NULL);
+    return CAIC_OK;
+}
+
+caic_status caic_kin_rates(const caic_kin_chain *c, const caic_real *theta,
+                           const caic_real *theta_dot, caic_real *l, caic_real *ldot)
+{
+    disc_frame f[CAIC_KIN_MAX_SEG + 1];
+    caic_status st = check_chain(c, theta, c != NULL ? 2u * c->n_seg : 0u);
+    if (st != CAIC_OK) return st;
+    st = check_chain(c, theta_dot, 2u * c->n_seg);
+    if (st != CAIC_OK) return st;
+    if (l == NULL || ldot == NULL) return CAIC_ERR_NULL;
+    chain_frames(c, theta, theta_dot, f);
+    cable_runs(c, f, 1, l, ldot);
+    return CAIC_OK;
+}
+
+caic_status caic_kin_jacobian(const caic_kin_chain *c, const caic_real *theta, caic_real *J)
+{
+    caic_real td[2 * CAIC_KIN_MAX_SEG], l[3 * CAIC_KIN_MAX_SEG], ld[3 * CAIC_KIN_MAX_SEG];
+    size_t m, i, nj, nc;
+    caic_status st = check_chain(c, theta, c != NULL ? 2u * c->n_seg : 0u);
+    if (st != CAIC_OK) return st;
+    if (J == NULL) return CAIC_ERR_NULL;
+    nj = 2u * c->n_seg;
+    nc = 3u * c->n_seg;
+    for (m = 0; m < nj; ++m) td[m] = CAIC_R(0.0);
+    for (m = 0; m < nj; ++m) {
+        disc_frame f[CAIC_KIN_MAX_SEG + 1];
+        td[m] = CAIC_R(1.0);
+        chain_frames(c, theta, td, f);
+        cable_runs(c, f, 1, l, ld);
+        for (i = 0; i < nc; ++i) J[i * nj + m] = ld[i];
+        td[m] = CAIC_R(0.0);
+    }
+    return CAIC_OK;
+}

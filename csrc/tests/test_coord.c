@@ -1,0 +1,166 @@
+/* Tests of caic_coord: each name says the behaviour it checks. */
+#include <string.h>
+
+#include "caic/caic_coord.h"
+#include "ctest.h"
+#include "tests.h"
+
+static caic_coord_cfg position_cfg(void)
+{
+    caic_coord_cfg c;
+    c.aic.k = CAIC_R(0.0);
+    c.aic.Kbar = CAIC_R(170.0);
+    c.aic.Dbar = CAIC_R(170.0);
+    c.aic.gamma1 = CAIC_R(20.0);
+    c.aic.gamma2 = CAIC_R(20.0);
+    c.aic.dt_s = CAIC_R(0.01);
+    c.pid.kp = CAIC_R(1e-4);
+    c.pid.ki = CAIC_R(0.0);
+    c.pid.kd = CAIC_R(0.0);
+    c.pid.tau_d_s = CAIC_R(0.0);
+    c.pid.out_min = CAIC_R(-1.0);
+    c.pid.out_max = CAIC_R(1.0);
+    c.pid.dt_s = CAIC_R(0.01);
+    c.tau_v_s = CAIC_R(0.02);
+    c.tension_min_N = CAIC_R(10.0);
+    c.load_sum_max_N = CAIC_R(500.0);
+    c.torque_arm_m = CAIC_R(0.0335);
+    c.torque_tol_Nm = CAIC_R(20.0);
+    return c;
+}
+
+static const caic_real preload[3] = {CAIC_R(100.0), CAIC_R(100.0), CAIC_R(100.0)};
+static const caic_real w0[12] = {0, 0, 0, CAIC_R(300.0), 0, 0, 0, CAIC_R(300.0), 0, 0, 0, CAIC_R(300.0)};
+
+static void a_long_cable_raises_its_nominal_tension_and_winds_in(ctest *t)
+{
+    caic_coord s;
+    caic_coord_cfg c = position_cfg();
+    const caic_real l[3] = {CAIC_R(0.031), CAIC_R(0.030), CAIC_R(0.029)};
+    const caic_real ld[3] = {CAIC_R(0.030), CAIC_R(0.030), CAIC_R(0.030)};
+    const caic_real zero[3] = {CAIC_R(0.0), CAIC_R(0.0), CAIC_R(0.0)};
+    const caic_real T[3] = {CAIC_R(100.0), CAIC_R(100.0), CAIC_R(100.0)};
+    caic_real cmd[3], u[3], tn[3], e[3], ed[3];
+    uint16_t fl[3];
+    caic_coord_in in;
+    caic_coord_out out;
+    in.l_m = l; in.T_N = T; in.ld_m = ld; in.ld_dot_mps = zero; in.saturated = NULL;
+    out.cmd = cmd; out.u_N = u; out.T_nom_N = tn; out.e_m = e; out.edot_mps = ed; out.flags = fl;
+    CHECK(t, caic_coord_init(&s, &c, 3u, preload, w0) == CAIC_OK);
+    CHECK(t, caic_coord_step(&s, &in, &out) == CAIC_OK);
+    /* cable 1 is 1 mm too long: u < 0 (the law pushes it shorter), so more tension, cmd > 0 */
+    CHECK(t, u[0] < CAIC_R(0.0) && tn[0] > CAIC_R(100.0) && cmd[0] > CAIC_R(0.0));
+    CHECK(t, u[2] > CAIC_R(0.0) && tn[2] < CAIC_R(100.0) && cmd[2] < CAIC_R(0.0));
+    CHECK_CLOSE(t, u[1], 0.0, 1e-9, 1.0);
+    /* u = -(w2 + beta2)*s with x2 = 0 on the first cycle: -300*170*e */
+    CHECK_CLOSE(t, u[0], -300.0 * 170.0 * 0.001, 1e-4, 1.0);
+    CHECK_CLOSE(t, tn[0], 100.0 - (double)u[0], CTEST_RTOL * 10.0, 100.0);
+    CHECK(t, ed[0] == CAIC_R(0.0)); /* no kick from the rate filter on the first cycle */
+    CHECK(t, fl[0] == 0u);
+}
+
+static void rate_estimate_follows_a_steady_ramp(ctest *t)
+{
+    caic_coord s;
+    caic_coord_cfg c = position_cfg();
+    caic_real l[3], ld[3], ldd[3], T[3], cmd[3], ed[3];
+    caic_coord_in in;
+    caic_coord_out out;
+    int k, i;
+    memset(&out, 0, sizeof out);
+    out.cmd = cmd;
+    out.edot_mps = ed;
+    in.l_m = l; in.T_N = T; in.ld_m = ld; in.ld_dot_mps = ldd; in.saturated = NULL;
+    CHECK(t, caic_coord_init(&s, &c, 3u, preload, w0) == CAIC_OK);
+    for (k = 0; k < 100; ++k) {
+        for (i = 0; i < 3; ++i) {
+            ld[i] = CAIC_R(0.03);
+            ldd[i] = CAIC_R(0.0);
+            l[i] = CAIC_R(0.03) + CAIC_R(1e-4) * (caic_real)k * c.aic.dt_s; /* 0.1 mm/s */
+            T[i] = CAIC_R(100.0);
+        }
+        CHECK(t, caic_coord_step(&s, &in, &out) == CAIC_OK);
+    }
+    CHECK_CLOSE(t, ed[0], 1e-4, 1e-3, 1e-4);
+}
+
+static void constraint_flags_report_low_tension_and_load_sum(ctest *t)
+{
+    caic_coord s;
+    caic_coord_cfg c = position_cfg();
+    const caic_real l[3] = {CAIC_R(0.03), CAIC_R(0.03), CAIC_R(0.03)};
+    const caic_real zero[3] = {CAIC_R(0.0), CAIC_R(0.0), CAIC_R(0.0)};
+    const caic_real T[3] = {CAIC_R(5.0), CAIC_R(400.0), CAIC_R(400.0)};
+    caic_real cmd[3];
+    uint16_t fl[3];
+    caic_coord_in in;
+    caic_coord_out out;
+    memset(&out, 0, sizeof out);
+    out.cmd = cmd;
+    out.flags = fl;
+    in.l_m = l; in.T_N = T; in.ld_m = l; in.ld_dot_mps = zero; in.saturated = NULL;
+    c.pid.kp = CAIC_R(0.01);
+    CHECK(t, caic_coord_init(&s, &c, 3u, preload, w0) == CAIC_OK);
+    CHECK(t, caic_coord_step(&s, &in, &out) == CAIC_OK);
+    /* loads: -95, 300, 300 -> sum 505 > 500; torque 0.0335*505 = 16.9 < 20 */
+    CHECK(t, (fl[0] & CAIC_COORD_TENSION_LOW) != 0u && (fl[1] & CAIC_COORD_TENSION_LOW) == 0u);
+    CHECK(t, (fl[0] & CAIC_COORD_LOAD_SUM) != 0u && (fl[2] & CAIC_COORD_LOAD_SUM) != 0u);
+    CHECK(t, (fl[1] & CAIC_COORD_TORQUE) == 0u);
+    /* the second cable's 300 N tension excess saturates its command (0.01*-300 < -1) */
+    CHECK(t, (fl[1] & CAIC_COORD_CMD_SAT) != 0u && (fl[0] & CAIC_COORD_CMD_SAT) == 0u);
+}
+
+static void nonfinite_input_leaves_every_state_untouched(ctest *t)
+{
+    static caic_coord s, before;
+    caic_coord_cfg c = position_cfg();
+    caic_real l[3] = {CAIC_R(0.031), CAIC_R(0.030), CAIC_R(0.029)};
+    const caic_real zero[3] = {CAIC_R(0.0), CAIC_R(0.0), CAIC_R(0.0)};
+    const caic_real ld[3] = {CAIC_R(0.030), CAIC_R(0.030), CAIC_R(0.030)};
+    const caic_real T[3] = {CAIC_R(90.0), CAIC_R(100.0), CAIC_R(110.0)};
+    caic_real cmd[3];
+    caic_coord_in in;
+    caic_coord_out out;
+    memset(&out, 0, sizeof out);
+    out.cmd = cmd;
+    in.l_m = l; in.T_N = T; in.ld_m = ld; in.ld_dot_mps = zero; in.saturated = NULL;
+    CHECK(t, caic_coord_init(&s, &c, 3u, preload, w0) == CAIC_OK);
+    CHECK(t, caic_coord_step(&s, &in, &out) == CAIC_OK);
+    memcpy(&before, &s, sizeof s);
+    l[1] = (caic_real)NAN;
+    CHECK(t, caic_coord_step(&s, &in, &out) == CAIC_ERR_NONFINITE);
+    CHECK(t, memcmp(&s, &before, sizeof s) == 0);
+}
+
+static void bad_config_fields_are_named(ctest *t)
+{
+    static caic_coord s, before;
+    caic_coord_cfg c = position_cfg();
+    caic_real bad_pre[3] = {CAIC_R(100.0), (caic_real)NAN, CAIC_R(100.0)};
+    CHECK(t, caic_coord_init(&s, &c, 3u, preload, w0) == CAIC_OK);
+    memcpy(&before, &s, sizeof s);
+    c.pid.dt_s = CAIC_R(0.001);
+    CHECK(t, caic_coord_init(&s, &c, 3u, preload, w0) == CAIC_ERR_COORD_DT);
+    c = position_cfg();
+    c.tau_v_s = CAIC_R(-1.0);
+    CHECK(t, caic_coord_init(&s, &c, 3u, preload, w0) == CAIC_ERR_COORD_TAU_V);
+    c = position_cfg();
+    c.aic.Kbar = CAIC_R(0.0);
+    CHECK(t, caic_coord_init(&s, &c, 3u, preload, w0) == CAIC_ERR_AIC_KBAR);
+    c = position_cfg();
+    c.torque_tol_Nm = CAIC_R(-1.0);
+    CHECK(t, caic_coord_init(&s, &c, 3u, preload, w0) == CAIC_ERR_COORD_TORQUE_TOL);
+    c = position_cfg();
+    CHECK(t, caic_coord_init(&s, &c, 3u, bad_pre, w0) == CAIC_ERR_COORD_PRELOAD);
+    CHECK(t, caic_coord_init(&s, &c, CAIC_COORD_MAX + 1u, preload, w0) == CAIC_ERR_COUNT);
+    CHECK(t, memcmp(&s, &before, sizeof s) == 0);
+}
+
+const ctest_case coord_cases[] = {
+    {"a_long_cable_raises_its_nominal_tension_and_winds_in", a_long_cable_raises_its_nominal_tension_and_winds_in},
+    {"rate_estimate_follows_a_steady_ramp", rate_estimate_follows_a_steady_ramp},
+    {"constraint_flags_report_low_tension_and_load_sum", constraint_flags_report_low_tension_and_load_sum},
+    {"nonfinite_input_leaves_every_state_untouched", nonfinite_input_leaves_every_state_untouched},
+    {"bad_config_fields_are_named", bad_config_fields_are_named},
+};
+const int coord_case_count = (int)(sizeof coord_cases / sizeof coord_cases[0]);

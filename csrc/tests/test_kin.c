@@ -1,0 +1,112 @@
+/* Tests of caic_kin: each name says the behaviour it checks. */
+#include <string.h>
+
+#include "caic/caic_kin.h"
+#include "ctest.h"
+#include "tests.h"
+
+static const caic_kin_segment two[2] = {{CAIC_R(0.0335), CAIC_R(0.015), CAIC_R(0.0)},
+                                        {CAIC_R(0.030), CAIC_R(0.012), CAIC_R(0.5)}};
+
+static void straight_chain_has_2L_per_run(ctest *t)
+{
+    caic_kin_chain c;
+    const caic_real th[4] = {CAIC_R(0.0), CAIC_R(0.0), CAIC_R(0.0), CAIC_R(0.0)};
+    caic_real l[6];
+    int i;
+    CHECK(t, caic_kin_init(&c, two, 2u) == CAIC_OK);
+    CHECK(t, caic_kin_lengths(&c, th, l) == CAIC_OK);
+    for (i = 0; i < 3; ++i) {
+        CHECK_CLOSE(t, l[i], 2.0 * 0.015, CTEST_RTOL * 10.0, 0.03);
+        /* segment 2's cables: 2*L1 in segment 1 (plus the radius change 33.5 -> 30 mm) + 2*L2 */
+        CHECK(t, l[3 + i] > CAIC_R(0.054));
+    }
+}
+
+static void one_segment_tilt_shortens_the_cable_on_the_inside(ctest *t)
+{
+    caic_kin_chain c;
+    const caic_real th[2] = {CAIC_R(0.0), CAIC_R(0.2)};
+    caic_real l[3];
+    CHECK(t, caic_kin_init(&c, two, 1u) == CAIC_OK);
+    CHECK(t, caic_kin_lengths(&c, th, l) == CAIC_OK);
+    /* theta2 > 0 rotates the disc about x: its +y side (cable 2 at 120 deg) moves away from the
+     * base, its -y side (cable 3 at 240 deg) towards it; cable 1 (on x) changes little */
+    CHECK(t, l[1] > CAIC_R(0.03) && l[2] < CAIC_R(0.03));
+    CHECK(t, l[1] - CAIC_R(0.03) > CAIC_R(10.0) * (l[0] > CAIC_R(0.03) ? l[0] - CAIC_R(0.03) : CAIC_R(0.03) - l[0]));
+}
+
+static void rates_match_finite_differences_of_lengths(ctest *t)
+{
+    caic_kin_chain c;
+    caic_real th[4] = {CAIC_R(0.2), CAIC_R(-0.3), CAIC_R(0.1), CAIC_R(0.25)};
+    const caic_real td[4] = {CAIC_R(0.7), CAIC_R(-0.4), CAIC_R(1.1), CAIC_R(0.3)};
+    caic_real l[6], ld[6], lp[6], lm[6], thp[4], thm[4];
+    const caic_real h = CAIC_R(1e-3);
+    int i;
+    CHECK(t, caic_kin_init(&c, two, 2u) == CAIC_OK);
+    CHECK(t, caic_kin_rates(&c, th, td, l, ld) == CAIC_OK);
+    for (i = 0; i < 4; ++i) {
+        thp[i] = th[i] + h * td[i];
+        thm[i] = th[i] - h * td[i];
+    }
+    CHECK(t, caic_kin_lengths(&c, thp, lp) == CAIC_OK);
+    CHECK(t, caic_kin_lengths(&c, thm, lm) == CAIC_OK);
+    for (i = 0; i < 6; ++i) {
+#ifdef CAIC_REAL_FLOAT
+        CHECK_CLOSE(t, ld[i], (lp[i] - lm[i]) / (2.0f * h), 2e-2, 0.01);
+#else
+        CHECK_CLOSE(t, ld[i], (lp[i] - lm[i]) / (2.0 * h), 1e-5, 0.01);
+#endif
+    }
+}
+
+static void jacobian_times_rates_equals_rates(ctest *t)
+{
+    caic_kin_chain c;
+    const caic_real th[4] = {CAIC_R(-0.2), CAIC_R(0.3), CAIC_R(0.15), CAIC_R(-0.1)};
+    const caic_real td[4] = {CAIC_R(0.3), CAIC_R(0.9), CAIC_R(-0.5), CAIC_R(0.2)};
+    caic_real J[24], l[6], ld[6];
+    int i, j;
+    CHECK(t, caic_kin_init(&c, two, 2u) == CAIC_OK);
+    CHECK(t, caic_kin_jacobian(&c, th, J) == CAIC_OK);
+    CHECK(t, caic_kin_rates(&c, th, td, l, ld) == CAIC_OK);
+    for (i = 0; i < 6; ++i) {
+        caic_real s = CAIC_R(0.0);
+        for (j = 0; j < 4; ++j) s += J[4 * i + j] * td[j];
+        CHECK_CLOSE(t, s, ld[i], CTEST_RTOL * 100.0, 0.01);
+    }
+    /* segment 1's cables do not depend on segment 2's joints */
+    for (i = 0; i < 3; ++i) CHECK(t, J[4 * i + 2] == CAIC_R(0.0) && J[4 * i + 3] == CAIC_R(0.0));
+}
+
+static void bad_segments_and_nonfinite_angles_are_rejected(ctest *t)
+{
+    caic_kin_chain c, before;
+    caic_kin_segment bad[1] = {{CAIC_R(0.03), CAIC_R(0.015), CAIC_R(0.0)}};
+    caic_real th[2] = {CAIC_R(0.0), (caic_real)NAN}, l[3] = {CAIC_R(7.0), CAIC_R(7.0), CAIC_R(7.0)};
+    CHECK(t, caic_kin_init(&c, two, 1u) == CAIC_OK);
+    memcpy(&before, &c, sizeof c);
+    bad[0].R_m = CAIC_R(0.0);
+    CHECK(t, caic_kin_init(&c, bad, 1u) == CAIC_ERR_KIN_R);
+    bad[0].R_m = CAIC_R(0.03);
+    bad[0].L_m = (caic_real)INFINITY;
+    CHECK(t, caic_kin_init(&c, bad, 1u) == CAIC_ERR_KIN_L);
+    bad[0].L_m = CAIC_R(0.015);
+    bad[0].phi_rad = (caic_real)NAN;
+    CHECK(t, caic_kin_init(&c, bad, 1u) == CAIC_ERR_KIN_PHI);
+    CHECK(t, caic_kin_init(&c, two, 0u) == CAIC_ERR_COUNT);
+    CHECK(t, caic_kin_init(&c, two, CAIC_KIN_MAX_SEG + 1u) == CAIC_ERR_COUNT);
+    CHECK(t, memcmp(&c, &before, sizeof c) == 0);
+    CHECK(t, caic_kin_lengths(&c, th, l) == CAIC_ERR_NONFINITE);
+    CHECK(t, l[0] == CAIC_R(7.0));
+}
+
+const ctest_case kin_cases[] = {
+    {"straight_chain_has_2L_per_run", straight_chain_has_2L_per_run},
+    {"one_segment_tilt_shortens_the_cable_on_the_inside", one_segment_tilt_shortens_the_cable_on_the_inside},
+    {"rates_match_finite_differences_of_lengths", rates_match_finite_differences_of_lengths},
+    {"jacobian_times_rates_equals_rates", jacobian_times_rates_equals_rates},
+    {"bad_segments_and_nonfinite_angles_are_rejected", bad_segments_and_nonfinite_angles_are_rejected},
+};
+const int kin_case_count = (int)(sizeof kin_cases / sizeof kin_cases[0]);

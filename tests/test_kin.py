@@ -1,0 +1,90 @@
+"""Chain kinematics against a direct evaluation of eqs. (1), (33)-(35) by homogeneous transforms."""
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from caic import Chain, ConfigError, NonFiniteError, Segment
+
+finite = dict(allow_nan=False, allow_infinity=False)
+
+
+def T(theta1, theta2, L):
+    """eq. (1): disc j's frame in disc j-1's."""
+    c1, s1, c2, s2 = np.cos(theta1), np.sin(theta1), np.cos(theta2), np.sin(theta2)
+    return np.array([[c1, -s1 * s2, -s1 * c2, -L * s1 * c2],
+                     [0.0, c2, -s2, -L * s2],
+                     [s1, c1 * s2, c1 * c2, L * c1 * c2 + L],
+                     [0.0, 0.0, 0.0, 1.0]])
+
+
+def direct_lengths(segments, theta):
+    """Cable lengths by chaining eq. (1) and summing the runs of eq. (33) between discs, with the
+    points of eqs. (34)-(35) (holes at the cable's angle, at each disc's radius)."""
+    frames = [np.eye(4)]
+    for j, s in enumerate(segments):
+        frames.append(frames[-1] @ T(theta[2 * j], theta[2 * j + 1], s.L))
+    radius = [segments[0].R] + [s.R for s in segments]
+    out = []
+    for j, s in enumerate(segments):
+        for c in range(3):
+            a = s.phi + 2 * np.pi * c / 3
+            pts = [frames[k] @ np.array([radius[k] * np.cos(a), radius[k] * np.sin(a), 0.0, 1.0])
+                   for k in range(j + 2)]
+            out.append(sum(np.linalg.norm(pts[k][:3] - pts[k - 1][:3]) for k in range(1, j + 2)))
+    return np.array(out)
+
+
+segments_st = st.lists(st.builds(Segment, R=st.floats(0.01, 0.05, **finite),
+                                 L=st.floats(0.005, 0.03, **finite),
+                                 phi=st.floats(-np.pi, np.pi, **finite)), min_size=1, max_size=5)
+
+
+@settings(max_examples=60, deadline=None)
+@given(segments_st, st.data())
+def test_lengths_match_direct_homogeneous_transforms(segments, data):
+    chain = Chain(segments)
+    theta = np.array(data.draw(st.lists(st.floats(-0.6, 0.6, **finite), min_size=chain.n_joints,
+                                        max_size=chain.n_joints)))
+    np.testing.assert_allclose(chain.cable_lengths(theta), direct_lengths(segments, theta),
+                               rtol=1e-12, atol=1e-15)
+
+
+@settings(max_examples=60, deadline=None)
+@given(segments_st, st.data())
+def test_rates_and_jacobian_match_finite_differences(segments, data):
+    chain = Chain(segments)
+    n = chain.n_joints
+    theta = np.array(data.draw(st.lists(st.floats(-0.6, 0.6, **finite), min_size=n, max_size=n)))
+    tdot = np.array(data.draw(st.lists(st.floats(-2.0, 2.0, **finite), min_size=n, max_size=n)))
+    h = 1e-6
+    fd = (direct_lengths(segments, theta + h * tdot) - direct_lengths(segments, theta - h * tdot)) / (2 * h)
+    np.testing.assert_allclose(chain.cable_rates(theta, tdot), fd, atol=1e-8)
+    np.testing.assert_allclose(chain.jacobian(theta) @ tdot, fd, atol=1e-8)
+
+
+def test_straight_segment_has_equal_lengths_2L():
+    chain = Chain([Segment(R=0.0335, L=0.015, phi=0.3)])
+    np.testing.assert_allclose(chain.cable_lengths([0.0, 0.0]), [0.03] * 3, rtol=1e-14)
+    np.testing.assert_allclose(chain.cable_rates([0.0, 0.0], [0.0, 0.0]), 0.0)
+
+
+def test_straight_chain_of_equal_segments_has_2L_per_run():
+    chain = Chain([Segment(R=0.03, L=0.01, phi=0.2 * j) for j in range(4)])
+    lengths = chain.cable_lengths(np.zeros(8)).reshape(4, 3)
+    for j in range(4):
+        np.testing.assert_allclose(lengths[j], 2 * 0.01 * (j + 1), rtol=1e-13)
+
+
+def test_bad_segments_and_inputs_are_rejected_by_name():
+    with pytest.raises(ConfigError, match=r"segments\[1\].L"):
+        Chain([Segment(R=0.03, L=0.01), Segment(R=0.03, L=float("nan"))])
+    with pytest.raises(ConfigError, match="R"):
+        Chain([Segment(R=-0.03, L=0.01)])
+    with pytest.raises(ConfigError, match="segments"):
+        Chain([])
+    chain = Chain([Segment(R=0.03, L=0.01)])
+    with pytest.raises(ValueError, match="theta"):
+        chain.cable_lengths([0.0, 0.0, 0.0])
+    with pytest.raises(NonFiniteError, match=r"theta_dot\[0\]"):
+        chain.cable_rates([0.0, 0.0], [np.inf, 0.0])
