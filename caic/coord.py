@@ -95,21 +95,34 @@ class CAIC:
         """Estimates back to w0; force loops and rate filters cleared."""
         check(lib.caic_coord_reset(self._s, dptr(self._w0(w0))))
 
+    def monitor(self, T, cmd=None) -> np.ndarray:
+        """The eq. (31)/(36) flags for tensions T [N] (and commands cmd), without a cycle: the same
+        check `step` makes, for controllers that are not this one."""
+        t = np.ascontiguousarray(np.broadcast_to(np.asarray(T, dtype=np.float64), (self.n,)))
+        flags = np.zeros(self.n, dtype=np.uint16)
+        c = ffi.NULL if cmd is None else dptr(
+            np.ascontiguousarray(np.broadcast_to(np.asarray(cmd, dtype=np.float64), (self.n,))))
+        check(lib.caic_coord_monitor(self._cfg, self.n,
+                                     dptr(self.preload), dptr(t), c,
+                                     ffi.from_buffer("uint16_t[]", flags)))
+        return flags
+
     def step(self, l, T, ld, ld_dot, saturated=None) -> CAICOutput:
         """One cycle from measured lengths l [m], tensions T [N], desired lengths ld [m] and
         rates ld_dot [m/s]; `saturated` flags actuators saturated downstream."""
-        arrays = {}
-        for name, x in (("l", l), ("T", T), ("ld", ld), ("ld_dot", ld_dot)):
-            arrays[name], p = self._in[name].pointer(x)
-            setattr(self._cin, {"l": "l_m", "T": "T_N", "ld": "ld_m", "ld_dot": "ld_dot_mps"}[name], p)
+        cin = self._cin
+        a_l, cin.l_m = self._in["l"].pointer(l)
+        a_T, cin.T_N = self._in["T"].pointer(T)
+        a_ld, cin.ld_m = self._in["ld"].pointer(ld)
+        a_ldd, cin.ld_dot_mps = self._in["ld_dot"].pointer(ld_dot)
         if saturated is None:
             self._cin.saturated = ffi.NULL
         else:
             self._sat[...] = np.asarray(saturated, dtype=bool)
             self._cin.saturated = self._psat
-        st = lib.caic_coord_step(self._s, self._cin, self._cout)
+        st = lib.caic_coord_step(self._s, cin, self._cout)
         if st:
-            check(st, arrays)
+            check(st, {"l": a_l, "T": a_T, "ld": a_ld, "ld_dot": a_ldd})
         o = self._out
         return CAICOutput(o["cmd"].copy(), o["u"].copy(), o["T_nom"].copy(), o["e"].copy(),
                           o["edot"].copy(), self._flags.copy())

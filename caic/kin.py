@@ -65,12 +65,16 @@ class Chain:
 
     def cable_rates(self, theta, theta_dot) -> np.ndarray:
         """Cable length rates [m/s]: the analytic Jacobian at theta times theta_dot [rad/s]."""
+        return self.lengths_and_rates(theta, theta_dot)[1]
+
+    def lengths_and_rates(self, theta, theta_dot):
+        """(cable_lengths, cable_rates) from one evaluation of the chain's frames."""
         th = self._joints("theta", theta)
         td = self._joints("theta_dot", theta_dot)
         l, ld = np.empty(self.n_cables), np.empty(self.n_cables)
         check(lib.caic_kin_rates(self._c, dptr(th), dptr(td), dptr(l), dptr(ld)),
               {"theta": th, "theta_dot": td})
-        return ld
+        return l, ld
 
     def jacobian(self, theta) -> np.ndarray:
         """dl/dtheta [m/rad], shape (3*n_seg, 2*n_seg)."""

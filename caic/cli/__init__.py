@@ -43,6 +43,22 @@ def build_parser() -> argparse.ArgumentParser:
                     help="RK4 step of the plant in s, at most 1e-4 (default 1e-4)")
     s5.add_argument("--out", default="out/section5", metavar="DIR",
                     help="output directory (default out/section5)")
+    rig = simsub.add_parser(
+        "rig", help="the 2-DOF cable mechanism of Section VI on the MuJoCo plant (Figs. 7-9)",
+        description="Run one of the paper's Section VI experiments in software in the loop: "
+                    "pretension and calibration, then the joint trajectory of eq. (32). Writes "
+                    "timeseries.csv, metrics.json and rig-MODE.png.")
+    rig.add_argument("--mode", choices=("pid", "position", "tension"), required=True,
+                     help="pid: pure position control (VI-B); position: position-based CAIC "
+                          "(VI-C); tension: tension-based CAIC (VI-D)")
+    rig.add_argument("--config", metavar="FILE",
+                     help="rig file (TOML); default firmware_sim/rigs/caic2dof.toml")
+    rig.add_argument("--duration", type=_positive("--duration"), default=50.0, metavar="S",
+                     help="experiment time after pretension in s (default 50, one period)")
+    rig.add_argument("--push", metavar="TX,TY[,START[,RAMP]]",
+                     help="external torque on the moving disc [N m] about x and y, ramped over "
+                          "RAMP s (default 2) from START s (default 10), then held")
+    rig.add_argument("--out", metavar="DIR", help="output directory (default out/rig-MODE)")
     return ap
 
 
@@ -51,6 +67,9 @@ def main(argv=None) -> int:
     if args.command == "sim" and args.scenario == "section5":
         from caic.cli import section5
         return section5.main(args)
+    if args.command == "sim" and args.scenario == "rig":
+        from caic.cli import rig
+        return rig.main(args)
     return 2  # argparse rejects anything else before this
 
 

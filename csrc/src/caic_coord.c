@@ -78,9 +78,8 @@ caic_status caic_coord_step(caic_coord *s, const caic_coord_in *in, caic_coord_o
     caic_real u[CAIC_COORD_MAX], tnom[CAIC_COORD_MAX];
     const caic_coord_rate *ra;
     caic_coord_rate *rb;
-    caic_real z = CAIC_R(0.0), dt, sum = CAIC_R(0.0);
+    caic_real z = CAIC_R(0.0), dt;
     unsigned aic_cur, aic_primed;
-    uint16_t common = 0u;
     caic_status st;
     size_t i, m;
     if (s == NULL || in == NULL || out == NULL || out->cmd == NULL || in->l_m == NULL ||
@@ -123,21 +122,33 @@ caic_status caic_coord_step(caic_coord *s, const caic_coord_in *in, caic_coord_o
     }
     s->cur ^= 1u;
     s->primed = 1u;
-    /* monitor eqs. (31)/(36) */
-    for (i = 0; i < m; ++i) sum += in->T_N[i] - s->preload_N[i];
-    if (sum > s->cfg.load_sum_max_N) common |= CAIC_COORD_LOAD_SUM;
-    if (s->cfg.torque_arm_m * (sum < CAIC_R(0.0) ? -sum : sum) > s->cfg.torque_tol_Nm) common |= CAIC_COORD_TORQUE;
     for (i = 0; i < m; ++i) {
         if (out->u_N != NULL) out->u_N[i] = u[i];
         if (out->T_nom_N != NULL) out->T_nom_N[i] = tnom[i];
         if (out->e_m != NULL) out->e_m[i] = x1[i];
         if (out->edot_mps != NULL) out->edot_mps[i] = x2[i] - s->cfg.aic.k * x1[i];
-        if (out->flags != NULL) {
-            uint16_t f = common;
-            if (in->T_N[i] <= s->cfg.tension_min_N) f |= CAIC_COORD_TENSION_LOW;
-            if (out->cmd[i] >= s->cfg.pid.out_max || out->cmd[i] <= s->cfg.pid.out_min) f |= CAIC_COORD_CMD_SAT;
-            out->flags[i] = f;
-        }
+    }
+    if (out->flags != NULL) {
+        (void)caic_coord_monitor(&s->cfg, m, s->preload_N, in->T_N, out->cmd, out->flags);
+    }
+    return CAIC_OK;
+}
+
+caic_status caic_coord_monitor(const caic_coord_cfg *cfg, size_t m, const caic_real *preload_N,
+                               const caic_real *T_N, const caic_real *cmd, uint16_t *flags)
+{
+    caic_real sum = CAIC_R(0.0);
+    uint16_t common = 0u;
+    size_t i;
+    if (cfg == NULL || preload_N == NULL || T_N == NULL || flags == NULL) return CAIC_ERR_NULL;
+    for (i = 0; i < m; ++i) sum += T_N[i] - preload_N[i];
+    if (sum > cfg->load_sum_max_N) common |= CAIC_COORD_LOAD_SUM;
+    if (cfg->torque_arm_m * (sum < CAIC_R(0.0) ? -sum : sum) > cfg->torque_tol_Nm) common |= CAIC_COORD_TORQUE;
+    for (i = 0; i < m; ++i) {
+        uint16_t f = common;
+        if (!(T_N[i] > cfg->tension_min_N)) f |= CAIC_COORD_TENSION_LOW;
+        if (cmd != NULL && (cmd[i] >= cfg->pid.out_max || cmd[i] <= cfg->pid.out_min)) f |= CAIC_COORD_CMD_SAT;
+        flags[i] = f;
     }
     return CAIC_OK;
 }

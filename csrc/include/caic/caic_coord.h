@@ -97,6 +97,13 @@ caic_status caic_coord_init(caic_coord *s, const caic_coord_cfg *cfg, size_t m,
 /** Back to estimates w0[m*4], force loops and rate filters cleared. */
 caic_status caic_coord_reset(caic_coord *s, const caic_real *w0);
 
+/**
+ * The constraint monitor of eqs. (31)/(36) alone, for any controller: flags[m] from tensions T_N
+ * and, if cmd is not NULL, the commands against cfg->pid's limits (CAIC_COORD_CMD_SAT).
+ */
+caic_status caic_coord_monitor(const caic_coord_cfg *cfg, size_t m, const caic_real *preload_N,
+                               const caic_real *T_N, const caic_real *cmd, uint16_t *flags);
+
 /** One control cycle for all m actuators (see the file comment). */
 caic_status caic_coord_step(caic_coord *s, const caic_coord_in *in, caic_coord_out *out);
 

@@ -1,0 +1,258 @@
+"""The 2-DOF cable-driven parallel mechanism of Section VI as a MuJoCo plant with its drive train.
+
+What is modelled, and where (parameters and their sources in rigs/*.toml):
+- MuJoCo multibody: a fixed base disc, the universal joint on the central support (two hinges,
+  -theta1 about y then theta2 about x, as eq. 1) with the support's rotational stiffness, the moving
+  disc with its mass and inertia, gravity. The MJCF is generated from the parameters (`mjcf`).
+- Cables: spatial tendons from each nut, through the base disc's guide hole, to the moving disc;
+  elastic (EA / wire length) above their rest length, slack (no force at all) below it.
+- Drive per cable: an RE30 DC motor on PWM duty * supply through an H-bridge with a current limit,
+  as a MuJoCo actuator on the nut's slide joint: force = eta*(2 pi/lead)*Kt*(V - Ke*omega)/R,
+  clamped at the current limit (the electrical time constant, 0.2 ms, is neglected); the rotor's
+  inertia reflected through the screw as the joint's armature; Coulomb friction (frictionloss with
+  solimpfriction near 1, so it sticks) and viscous friction at the nut.
+- Sensors: an incremental encoder on the motor (counts, finite resolution) and a tension sensor
+  (noise, then a 0..range ADC of finite bits), read by `read`.
+- `support(True)` holds the straight pose (the calibration cylinder, steps 1-3 of VI-A); `push`
+  applies an external torque to the moving disc.
+The controller never appears here: `advance` takes duty cycles and returns nothing; the caller reads
+the sensors like a board would. `truth` gives what no sensor sees (for metrics and plots).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import mujoco
+import numpy as np
+
+from firmware_sim.config import fraction, load_toml, nonneg, positive, table
+
+SCHEMA = {
+    "mechanism": {"disc_radius_m": (float, positive), "half_hinge_m": (float, positive),
+                  "cable_offset_rad": (float, None), "disc_mass_kg": (float, positive),
+                  "disc_thickness_m": (float, positive), "cross_mass_kg": (float, positive),
+                  "support_stiffness_Nm_per_rad": (float, nonneg),
+                  "support_damping_Nms_per_rad": (float, nonneg), "gravity_mps2": (float, nonneg)},
+    "cable": {"diameter_m": (float, positive), "youngs_modulus_Pa": (float, positive),
+              "length_m": (float, positive)},
+    "motor": {"torque_constant_Nm_per_A": (float, positive),
+              "terminal_resistance_ohm": (float, positive), "rotor_inertia_kgm2": (float, positive),
+              "supply_voltage_V": (float, positive), "current_limit_A": (float, positive)},
+    "screw": {"lead_m": (float, positive), "efficiency": (float, fraction),
+              "nut_mass_kg": (float, positive)},
+    "friction": {"coulomb_N": (float, nonneg), "viscous_Ns_per_m": (float, nonneg),
+                 "solimp": (float, lambda v: None if 0 < v < 1 else "must be in (0, 1)")},
+    "sensors": {"encoder_counts_per_rev": (int, positive), "tension_range_N": (float, positive),
+                "tension_adc_bits": (int, lambda v: None if 1 <= v <= 24 else "must be 1..24"),
+                "tension_noise_N": (float, nonneg), "seed": (int, None)},
+    "plant": {"step_s": (float, positive), "control_period_s": (float, positive),
+              "preload_N": (float, positive), "pretension_s": (float, nonneg)},
+}
+
+
+@dataclass(frozen=True)
+class RigParams:
+    """Every plant parameter, flattened as table_key (e.g. mechanism_disc_radius_m)."""
+
+    mechanism_disc_radius_m: float
+    mechanism_half_hinge_m: float
+    mechanism_cable_offset_rad: float
+    mechanism_disc_mass_kg: float
+    mechanism_disc_thickness_m: float
+    mechanism_cross_mass_kg: float
+    mechanism_support_stiffness_Nm_per_rad: float
+    mechanism_support_damping_Nms_per_rad: float
+    mechanism_gravity_mps2: float
+    cable_diameter_m: float
+    cable_youngs_modulus_Pa: float
+    cable_length_m: float
+    motor_torque_constant_Nm_per_A: float
+    motor_terminal_resistance_ohm: float
+    motor_rotor_inertia_kgm2: float
+    motor_supply_voltage_V: float
+    motor_current_limit_A: float
+    screw_lead_m: float
+    screw_efficiency: float
+    screw_nut_mass_kg: float
+    friction_coulomb_N: float
+    friction_viscous_Ns_per_m: float
+    friction_solimp: float
+    sensors_encoder_counts_per_rev: int
+    sensors_tension_range_N: float
+    sensors_tension_adc_bits: int
+    sensors_tension_noise_N: float
+    sensors_seed: int
+    plant_step_s: float
+    plant_control_period_s: float
+    plant_preload_N: float
+    plant_pretension_s: float
+
+    @classmethod
+    def from_doc(cls, doc: dict, source: str = "rig file") -> "RigParams":
+        values = {}
+        for name, schema in SCHEMA.items():
+            for key, v in table(doc, name, schema, source).items():
+                values[f"{name}_{key}"] = v
+        p = cls(**values)
+        sub = p.plant_control_period_s / p.plant_step_s
+        if abs(sub - round(sub)) > 1e-9:
+            from firmware_sim.config import RigFileError
+            raise RigFileError(f"{source}: [plant] step_s: must divide control_period_s")
+        return p
+
+    @classmethod
+    def from_file(cls, path) -> "RigParams":
+        return cls.from_doc(load_toml(path), str(path))
+
+    def replace(self, **changes) -> "RigParams":
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        d.update(changes)
+        return RigParams(**d)
+
+    # derived quantities, in one place
+    @property
+    def cable_stiffness_N_per_m(self) -> float:
+        return self.cable_youngs_modulus_Pa * math.pi * self.cable_diameter_m ** 2 / 4 / self.cable_length_m
+
+    @property
+    def screw_ratio_rad_per_m(self) -> float:
+        return 2 * math.pi / self.screw_lead_m
+
+    @property
+    def encoder_m_per_count(self) -> float:
+        return self.screw_lead_m / self.sensors_encoder_counts_per_rev
+
+    @property
+    def tension_N_per_code(self) -> float:
+        return self.sensors_tension_range_N / (2 ** self.sensors_tension_adc_bits - 1)
+
+
+def mjcf(p: RigParams) -> str:
+    """The MJCF of the rig: base at z = 0, the joint at z = L, the moving disc's plane L above it."""
+    R, L, phi = p.mechanism_disc_radius_m, p.mechanism_half_hinge_m, p.mechanism_cable_offset_rad
+    drop = p.cable_length_m - 2 * L  # nut to base hole: the rest of the wire
+    ratio = p.screw_ratio_rad_per_m
+    eta, kt, res = p.screw_efficiency, p.motor_torque_constant_Nm_per_A, p.motor_terminal_resistance_ohm
+    gain = eta * ratio * kt / res                    # [N/V]
+    back_emf = eta * ratio * ratio * kt * kt / res   # [N s/m]  (Ke = Kt in SI units)
+    fmax = eta * ratio * kt * p.motor_current_limit_A
+    armature = p.motor_rotor_inertia_kgm2 * ratio * ratio
+    ks, ds = p.mechanism_support_stiffness_Nm_per_rad, p.mechanism_support_damping_Nms_per_rad
+    V = p.motor_supply_voltage_V
+    angles = [phi + 2 * math.pi * i / 3 for i in range(3)]
+    out = [f'<mujoco model="caic-rig">',
+           f'  <option timestep="{p.plant_step_s!r}" gravity="0 0 {-p.mechanism_gravity_mps2!r}" '
+           f'integrator="implicitfast" jacobian="dense">',
+           '    <flag contact="disable" island="disable" energy="disable"/>',
+           '  </option>',
+           '  <worldbody>',
+           f'    <geom name="base" type="cylinder" size="{R + 0.004!r} 0.0025" pos="0 0 -0.0025" '
+           'contype="0" conaffinity="0" rgba=".5 .5 .5 1"/>']
+    for i, a in enumerate(angles):
+        x, y = R * math.cos(a), R * math.sin(a)
+        out.append(f'    <site name="hole{i}" pos="{x!r} {y!r} 0"/>')
+        out.append(f'    <body name="nut{i}" pos="{x!r} {y!r} {-drop!r}">'
+                   f'<joint name="nut{i}" type="slide" axis="0 0 -1" armature="{armature!r}" '
+                   f'frictionloss="{p.friction_coulomb_N!r}" damping="{p.friction_viscous_Ns_per_m!r}" '
+                   f'solimpfriction="{p.friction_solimp!r} {p.friction_solimp!r} 0.001"/>'
+                   f'<geom type="box" size="0.004 0.004 0.004" mass="{p.screw_nut_mass_kg!r}" '
+                   f'contype="0" conaffinity="0"/><site name="nut{i}" pos="0 0 0"/></body>')
+    out.append(f'    <body name="cross" pos="0 0 {L!r}">')
+    out.append(f'      <joint name="theta1" type="hinge" axis="0 -1 0" stiffness="{ks!r}" damping="{ds!r}"/>')
+    out.append(f'      <geom type="sphere" size="0.003" mass="{p.mechanism_cross_mass_kg!r}" contype="0" conaffinity="0"/>')
+    out.append('      <body name="disc">')
+    out.append(f'        <joint name="theta2" type="hinge" axis="1 0 0" stiffness="{ks!r}" damping="{ds!r}"/>')
+    out.append(f'        <geom name="disc" type="cylinder" size="{R + 0.004!r} {p.mechanism_disc_thickness_m / 2!r}" '
+               f'pos="0 0 {L + p.mechanism_disc_thickness_m / 2!r}" mass="{p.mechanism_disc_mass_kg!r}" '
+               'contype="0" conaffinity="0" rgba=".8 .6 .3 1"/>')
+    for i, a in enumerate(angles):
+        out.append(f'        <site name="att{i}" pos="{R * math.cos(a)!r} {R * math.sin(a)!r} {L!r}"/>')
+    out += ['      </body>', '    </body>', '  </worldbody>', '  <tendon>']
+    for i in range(3):
+        out.append(f'    <spatial name="cable{i}" stiffness="{p.cable_stiffness_N_per_m!r}" '
+                   f'springlength="0 {p.cable_length_m!r}">'
+                   f'<site site="nut{i}"/><site site="hole{i}"/><site site="att{i}"/></spatial>')
+    out += ['  </tendon>', '  <equality>',
+            f'    <joint name="support1" joint1="theta1" solref="{4 * p.plant_step_s!r} 1"/>',
+            f'    <joint name="support2" joint1="theta2" solref="{4 * p.plant_step_s!r} 1"/>',
+            '  </equality>', '  <actuator>']
+    for i in range(3):
+        out.append(f'    <general name="motor{i}" joint="nut{i}" gainprm="{gain!r}" biastype="affine" '
+                   f'biasprm="0 0 {-back_emf!r}" forcelimited="true" forcerange="{-fmax!r} {fmax!r}" '
+                   f'ctrllimited="true" ctrlrange="{-V!r} {V!r}"/>')
+    out += ['  </actuator>', '</mujoco>']
+    return "\n".join(out)
+
+
+class Rig:
+    """The plant, advanced one control period at a time under zero-order hold on the duty."""
+
+    def __init__(self, p: RigParams):
+        self.p = p
+        self.model = mujoco.MjModel.from_xml_string(mjcf(p))
+        self.data = mujoco.MjData(self.model)
+        self.substeps = int(round(p.plant_control_period_s / p.plant_step_s))
+        m = self.model
+        self._nut_q = np.array([m.jnt_qposadr[m.joint(f"nut{i}").id] for i in range(3)])
+        self._theta_q = np.array([m.jnt_qposadr[m.joint(n).id] for n in ("theta1", "theta2")])
+        self._theta_v = [m.jnt_dofadr[m.joint(n).id] for n in ("theta1", "theta2")]
+        self._disc = m.body("disc").id
+        self._hole = np.array([m.site(f"hole{i}").id for i in range(3)])
+        self._att = np.array([m.site(f"att{i}").id for i in range(3)])
+        self._rng = np.random.default_rng(p.sensors_seed)
+        self._k = p.cable_stiffness_N_per_m
+        self._volts = p.motor_supply_voltage_V
+        self._m_per_count = p.encoder_m_per_count
+        self._n_per_code = p.tension_N_per_code
+        self._top = float(2 ** p.sensors_tension_adc_bits - 1)
+        self.time = 0.0
+        self.support(True)
+        mujoco.mj_forward(self.model, self.data)
+
+    # --- the board's view --------------------------------------------------------------------
+    def advance(self, duty) -> None:
+        """Hold duty (3 values in [-1, 1], positive winds the cable in) for one control period."""
+        d = np.asarray(duty, dtype=float)
+        self.data.ctrl[:] = np.minimum(np.maximum(d, -1.0), 1.0) * self._volts
+        mujoco.mj_step(self.model, self.data, nstep=self.substeps)
+        self.time += self.p.plant_control_period_s
+
+    def read(self):
+        """(encoder counts, tension ADC codes): integer arrays of 3, as the board reads them."""
+        q = self.data.qpos[self._nut_q]
+        counts = np.floor(q / self._m_per_count).astype(np.int64)
+        t = self.tension() + self._rng.normal(0.0, self.p.sensors_tension_noise_N, 3)
+        codes = np.minimum(np.maximum(np.rint(t / self._n_per_code), 0.0), self._top).astype(np.int64)
+        return counts, codes
+
+    def support(self, on: bool) -> None:
+        """Hold (True) or release (False) the straight pose, the calibration cylinder."""
+        self.data.eq_active[:] = 1 if on else 0
+
+    def push(self, torque_xy) -> None:
+        """External torque [N m] about the base x and y axes, applied to the moving disc."""
+        self.data.xfrc_applied[self._disc, :] = 0.0
+        self.data.xfrc_applied[self._disc, 3:5] = torque_xy
+
+    # --- what no sensor sees ----------------------------------------------------------------
+    def tension(self) -> np.ndarray:
+        """True cable tensions [N] (zero when slack)."""
+        stretch = self.data.ten_length[:3] - self.p.cable_length_m
+        return self._k * np.maximum(stretch, 0.0)
+
+    def joint_angles(self) -> np.ndarray:
+        """True (theta1, theta2) [rad]."""
+        return self.data.qpos[self._theta_q]
+
+    def cable_lengths(self) -> np.ndarray:
+        """True cable lengths between the discs [m] (base hole to disc attachment)."""
+        d = self.data
+        return np.sqrt(np.sum((d.site_xpos[self._att] - d.site_xpos[self._hole]) ** 2, axis=1))
+
+    def truth(self) -> dict:
+        """Everything no sensor sees, as copies."""
+        d = self.data
+        return {"theta": self.joint_angles().copy(), "theta_dot": d.qvel[self._theta_v].copy(),
+                "tension": self.tension(), "length": self.cable_lengths(),
+                "nut": d.qpos[self._nut_q].copy(), "motor_force": d.actuator_force[:3].copy()}
