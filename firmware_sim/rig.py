@@ -10,7 +10,9 @@ What is modelled, and where (parameters and their sources in rigs/*.toml):
   as a MuJoCo actuator on the nut's slide joint: force = eta*(2 pi/lead)*Kt*(V - Ke*omega)/R,
   clamped at the current limit (the electrical time constant, 0.2 ms, is neglected); the rotor's
   inertia reflected through the screw as the joint's armature; Coulomb friction (frictionloss with
-  solimpfriction near 1, so it sticks) and viscous friction at the nut.
+  solimpfriction near 1 and solreffriction at two steps, so it sticks: under a force below the
+  Coulomb level the nut creeps < 1 um/s, against 64 um/s with MuJoCo's defaults) and viscous
+  friction at the nut.
 - Sensors: an incremental encoder on the motor (counts, finite resolution) and a tension sensor
   (noise, then a 0..range ADC of finite bits), read by `read`.
 - `support(True)` holds the straight pose (the calibration cylinder, steps 1-3 of VI-A); `push`
@@ -155,6 +157,7 @@ def mjcf(p: RigParams) -> str:
         out.append(f'    <body name="nut{i}" pos="{x!r} {y!r} {-drop!r}">'
                    f'<joint name="nut{i}" type="slide" axis="0 0 -1" armature="{armature!r}" '
                    f'frictionloss="{p.friction_coulomb_N!r}" damping="{p.friction_viscous_Ns_per_m!r}" '
+                   f'solreffriction="{2 * p.plant_step_s!r} 1" '
                    f'solimpfriction="{p.friction_solimp!r} {p.friction_solimp!r} 0.001"/>'
                    f'<geom type="box" size="0.004 0.004 0.004" mass="{p.screw_nut_mass_kg!r}" '
                    f'contype="0" conaffinity="0"/><site name="nut{i}" pos="0 0 0"/></body>')

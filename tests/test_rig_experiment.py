@@ -1,0 +1,88 @@
+"""The Section VI experiments in software in the loop: what the paper reports, measured."""
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from caic.cli import main
+from caic.cli.rig import DEFAULT_RIG, load, metrics, simulate, vertex_jumps
+
+SETUP = load(DEFAULT_RIG)
+
+
+@pytest.fixture(scope="module")
+def full():
+    """One 50 s period of eq. (32) in each mode (about 1.5 s of wall time each)."""
+    return {m: metrics(simulate(SETUP, m, 50.0)) for m in ("pid", "position", "tension")}
+
+
+@pytest.mark.parametrize("mode", ["pid", "position"])
+def test_position_modes_keep_every_cable_within_a_tenth_of_a_millimetre(full, mode):
+    assert full[mode]["tracking_error_max_m"] <= 1e-4
+
+
+@pytest.mark.parametrize("mode", ["pid", "position", "tension"])
+def test_no_cable_drops_below_10_N_and_no_constraint_is_violated(full, mode):
+    assert full[mode]["tension_min_N"] > 10.0
+    assert full[mode]["constraint_violations"] == 0
+
+
+def test_tension_based_caic_narrows_aic_output_and_vertex_jumps_three_fold(full):
+    pos, ten = full["position"], full["tension"]
+    assert ten["aic_output_range_N"] * 3 <= pos["aic_output_range_N"]
+    assert ten["vertex_jump_N"] * 3 <= pos["vertex_jump_N"]
+
+
+def test_tension_based_caic_yields_in_position(full):
+    assert full["tension"]["tracking_error_max_m"] > 10 * full["position"]["tracking_error_max_m"]
+
+
+def test_push_position_mode_holds_with_rising_tension_tension_mode_yields():
+    push = (0.3, 0.0, 2.0, 1.0)
+    out = {}
+    for mode in ("position", "tension"):
+        base = simulate(SETUP, mode, 8.0)
+        pushed = simulate(SETUP, mode, 8.0, push=push)
+        late = base.columns["t"] >= 5.0
+        dtheta = np.abs(pushed.columns["theta2"] - base.columns["theta2"])[late].max()
+        dT = max(np.abs(pushed.columns[f"Tt_{i}"] - base.columns[f"Tt_{i}"])[late].max() for i in (1, 2, 3))
+        out[mode] = (dtheta, dT)
+    (dth_p, dT_p), (dth_t, dT_t) = out["position"], out["tension"]
+    assert dth_p < 0.01 and dT_p > 5.0    # holds position; a cable takes the load
+    assert dth_t > 5 * dth_p              # yields
+    assert dT_t < dT_p                    # with its tensions held closer
+
+
+def test_vertex_jump_measures_a_known_step_at_a_reversal():
+    t = np.arange(0.0, 20.0, 0.01)
+    ld = np.cos(2 * np.pi * t / 10.0)            # vertices at 0, 5, 10, 15 s
+    T = 100.0 + 3.0 * (np.sin(2 * np.pi * t / 10.0) < 0)  # steps up by 3 N at 5 s, down at 10 s, up at 15 s
+    jumps = vertex_jumps(t, ld, T)
+    assert len(jumps) == 3 and np.allclose(jumps, 3.0, rtol=0.03)  # one 10 ms sample of 50
+
+
+def test_cli_writes_the_promised_columns_metrics_and_plot(tmp_path, capsys):
+    assert main(["sim", "rig", "--mode", "position", "--duration", "6", "--out", str(tmp_path)]) == 0
+    with (tmp_path / "timeseries.csv").open() as fh:
+        header = next(csv.reader(fh))
+    promised = ["t", "theta1_d", "theta2_d", "theta1", "theta2"]
+    for i in (1, 2, 3):
+        promised += [f"ld_{i}", f"l_{i}", f"lt_{i}", f"T_{i}", f"u_{i}", f"cmd_{i}"]
+    assert header[:len(promised)] == promised
+    doc = json.loads((tmp_path / "metrics.json").read_text())
+    for key in ("tracking_error_max_m", "true_length_error_max_m", "tension_min_N", "tension_max_N",
+                "tension_std_N", "vertex_jump_N", "aic_output_range_N", "constraint_violations",
+                "realtime_factor"):
+        assert key in doc
+    assert doc["tracking_error_max_m"] < 1e-3 and doc["realtime_factor"] > 1.0
+    assert (tmp_path / "rig-position.png").stat().st_size > 20_000
+    assert "rig: wrote" in capsys.readouterr().err
+
+
+def test_cli_names_a_bad_rig_file_key(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(DEFAULT_RIG.read_text().replace("kP = 400.0", "kP = -400.0"))
+    assert main(["sim", "rig", "--mode", "tension", "--config", str(bad), "--out", str(tmp_path)]) == 2
+    assert "[controller.tension] kP: must be >= 0" in capsys.readouterr().err
+    assert main(["sim", "rig", "--mode", "tension", "--push", "1,2,3,4,5", "--out", str(tmp_path)]) == 2
