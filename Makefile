@@ -1,8 +1,9 @@
 # caic: the README's two commands.
-#   make demo   set up .venv, install, run the main job on its embedded default, results in out/
+#   make demo   set up .venv, install, run the Section V simulation and the tension-based CAIC
+#               experiment of Section VI on the MuJoCo rig, results in out/
 #   make test   set up .venv and the cross tools, C tests (double, float, sanitizers), the
 #               Cortex-M4F cross build under qemu, and pytest
-#   make bench  the cycle benchmark (bench/results/cycle.json)
+#   make bench  the cycle and rig benchmarks (bench/results/cycle.json, rig.json)
 PYTHON ?= python3
 VENV := .venv
 VPY := $(VENV)/bin/python
@@ -29,6 +30,7 @@ tools:
 
 demo: $(STAMP)
 	$(VENV)/bin/caic sim section5 --out out/section5
+	$(VENV)/bin/caic sim rig --mode tension --out out/rig-tension
 
 c-test:
 	$(MAKE) -C csrc test
@@ -40,6 +42,7 @@ test: c-test cross pytest
 
 bench: $(STAMP)
 	$(VPY) bench/bench_cycle.py
+	$(VPY) bench/bench_rig.py
 
 clean:
 	rm -rf $(VENV) csrc/build build out bench/results *.egg-info caic/_caic*.so

@@ -65,6 +65,8 @@ class CAIC:
         self._s = ffi.new("caic_coord *")
         check(lib.caic_coord_init(self._s, self._cfg, self.n, dptr(pre), dptr(self._w0(w0))))
         self._in = {k: Vector(k, self.n) for k in ("l", "T", "ld", "ld_dot")}
+        self._mon_T, self._mon_cmd = Vector("T", self.n), Vector("cmd", self.n)
+        self._ppre = dptr(self.preload)
         self._sat = np.zeros(self.n, dtype=np.uint8)
         self._psat = ffi.from_buffer("uint8_t[]", self._sat)
         self._out = {k: np.zeros(self.n) for k in ("cmd", "u", "T_nom", "e", "edot")}
@@ -75,6 +77,7 @@ class CAIC:
             "T_nom_N": dptr(self._out["T_nom"]), "e_m": dptr(self._out["e"]),
             "edot_mps": dptr(self._out["edot"]),
             "flags": ffi.from_buffer("uint16_t[]", self._flags)})
+        self._pflags = self._cout.flags
 
     def _w0(self, w0) -> np.ndarray:
         w = np.empty((self.n, 4))
@@ -98,14 +101,11 @@ class CAIC:
     def monitor(self, T, cmd=None) -> np.ndarray:
         """The eq. (31)/(36) flags for tensions T [N] (and commands cmd), without a cycle: the same
         check `step` makes, for controllers that are not this one."""
-        t = np.ascontiguousarray(np.broadcast_to(np.asarray(T, dtype=np.float64), (self.n,)))
-        flags = np.zeros(self.n, dtype=np.uint16)
-        c = ffi.NULL if cmd is None else dptr(
-            np.ascontiguousarray(np.broadcast_to(np.asarray(cmd, dtype=np.float64), (self.n,))))
-        check(lib.caic_coord_monitor(self._cfg, self.n,
-                                     dptr(self.preload), dptr(t), c,
-                                     ffi.from_buffer("uint16_t[]", flags)))
-        return flags
+        a_T, p_T = self._mon_T.pointer(T)
+        p_cmd = ffi.NULL if cmd is None else self._mon_cmd.pointer(cmd)[1]
+        check(lib.caic_coord_monitor(self._cfg, self.n, self._ppre, p_T, p_cmd, self._pflags),
+              {"T": a_T})
+        return self._flags.copy()
 
     def step(self, l, T, ld, ld_dot, saturated=None) -> CAICOutput:
         """One cycle from measured lengths l [m], tensions T [N], desired lengths ld [m] and

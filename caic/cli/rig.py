@@ -20,12 +20,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+import firmware_sim
 from caic import CAIC, AICParams, Chain, ForcePID, PIDParams, Segment
 from caic.coord import LOAD_SUM, TENSION_LOW, TORQUE
 from firmware_sim.config import RigFileError, load_toml, nonneg, positive, table
 from firmware_sim.rig import Rig, RigParams
 
-DEFAULT_RIG = pathlib.Path(__file__).resolve().parent.parent.parent / "firmware_sim" / "rigs" / "caic2dof.toml"
+DEFAULT_RIG = pathlib.Path(firmware_sim.__file__).resolve().parent / "rigs" / "caic2dof.toml"
 MODES = ("pid", "position", "tension")
 SETTLE_S = 5.0  # metrics are taken over t >= 5 s, as the paper's "after the first 5 s"
 

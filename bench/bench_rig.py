@@ -1,0 +1,69 @@
+"""Speed of the Section VI experiment: prints a table and writes bench/results/rig.json.
+
+For each mode, one 50 s experiment (plus the pretension phase) as `caic sim rig` runs it; the
+realtime factor is simulated time over wall time. Where the time goes: MuJoCo's mj_step is timed
+inside the same run; the rest is the control cycle in Python (sensors, inverse kinematics, the
+controller's C call, recording). Target on the project's machine: realtime factor >= 40.
+"""
+from __future__ import annotations
+
+import json
+import pathlib
+import platform
+import sys
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+import mujoco  # noqa: E402
+
+import firmware_sim.rig as plant  # noqa: E402
+from caic.cli.rig import DEFAULT_RIG, load, metrics, simulate  # noqa: E402
+
+
+def main() -> int:
+    setup = load(DEFAULT_RIG)
+    spent = [0.0]
+    original = mujoco.mj_step
+
+    def timed(m, d, nstep=1):
+        t0 = time.perf_counter()
+        original(m, d, nstep=nstep)
+        spent[0] += time.perf_counter() - t0
+
+    plant.mujoco.mj_step = timed
+    rows = []
+    try:
+        for mode in ("pid", "position", "tension"):
+            print(f"running the 50 s {mode} experiment ...", file=sys.stderr)
+            spent[0] = 0.0
+            run = simulate(setup, mode, 50.0)
+            m = metrics(run)
+            cycles = int(round(run.simulated_s / setup.plant.plant_control_period_s))
+            steps = cycles * int(round(setup.plant.plant_control_period_s / setup.plant.plant_step_s))
+            rows.append({"mode": mode, "simulated_s": run.simulated_s, "wall_s": run.wall_s,
+                         "realtime_factor": m["realtime_factor"], "mujoco_s": spent[0],
+                         "mujoco_us_per_step": spent[0] / steps * 1e6,
+                         "python_us_per_cycle": (run.wall_s - spent[0]) / cycles * 1e6,
+                         "plant_steps": steps, "control_cycles": cycles})
+    finally:
+        plant.mujoco.mj_step = original
+    print(f"{'mode':>9} {'sim s':>6} {'wall s':>7} {'RTF':>6} {'MuJoCo s':>9} {'us/step':>8} "
+          f"{'cycle us':>9}")
+    for r in rows:
+        print(f"{r['mode']:>9} {r['simulated_s']:>6.0f} {r['wall_s']:>7.2f} {r['realtime_factor']:>6.1f} "
+              f"{r['mujoco_s']:>9.2f} {r['mujoco_us_per_step']:>8.2f} {r['python_us_per_cycle']:>9.1f}")
+    doc = {"machine": {"processor": platform.processor() or platform.machine(),
+                       "python": platform.python_version(), "mujoco": mujoco.__version__},
+           "plant_step_s": setup.plant.plant_step_s, "rows": rows,
+           "target": {"realtime_factor_min": 40.0,
+                      "met": all(r["realtime_factor"] >= 40.0 for r in rows)}}
+    out = ROOT / "bench" / "results"
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "rig.json").write_text(json.dumps(doc, indent=2) + "\n")
+    print(f"target met: {doc['target']['met']}; wrote {out / 'rig.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
