@@ -18,7 +18,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 import mujoco  # noqa: E402
 
 import firmware_sim.rig as plant  # noqa: E402
-from caic.cli.rig import DEFAULT_RIG, load, metrics, simulate  # noqa: E402
+from caic.cli.rig import DEFAULT_RIG, Scenario, load, metrics, simulate  # noqa: E402
 
 
 def main() -> int:
@@ -37,7 +37,7 @@ def main() -> int:
         for mode in ("pid", "position", "tension"):
             print(f"running the 50 s {mode} experiment ...", file=sys.stderr)
             spent[0] = 0.0
-            run = simulate(setup, mode, 50.0)
+            run = simulate(setup, Scenario(mode, 50.0))
             m = metrics(run)
             cycles = int(round(run.simulated_s / setup.plant.plant_control_period_s))
             steps = cycles * int(round(setup.plant.plant_control_period_s / setup.plant.plant_step_s))

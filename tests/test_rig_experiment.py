@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from caic.cli import main
-from caic.cli.rig import DEFAULT_RIG, load, metrics, simulate, vertex_jumps
+from caic.cli.rig import DEFAULT_RIG, Scenario, load, metrics, simulate, vertex_jumps
 
 SETUP = load(DEFAULT_RIG)
 
@@ -14,7 +14,7 @@ SETUP = load(DEFAULT_RIG)
 @pytest.fixture(scope="module")
 def full():
     """One 50 s period of eq. (32) in each mode (about 1.5 s of wall time each)."""
-    return {m: metrics(simulate(SETUP, m, 50.0)) for m in ("pid", "position", "tension")}
+    return {m: metrics(simulate(SETUP, Scenario(m, 50.0))) for m in ("pid", "position", "tension")}
 
 
 @pytest.mark.parametrize("mode", ["pid", "position"])
@@ -42,8 +42,8 @@ def test_push_position_mode_holds_with_rising_tension_tension_mode_yields():
     push = (0.3, 0.0, 2.0, 1.0)
     out = {}
     for mode in ("position", "tension"):
-        base = simulate(SETUP, mode, 8.0)
-        pushed = simulate(SETUP, mode, 8.0, push=push)
+        base = simulate(SETUP, Scenario(mode, 8.0))
+        pushed = simulate(SETUP, Scenario(mode, 8.0, push=push))
         late = base.columns["t"] >= 5.0
         dtheta = np.abs(pushed.columns["theta2"] - base.columns["theta2"])[late].max()
         dT = max(np.abs(pushed.columns[f"Tt_{i}"] - base.columns[f"Tt_{i}"])[late].max() for i in (1, 2, 3))

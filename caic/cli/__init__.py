@@ -58,7 +58,47 @@ def build_parser() -> argparse.ArgumentParser:
     rig.add_argument("--push", metavar="TX,TY[,START[,RAMP]]",
                      help="external torque on the moving disc [N m] about x and y, ramped over "
                           "RAMP s (default 2) from START s (default 10), then held")
+    rig.add_argument("--hold", action="store_true",
+                     help="hold the straight pose instead of moving along eq. (32) (for --push)")
+    rig.add_argument("--model-error", metavar="SPEC",
+                     help="the controller's kinematic model against the true geometry, e.g. "
+                          "R=+3%%,L=-3%%,phi=+2deg,a1=0.05mm (overrides the rig file's [model_error])")
+    rig.add_argument("--baseline", action="store_true",
+                     help="also run without model error; report model_error_share_N and plot both")
+    rig.add_argument("--no-calibration", action="store_true",
+                     help="skip the straight-pose calibration: encoders zeroed at the rig's nominal "
+                          "lengths, not where the model says they are")
+    rig.add_argument("--kbar", type=_positive("--kbar"), metavar="N/M",
+                     help="override Kbar of the CAIC preset (or set [caic] Kbar in the rig file)")
+    rig.add_argument("--dbar", type=_positive("--dbar"), metavar="NS/M",
+                     help="override Dbar of the CAIC preset (or set [caic] Dbar in the rig file)")
     rig.add_argument("--out", metavar="DIR", help="output directory (default out/rig-MODE)")
+    sweep = sub.add_parser("sweep", help="grids of rig runs over all cores, one table and figure",
+                           description="Run grids of Section VI experiments in parallel.")
+    swsub = sweep.add_subparsers(dest="grid", required=True, metavar="GRID")
+    me = swsub.add_parser(
+        "model-error", help="antagonistic force and joint error against model-error level",
+        description="Each level L scales the 3%% case of the paper's central claim: R +L%%, "
+                    "L -L%%, phi +2L/3 deg. Writes model-error.json and model-error.png.")
+    me.add_argument("--mode", default="all", choices=("all", "pid", "position", "tension"))
+    me.add_argument("--levels", default="0,1,2,3,5", metavar="L,...", help="percent (default 0,1,2,3,5)")
+    me.add_argument("--duration", type=_positive("--duration"), default=50.0, metavar="S")
+    me.add_argument("--config", metavar="FILE", help="rig file (TOML)")
+    me.add_argument("--out", default="out/sweep-model-error", metavar="DIR")
+    me.add_argument("--jobs", type=int, default=0, metavar="N", help="processes (default: all cores)")
+    st = swsub.add_parser(
+        "stiffness", help="output stiffness under a push against Kbar",
+        description="Holds the straight pose, pushes the disc with a ramped then held torque and "
+                    "measures the joint stiffness for each Kbar. Writes stiffness.json and "
+                    "stiffness.png.")
+    st.add_argument("--mode", default="all", choices=("all", "position", "tension"),
+                    help="the preset whose other gains are used (default both)")
+    st.add_argument("--kbar", default="0.1,1,10,100,170", metavar="K,...")
+    st.add_argument("--push", default="0.2,0,3,2", metavar="TX,TY[,START[,RAMP]]")
+    st.add_argument("--duration", type=_positive("--duration"), default=12.0, metavar="S")
+    st.add_argument("--config", metavar="FILE", help="rig file (TOML)")
+    st.add_argument("--out", default="out/sweep-stiffness", metavar="DIR")
+    st.add_argument("--jobs", type=int, default=0, metavar="N", help="processes (default: all cores)")
     return ap
 
 
@@ -70,6 +110,9 @@ def main(argv=None) -> int:
     if args.command == "sim" and args.scenario == "rig":
         from caic.cli import rig
         return rig.main(args)
+    if args.command == "sweep":
+        from caic.cli import sweep
+        return sweep.main(args)
     return 2  # argparse rejects anything else before this
 
 

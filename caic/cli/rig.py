@@ -16,7 +16,7 @@ import math
 import pathlib
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -38,6 +38,67 @@ PRESET_SCHEMA = {"Kbar": (float, positive), "Dbar": (float, positive), "gamma1":
                  "output_scale_duty_per_unit": (float, positive), "tau_d_s": (float, nonneg)}
 
 
+@dataclass(frozen=True)
+class ModelError:
+    """How the controller's kinematic model differs from the plant's true geometry (SI units).
+    The plant always uses the true geometry; the controller plans with this one."""
+
+    R_rel: float = 0.0              # model disc radius = true * (1 + R_rel)
+    L_rel: float = 0.0              # model half-hinge length = true * (1 + L_rel)
+    phi_rad: float = 0.0            # added to the model's cable offset angle
+    attach_m: tuple = (0.0, 0.0, 0.0)  # added to the model's length of each cable (attachment point)
+
+    UNITS = {"%": 0.01, "deg": math.pi / 180, "rad": 1.0, "mm": 1e-3, "um": 1e-6, "m": 1.0, "": 1.0}
+
+    @classmethod
+    def parse(cls, text: str) -> "ModelError":
+        """'R=+3%,L=-3%,phi=+2deg,a1=0.05mm' (R, L relative; phi an angle; a1..a3 lengths)."""
+        values = {"R": 0.0, "L": 0.0, "phi": 0.0, "a1": 0.0, "a2": 0.0, "a3": 0.0}
+        allowed = {"R": ("%", ""), "L": ("%", ""), "phi": ("deg", "rad"),
+                   "a1": ("mm", "um", "m"), "a2": ("mm", "um", "m"), "a3": ("mm", "um", "m")}
+        for item in filter(None, (x.strip() for x in text.split(","))):
+            key, sep, raw = item.partition("=")
+            key = key.strip()
+            if not sep or key not in values:
+                raise ValueError(f"--model-error: {item!r}: expected R=, L=, phi=, a1=, a2= or a3=")
+            raw = raw.strip()
+            unit = next((u for u in sorted(allowed[key], key=len, reverse=True) if u and raw.endswith(u)), "")
+            if unit == "" and "" not in allowed[key]:
+                raise ValueError(f"--model-error: {key} needs a unit ({' or '.join(allowed[key])}), got {raw!r}")
+            try:
+                number = float(raw[:len(raw) - len(unit)] if unit else raw)
+            except ValueError:
+                raise ValueError(f"--model-error: {key}: not a number: {raw!r}") from None
+            if not math.isfinite(number):
+                raise ValueError(f"--model-error: {key}: must be finite")
+            values[key] = number * cls.UNITS[unit]
+        return cls(values["R"], values["L"], values["phi"], (values["a1"], values["a2"], values["a3"]))
+
+    @classmethod
+    def from_table(cls, t: dict) -> "ModelError":
+        return cls(t["disc_radius_rel"], t["half_hinge_rel"], t["cable_offset_rad"],
+                   tuple(t["attachment_offset_m"]))
+
+    def scaled(self, k: float) -> "ModelError":
+        return ModelError(self.R_rel * k, self.L_rel * k, self.phi_rad * k,
+                          tuple(a * k for a in self.attach_m))
+
+    @property
+    def zero(self) -> bool:
+        return self == ModelError()
+
+    def describe(self) -> str:
+        return (f"R {self.R_rel * 100:+.2f}%, L {self.L_rel * 100:+.2f}%, phi "
+                f"{math.degrees(self.phi_rad):+.2f} deg, attachment "
+                + ", ".join(f"{a * 1e3:+.3f}" for a in self.attach_m) + " mm")
+
+
+MODEL_ERROR_SCHEMA = {"disc_radius_rel": (float, None), "half_hinge_rel": (float, None),
+                      "cable_offset_rad": (float, None),
+                      "attachment_offset_m": (list, lambda v: None if len(v) == 3 else "needs 3 values")}
+CAIC_SCHEMA = {"Kbar": (float, positive), "Dbar": (float, positive)}
+
+
 @dataclass
 class Setup:
     plant: RigParams
@@ -46,6 +107,34 @@ class Setup:
     pretension: dict
     pid: dict
     presets: dict
+    model_error: ModelError = ModelError()
+    impedance: dict | None = None   # the [caic] table: Kbar, Dbar for both CAIC modes
+
+    def true_chain(self) -> Chain:
+        p = self.plant
+        return Chain([Segment(R=p.mechanism_disc_radius_m, L=p.mechanism_half_hinge_m,
+                              phi=p.mechanism_cable_offset_rad)])
+
+    def model_chain(self, err: ModelError) -> Chain:
+        p = self.plant
+        return Chain([Segment(R=p.mechanism_disc_radius_m * (1 + err.R_rel),
+                              L=p.mechanism_half_hinge_m * (1 + err.L_rel),
+                              phi=p.mechanism_cable_offset_rad + err.phi_rad)])
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """What one run does, beyond the rig: the controller, the model error, the calibration, a
+    push, the impedance, and whether the trajectory moves (hold=True keeps the straight pose)."""
+
+    mode: str
+    duration: float = 50.0
+    model_error: ModelError | None = None   # None: the rig file's [model_error]
+    calibrate: bool = True                   # zero the encoders at the straight pose
+    push: tuple | None = None                # (tx, ty, start_s, ramp_s)
+    kbar: float | None = None
+    dbar: float | None = None
+    hold: bool = False
 
 
 def load(path) -> Setup:
@@ -61,13 +150,16 @@ def load(path) -> Setup:
                                                         "ki_duty_per_Ns": (float, nonneg)}, src),
         pid=table(doc, "controller.pid", {"kp_duty_per_m": (float, nonneg), "ki_duty_per_ms": (float, nonneg),
                                           "kd_duty_s_per_m": (float, nonneg), "tau_d_s": (float, nonneg)}, src),
-        presets={m: table(doc, f"controller.{m}", PRESET_SCHEMA, src) for m in ("position", "tension")})
+        presets={m: table(doc, f"controller.{m}", PRESET_SCHEMA, src) for m in ("position", "tension")},
+        model_error=(ModelError.from_table(table(doc, "model_error", MODEL_ERROR_SCHEMA, src))
+                     if "model_error" in doc else ModelError()),
+        impedance=table(doc, "caic", CAIC_SCHEMA, src) if "caic" in doc else None)
 
 
-def trajectory(tr: dict, t: float):
-    """eq. (32): joint angles and rates at t."""
+def trajectory(tr: dict, t: float, hold: bool = False):
+    """eq. (32): joint angles and rates at t (all zero with hold)."""
     w1, w2 = 2 * math.pi / tr["period_s"], 4 * math.pi / tr["period_s"]
-    a1, a2 = tr["amplitude1_rad"], tr["amplitude2_rad"]
+    a1, a2 = (0.0, 0.0) if hold else (tr["amplitude1_rad"], tr["amplitude2_rad"])
     return (np.array([a1 * math.sin(w1 * t), a2 * math.sin(w2 * t)]),
             np.array([a1 * w1 * math.cos(w1 * t), a2 * w2 * math.cos(w2 * t)]))
 
@@ -98,26 +190,64 @@ class LengthPID:
 
 @dataclass
 class Run:
-    mode: str
+    scenario: Scenario
     columns: dict      # name -> (N,) array, the timeseries.csv columns
     flags: np.ndarray  # (N, 3) monitor flags
     wall_s: float
     simulated_s: float
     preload: float
 
+    @property
+    def mode(self) -> str:
+        return self.scenario.mode
 
-def simulate(setup: Setup, mode: str, duration: float, push=None, progress=None,
-             model_chain: Chain | None = None) -> Run:
-    """One experiment; push = (tx, ty, start_s, ramp_s) applies a ramped then held torque [N m]."""
-    if mode not in MODES:
-        raise ValueError(f"mode: must be one of {', '.join(MODES)}, got {mode!r}")
-    if not (math.isfinite(duration) and duration > 0):
-        raise ValueError(f"duration: must be > 0 s, got {duration}")
+
+def antagonistic(chain: Chain, theta: np.ndarray, tension: np.ndarray) -> np.ndarray:
+    """Per sample, the part of the tension vector in the null space of J^T at the pose theta: the
+    tension that produces no joint torque [N]. With three cables on two joints the null space is a
+    line, n = J[:, 0] x J[:, 1] normalised and oriented so that all cables pulling is positive."""
+    out = np.empty(len(theta))
+    for k in range(len(theta)):
+        J = chain.jacobian(theta[k])
+        n = np.cross(J[:, 0], J[:, 1])
+        n /= np.linalg.norm(n)
+        if n.sum() < 0:
+            n = -n
+        out[k] = n @ tension[k]
+    return out
+
+
+def controller(setup: Setup, sc: Scenario, dt: float):
+    """The controller of the scenario's mode, with the impedance overrides applied."""
+    p = setup.plant
+    if sc.mode == "pid":
+        return LengthPID(setup.pid, dt)
+    pr = dict(setup.presets[sc.mode])
+    if setup.impedance:
+        pr.update(setup.impedance)
+    if sc.kbar is not None:
+        pr["Kbar"] = sc.kbar
+    if sc.dbar is not None:
+        pr["Dbar"] = sc.dbar
+    return CAIC(AICParams(k=pr["k"], Kbar=pr["Kbar"], Dbar=pr["Dbar"], gamma1=pr["gamma1"],
+                          gamma2=pr["gamma2"]), force_pid_params(pr, dt), n=3, dt=dt,
+                preload=p.plant_preload_N, w0=pr["w0"], tau_v=setup.monitor["rate_filter_s"],
+                tension_min=setup.monitor["tension_min_N"], load_sum_max=setup.monitor["load_sum_max_N"],
+                torque_arm=p.mechanism_disc_radius_m, torque_tol=setup.monitor["torque_tol_Nm"])
+
+
+def simulate(setup: Setup, sc: Scenario, progress=None) -> Run:
+    """One experiment (see the module docstring and Scenario)."""
+    if sc.mode not in MODES:
+        raise ValueError(f"mode: must be one of {', '.join(MODES)}, got {sc.mode!r}")
+    if not (math.isfinite(sc.duration) and sc.duration > 0):
+        raise ValueError(f"duration: must be > 0 s, got {sc.duration}")
     p = setup.plant
     dt = p.plant_control_period_s
     rig = Rig(p)
-    chain = model_chain or Chain([Segment(R=p.mechanism_disc_radius_m, L=p.mechanism_half_hinge_m,
-                                          phi=p.mechanism_cable_offset_rad)])
+    err = setup.model_error if sc.model_error is None else sc.model_error
+    chain = setup.model_chain(err)
+    offsets = np.asarray(err.attach_m, dtype=float)
     preload = p.plant_preload_N
     mon = CAIC(AICParams(), PIDParams(), n=3, dt=dt, preload=preload,
                tension_min=setup.monitor["tension_min_N"], load_sum_max=setup.monitor["load_sum_max_N"],
@@ -131,21 +261,17 @@ def simulate(setup: Setup, mode: str, duration: float, push=None, progress=None,
         _, codes = rig.read()
         rig.advance(pre.step(preload, codes * p.tension_N_per_code))
     counts0, _ = rig.read()
-    l_cal = chain.cable_lengths(np.zeros(2))
-    rig.support(False)
-
-    if mode == "pid":
-        ctl = LengthPID(setup.pid, dt)
+    if sc.calibrate:
+        # zeroed where the controller's model says the lengths are (equal, at the straight pose)
+        l_cal = chain.cable_lengths(np.zeros(2)) + offsets
     else:
-        pr = setup.presets[mode]
-        ctl = CAIC(AICParams(k=pr["k"], Kbar=pr["Kbar"], Dbar=pr["Dbar"], gamma1=pr["gamma1"],
-                             gamma2=pr["gamma2"]), force_pid_params(pr, dt), n=3, dt=dt,
-                   preload=preload, w0=pr["w0"], tau_v=setup.monitor["rate_filter_s"],
-                   tension_min=setup.monitor["tension_min_N"],
-                   load_sum_max=setup.monitor["load_sum_max_N"],
-                   torque_arm=p.mechanism_disc_radius_m, torque_tol=setup.monitor["torque_tol_Nm"])
+        # no calibration: the encoder zero is the rig's nominal (true) length, the model never
+        # meets the rig at a common pose
+        l_cal = setup.true_chain().cable_lengths(np.zeros(2))
+    rig.support(False)
+    ctl = controller(setup, sc, dt)
 
-    n = int(round(duration / dt))
+    n = int(round(sc.duration / dt))
     rec = {key: np.zeros((n, width)) for key, width in
            (("t", 1), ("theta_d", 2), ("theta", 2), ("ld", 3), ("l", 3), ("lt", 3), ("T", 3), ("u", 3),
             ("cmd", 3), ("Tt", 3))}
@@ -157,16 +283,17 @@ def simulate(setup: Setup, mode: str, duration: float, push=None, progress=None,
     m_per_count, n_per_code = p.encoder_m_per_count, p.tension_N_per_code
     for k in range(n):
         t = k * dt
-        th_d, thd_d = trajectory(setup.trajectory, t)
+        th_d, thd_d = trajectory(setup.trajectory, t, sc.hold)
         ld, ld_dot = chain.lengths_and_rates(th_d, thd_d)
-        if push is not None:
-            tx, ty, start, ramp = push
+        ld = ld + offsets
+        if sc.push is not None:
+            tx, ty, start, ramp = sc.push
             f = 0.0 if t < start else min(1.0, (t - start) / ramp) if ramp > 0 else 1.0
             rig.push((f * tx, f * ty))
         counts, codes = rig.read()                                  # read
         l = l_cal - (counts - counts0) * m_per_count
         T = codes * n_per_code
-        if mode == "pid":                                           # estimate, law, force loop
+        if sc.mode == "pid":                                        # estimate, law, force loop
             cmd = ctl.step(l, ld)
             flags[k] = mon.monitor(T, cmd)
         else:
@@ -180,7 +307,8 @@ def simulate(setup: Setup, mode: str, duration: float, push=None, progress=None,
         rig.advance(cmd)                                            # write
         r_thd[k], r_ld[k], r_l[k], r_T[k], r_u[k], r_cmd[k] = th_d, ld, l, T, u, cmd
         if progress and k % report == 0:
-            progress(t, duration)
+            progress(t, sc.duration)
+    wall = time.perf_counter() - t_wall
     columns = {"t": rec["t"][:, 0], "theta1_d": rec["theta_d"][:, 0], "theta2_d": rec["theta_d"][:, 1],
                "theta1": rec["theta"][:, 0], "theta2": rec["theta"][:, 1]}
     for i in range(3):
@@ -188,8 +316,8 @@ def simulate(setup: Setup, mode: str, duration: float, push=None, progress=None,
             columns[f"{key}_{i + 1}"] = rec[key][:, i]
     for i in range(3):
         columns[f"Tt_{i + 1}"] = rec["Tt"][:, i]
-    wall = time.perf_counter() - t_wall
-    return Run(mode, columns, flags, wall, p.plant_pretension_s + duration, preload)
+    columns["antag"] = antagonistic(setup.true_chain(), rec["theta"], rec["Tt"])
+    return Run(sc, columns, flags, wall, p.plant_pretension_s + sc.duration, preload)
 
 
 def vertex_jumps(t, ld, T, after=SETTLE_S, window=0.5) -> list:
@@ -234,9 +362,44 @@ def metrics(run: Run) -> dict:
         "aic_output_range_N": (float(np.max(u[late].max(0) - u[late].min(0)))
                                if run.mode != "pid" and late.any() else None),
         "constraint_violations": int(violated.any(axis=1).sum()),
+        "load_sum_max_N": float((tt - run.preload).sum(axis=1).max()),
+        "tension_per_cable_N": [{"min": float(tt[:, i].min()), "max": float(tt[:, i].max())}
+                                for i in range(3)],
+        "antagonistic_force_N": ({"mean": float(c["antag"][late].mean()),
+                                  "min": float(c["antag"][late].min()),
+                                  "max": float(c["antag"][late].max()),
+                                  "range": float(np.ptp(c["antag"][late]))} if late.any() else None),
+        "scenario": {"model_error": None if run.scenario.model_error is None
+                     else run.scenario.model_error.describe(),
+                     "calibrated": run.scenario.calibrate, "hold": run.scenario.hold,
+                     "kbar": run.scenario.kbar, "dbar": run.scenario.dbar,
+                     "push": None if run.scenario.push is None
+                     else dict(zip(("tx_Nm", "ty_Nm", "start_s", "ramp_s"), run.scenario.push))},
         "realtime_factor": run.simulated_s / run.wall_s,
         "wall_time_s": run.wall_s,
     }
+
+
+def model_error_share(run: Run, baseline: Run) -> float:
+    """What the model error causes: max |antag - antag of the same run without it| over t >= 5 s,
+    sample by sample (the two runs share the time base and the sensor noise seed)."""
+    late = run.columns["t"] >= SETTLE_S
+    return float(np.abs(run.columns["antag"] - baseline.columns["antag"])[late].max())
+
+
+def push_response(pushed: Run, reference: Run, window: float = 1.0) -> dict:
+    """The push measured against the same run without it, over the last `window` s (the held
+    part): joint deflection, effective stiffness along the applied joint torque, tension change."""
+    tx, ty, _, _ = pushed.scenario.push
+    q = np.array([-ty, tx])  # generalized torque on (theta1 about -y, theta2 about x)
+    c, r = pushed.columns, reference.columns
+    last = c["t"] >= c["t"][-1] - window
+    dtheta = np.array([np.mean((c[f"theta{j}"] - r[f"theta{j}"])[last]) for j in (1, 2)])
+    dT = [float(np.mean((c[f"Tt_{i}"] - r[f"Tt_{i}"])[last])) for i in (1, 2, 3)]
+    along = float(q @ dtheta)
+    return {"joint_torque_Nm": q.tolist(), "deflection_rad": dtheta.tolist(),
+            "stiffness_Nm_per_rad": float(q @ q / along) if along != 0 else None,
+            "tension_change_N": dT}
 
 
 def write_csv(run: Run, path: pathlib.Path) -> None:
@@ -304,32 +467,104 @@ def parse_push(text: str):
     return (tx, ty, start, ramp)
 
 
+def plot_compare(runs: dict, path: pathlib.Path, title: str) -> None:
+    """Runs side by side (name -> Run): antagonistic force, tensions, joint errors."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    styles = ["-", "--", ":", "-."]
+    for k, (name, run) in enumerate(runs.items()):
+        c = run.columns
+        ax[0].plot(c["t"], c["antag"], styles[k % 4], color="k", label=name)
+        for i in (1, 2, 3):
+            ax[1].plot(c["t"], c[f"Tt_{i}"], styles[k % 4], color=f"C{i - 1}",
+                       label=f"cable {i}, {name}")
+        for j in (1, 2):
+            ax[2].plot(c["t"], np.degrees(c[f"theta{j}"] - c[f"theta{j}_d"]), styles[k % 4],
+                       color=f"C{j + 2}", label=f"theta{j}, {name}")
+    ax[0].set_ylabel("N")
+    ax[0].set_title("antagonistic force: tension in the null space of J^T at the true pose")
+    ax[1].set_ylabel("T [N]")
+    ax[1].set_title("true cable tensions")
+    ax[2].set_ylabel("deg")
+    ax[2].set_title("joint error, true against desired")
+    ax[2].set_xlabel("t [s]")
+    for a in ax:
+        a.grid(True, alpha=0.3)
+        a.legend(loc="upper right", fontsize=7, ncol=2)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def scenario_from_args(args) -> Scenario:
+    return Scenario(mode=args.mode, duration=args.duration,
+                    model_error=ModelError.parse(args.model_error) if args.model_error else None,
+                    calibrate=not args.no_calibration,
+                    push=parse_push(args.push) if args.push else None,
+                    kbar=args.kbar, dbar=args.dbar, hold=args.hold)
+
+
 def main(args) -> int:
     try:
         setup = load(args.config or DEFAULT_RIG)
-        push = parse_push(args.push) if args.push else None
+        sc = scenario_from_args(args)
     except (RigFileError, ValueError) as exc:
         print(f"caic sim rig: error: {exc}", file=sys.stderr)
         return 2
     out = pathlib.Path(args.out or f"out/rig-{args.mode}")
     out.mkdir(parents=True, exist_ok=True)
-    print(f"rig: mode {args.mode}, {args.duration:g} s after {setup.plant.plant_pretension_s:g} s of "
-          f"pretension, plant step {setup.plant.plant_step_s * 1e3:g} ms", file=sys.stderr)
+    err = setup.model_error if sc.model_error is None else sc.model_error
+    print(f"rig: mode {sc.mode}, {sc.duration:g} s after {setup.plant.plant_pretension_s:g} s of "
+          f"pretension, plant step {setup.plant.plant_step_s * 1e3:g} ms; model error: "
+          f"{err.describe()}; {'calibrated' if sc.calibrate else 'no straight-pose calibration'}",
+          file=sys.stderr)
 
     def progress(t, total):
         print(f"rig: {t:5.1f} / {total:g} s", file=sys.stderr)
 
-    run = simulate(setup, args.mode, args.duration, push=push, progress=progress)
+    run = simulate(setup, sc, progress=progress)
     m = metrics(run)
     m["config"] = str(args.config or DEFAULT_RIG)
-    m["push"] = None if push is None else dict(zip(("tx_Nm", "ty_Nm", "start_s", "ramp_s"), push))
+    m["scenario"]["model_error"] = err.describe()
+    extra = {}
+    if args.baseline:
+        print("rig: the same run without model error ...", file=sys.stderr)
+        base = simulate(setup, replace(sc, model_error=ModelError(), calibrate=True))
+        m["model_error_share_N"] = model_error_share(run, base)
+        m["baseline"] = metrics(base)
+        base_dir = out / "baseline"
+        base_dir.mkdir(exist_ok=True)
+        write_csv(base, base_dir / "timeseries.csv")
+        extra["without model error"] = base
+    if sc.push is not None:
+        print("rig: the same run without the push, for the push's effect ...", file=sys.stderr)
+        ref = simulate(setup, replace(sc, push=None))
+        m["push_response"] = push_response(run, ref)
+        extra.setdefault("without the push", ref)
     (out / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
     write_csv(run, out / "timeseries.csv")
     plot(run, out / f"rig-{args.mode}.png")
-    show = ("tracking_error_max_m", "true_length_error_max_m", "tension_min_N", "tension_max_N",
-            "tension_std_N", "vertex_jump_N", "aic_output_range_N", "constraint_violations",
-            "realtime_factor")
+    if extra:
+        plot_compare({"this run": run, **extra}, out / "compare.png",
+                     f"caic sim rig --mode {sc.mode}: {err.describe()}")
+    show = ("tracking_error_max_m", "true_length_error_max_m", "joint_error_max_rad", "tension_min_N",
+            "tension_max_N", "tension_std_N", "vertex_jump_N", "aic_output_range_N",
+            "constraint_violations", "model_error_share_N", "realtime_factor")
     print("rig: " + ", ".join(f"{k} {m[k]:.4g}" if isinstance(m[k], float) else f"{k} {m[k]}"
-                              for k in show), file=sys.stderr)
-    print(f"rig: wrote {out}/timeseries.csv, metrics.json, rig-{args.mode}.png", file=sys.stderr)
+                              for k in show if k in m), file=sys.stderr)
+    a = m["antagonistic_force_N"]
+    if a:
+        print(f"rig: antagonistic force mean {a['mean']:.1f} N, range {a['min']:.1f} .. {a['max']:.1f} N",
+              file=sys.stderr)
+    if "push_response" in m:
+        pr = m["push_response"]
+        print(f"rig: push: stiffness {pr['stiffness_Nm_per_rad']:.3g} N m/rad, deflection "
+              f"{pr['deflection_rad']}, tension change {[round(x, 1) for x in pr['tension_change_N']]} N",
+              file=sys.stderr)
+    print(f"rig: wrote {out}/timeseries.csv, metrics.json, rig-{args.mode}.png"
+          + (", compare.png" if extra else ""), file=sys.stderr)
     return 0

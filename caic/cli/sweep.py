@@ -1,0 +1,195 @@
+"""`caic sweep`: grids of rig runs in parallel processes (one per core), one JSON table, one figure.
+
+- model-error: for each mode and level L (percent), the run with R +L%, L -L%, phi +2L/3 deg
+  against the same mode at level 0 (the baseline, sample by sample): model_error_share_N, the
+  antagonistic force, the joint error, the tension extremes, the constraint violations.
+- stiffness: the straight pose held, a ramped then held push on the disc, for each Kbar: the
+  effective joint stiffness and the tension change per cable (each against the unpushed run).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import pathlib
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import replace
+
+import numpy as np
+
+from caic.cli.rig import (DEFAULT_RIG, ModelError, Scenario, load, metrics, model_error_share,
+                          parse_push, push_response, simulate)
+
+THREE_PERCENT = ModelError(R_rel=0.03, L_rel=-0.03, phi_rad=math.radians(2.0))
+
+
+def _level_error(level: float) -> ModelError:
+    return THREE_PERCENT.scaled(level / 3.0)
+
+
+def _model_error_job(config: str, mode: str, level: float, duration: float) -> dict:
+    """One run (in a worker process): its metrics and its antagonistic force over time."""
+    run = simulate(load(config), Scenario(mode, duration, model_error=_level_error(level)))
+    m = metrics(run)
+    return {"row": {"mode": mode, "level_percent": level, "model_error": _level_error(level).describe(),
+                    "antagonistic_force_N": m["antagonistic_force_N"],
+                    "joint_error_max_rad": m["joint_error_max_rad"],
+                    "tracking_error_max_m": m["tracking_error_max_m"],
+                    "tension_min_N": m["tension_min_N"], "tension_max_N": m["tension_max_N"],
+                    "load_sum_max_N": m["load_sum_max_N"],
+                    "constraint_violations": m["constraint_violations"]},
+            "run": run}
+
+
+def _stiffness_job(config: str, mode: str, kbar: float, push: tuple, duration: float) -> dict:
+    setup = load(config)
+    sc = Scenario(mode, duration, model_error=ModelError(), push=push, kbar=kbar, hold=True)
+    pushed = simulate(setup, sc)
+    ref = simulate(setup, replace(sc, push=None))
+    return {"mode": mode, "Kbar": kbar, **push_response(pushed, ref)}
+
+
+def _numbers(text: str, flag: str) -> tuple:
+    try:
+        values = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise ValueError(f"{flag}: expected comma-separated numbers, got {text!r}") from None
+    if not values or not all(math.isfinite(v) and v >= 0 for v in values):
+        raise ValueError(f"{flag}: expected finite numbers >= 0, got {text!r}")
+    return values
+
+
+def _run_pool(jobs: list, workers: int, label: str):
+    """Run (fn, args) jobs in processes with a progress bar on stderr; results in job order."""
+    results = [None] * len(jobs)
+    t0 = time.perf_counter()
+    done = 0
+
+    def bar():
+        width = 30
+        filled = int(width * done / len(jobs))
+        print(f"\r{label} [{'#' * filled}{'.' * (width - filled)}] {done}/{len(jobs)} "
+              f"{time.perf_counter() - t0:5.1f} s", end="", file=sys.stderr, flush=True)
+
+    bar()
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(fn, *args): i for i, (fn, args) in enumerate(jobs)}
+        for f in as_completed(futures):
+            results[futures[f]] = f.result()
+            done += 1
+            bar()
+    print(file=sys.stderr)
+    return results
+
+
+def model_error(args) -> int:
+    levels = _numbers(args.levels, "--levels")
+    modes = ("pid", "position", "tension") if args.mode == "all" else (args.mode,)
+    config = str(args.config or DEFAULT_RIG)
+    load(config)  # fail early, in this process, on a bad rig file
+    workers = args.jobs or os.cpu_count() or 1
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"sweep: model error levels {levels} % for {', '.join(modes)} on {workers} processes",
+          file=sys.stderr)
+    grid = [(m, lv) for m in modes for lv in sorted(set(levels) | {0.0})]  # level 0 is the baseline
+    results = _run_pool([(_model_error_job, (config, m, lv, args.duration)) for m, lv in grid],
+                        workers, "sweep model-error")
+    runs = {(m, lv): r for (m, lv), r in zip(grid, results)}
+    rows = []
+    for m in modes:
+        for lv in levels:
+            row = runs[(m, lv)]["row"]
+            row["model_error_share_N"] = model_error_share(runs[(m, lv)]["run"], runs[(m, 0.0)]["run"])
+            rows.append(row)
+    doc = {"definition": "level L: R +L%, L -L%, phi +2L/3 deg; share = max |antag - antag(L=0)| "
+                         "over t >= 5 s", "duration_s": args.duration, "config": config, "rows": rows}
+    (out / "model-error.json").write_text(json.dumps(doc, indent=2) + "\n")
+    _plot_model_error(rows, modes, out / "model-error.png")
+    print(f"{'mode':>9} {'level %':>7} {'share N':>9} {'antag mean':>10} {'joint err rad':>13} "
+          f"{'T min':>7} {'T max':>7} {'viol':>5}", file=sys.stderr)
+    for r in rows:
+        print(f"{r['mode']:>9} {r['level_percent']:>7g} {r['model_error_share_N']:>9.2f} "
+              f"{r['antagonistic_force_N']['mean']:>10.1f} {r['joint_error_max_rad']:>13.4f} "
+              f"{r['tension_min_N']:>7.1f} {r['tension_max_N']:>7.1f} {r['constraint_violations']:>5}",
+              file=sys.stderr)
+    print(f"sweep: wrote {out}/model-error.json, model-error.png", file=sys.stderr)
+    return 0
+
+
+def _plot_model_error(rows, modes, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    for k, mode in enumerate(modes):
+        rs = [r for r in rows if r["mode"] == mode]
+        lv = [r["level_percent"] for r in rs]
+        ax[0].plot(lv, [r["model_error_share_N"] for r in rs], "o-", color=f"C{k}", label=mode)
+        ax[1].plot(lv, [r["joint_error_max_rad"] for r in rs], "o-", color=f"C{k}", label=mode)
+    ax[0].set_ylabel("antagonistic force caused by the error [N]")
+    ax[0].set_title("max |antag - antag without error|, t >= 5 s")
+    ax[1].set_ylabel("max joint error [rad]")
+    ax[1].set_title("true joint angles against desired, t >= 5 s")
+    for a in ax:
+        a.set_xlabel("model error level L [%] (R +L%, L -L%, phi +2L/3 deg)")
+        a.grid(True, alpha=0.3)
+        a.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def stiffness(args) -> int:
+    kbars = _numbers(args.kbar, "--kbar")
+    if any(k <= 0 for k in kbars):
+        raise ValueError("--kbar: every Kbar must be > 0")
+    push = parse_push(args.push)
+    modes = ("position", "tension") if args.mode == "all" else (args.mode,)
+    config = str(args.config or DEFAULT_RIG)
+    load(config)
+    if push[2] + push[3] + 2.0 > args.duration:
+        raise ValueError("--duration: must leave at least 2 s of held push after START + RAMP")
+    workers = args.jobs or os.cpu_count() or 1
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [(_stiffness_job, (config, m, k, push, args.duration)) for m in modes for k in kbars]
+    print(f"sweep: stiffness for Kbar {kbars} with the {', '.join(modes)} presets on {workers} "
+          f"processes", file=sys.stderr)
+    rows = _run_pool(jobs, workers, "sweep stiffness")
+    doc = {"push": dict(zip(("tx_Nm", "ty_Nm", "start_s", "ramp_s"), push)), "duration_s": args.duration,
+           "config": config, "rows": rows}
+    (out / "stiffness.json").write_text(json.dumps(doc, indent=2) + "\n")
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for k, mode in enumerate(modes):
+        rs = [r for r in rows if r["mode"] == mode]
+        ax.loglog([r["Kbar"] for r in rs], [r["stiffness_Nm_per_rad"] for r in rs], "o-",
+                  color=f"C{k + 1}", label=f"{mode} preset's other gains")
+    ax.set_xlabel("Kbar [N/m]")
+    ax.set_ylabel("joint stiffness under the push [N m/rad]")
+    ax.set_title("output stiffness against the target stiffness Kbar")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "stiffness.png", dpi=100)
+    plt.close(fig)
+    print(f"{'mode':>9} {'Kbar':>7} {'stiffness N m/rad':>18} {'tension change N':>22}", file=sys.stderr)
+    for r in rows:
+        print(f"{r['mode']:>9} {r['Kbar']:>7g} {r['stiffness_Nm_per_rad']:>18.3g} "
+              f"{str([round(x, 1) for x in r['tension_change_N']]):>22}", file=sys.stderr)
+    print(f"sweep: wrote {out}/stiffness.json, stiffness.png", file=sys.stderr)
+    return 0
+
+
+def main(args) -> int:
+    try:
+        return model_error(args) if args.grid == "model-error" else stiffness(args)
+    except ValueError as exc:
+        print(f"caic sweep {args.grid}: error: {exc}", file=sys.stderr)
+        return 2

@@ -1,0 +1,126 @@
+"""The paper's central claim (Sections I, IV-B, Remarks 5-6): model error against antagonistic
+force, and adjustable output stiffness. The metric definitions first, then short runs."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from caic import Chain, Segment
+from caic.cli import main
+from caic.cli.rig import (DEFAULT_RIG, ModelError, Scenario, antagonistic, load, metrics,
+                          model_error_share, push_response, simulate)
+
+SETUP = load(DEFAULT_RIG)
+THREE = ModelError.parse("R=+3%,L=-3%,phi=+2deg")
+
+
+def test_antagonistic_force_of_known_tension_vectors():
+    chain = Chain([Segment(R=0.0335, L=0.015, phi=0.0)])
+    theta = np.array([[0.0, 0.0]] * 3 + [[0.2, -0.1]])
+    # straight pose: J^T's null space is (1, 1, 1)/sqrt(3)
+    T = np.array([[100.0, 100.0, 100.0], [110.0, 95.0, 95.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    J = chain.jacobian(theta[3])
+    T[2] = 40.0 * chain.jacobian(theta[2])[:, 0] / np.linalg.norm(chain.jacobian(theta[2])[:, 0])
+    T[3] = 1e3 * J[:, 1]  # a pure joint-torque direction at a tilted pose has no null-space part
+    a = antagonistic(chain, theta, T)
+    assert a[0] == pytest.approx(100.0 * math.sqrt(3), rel=1e-12)
+    assert a[1] == pytest.approx(300.0 / math.sqrt(3), rel=1e-12)
+    assert abs(a[2]) < 1e-9 and abs(a[3]) < 1e-9
+    # the null direction is orthogonal to both Jacobian columns, oriented with all cables pulling
+    n_pos = antagonistic(chain, theta[3:], np.array([[1.0, 1.0, 1.0]]))
+    assert n_pos[0] > 0
+
+
+@pytest.mark.parametrize("text, expect", [
+    ("R=+3%,L=-3%,phi=+2deg", ModelError(0.03, -0.03, math.radians(2), (0.0, 0.0, 0.0))),
+    ("phi=0.01rad,a2=50um,a3=-0.1mm", ModelError(0.0, 0.0, 0.01, (0.0, 5e-5, -1e-4))),
+    ("R=0.03", ModelError(0.03, 0.0, 0.0, (0.0, 0.0, 0.0))),
+])
+def test_model_error_specs_parse_with_units(text, expect):
+    got = ModelError.parse(text)
+    assert got.R_rel == pytest.approx(expect.R_rel) and got.L_rel == pytest.approx(expect.L_rel)
+    assert got.phi_rad == pytest.approx(expect.phi_rad)
+    np.testing.assert_allclose(got.attach_m, expect.attach_m)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("Q=3%", "expected R=, L=, phi="), ("phi=2", "needs a unit"), ("R=abc%", "not a number"),
+    ("a1=5", "needs a unit")])
+def test_bad_model_error_specs_are_named(text, message):
+    with pytest.raises(ValueError, match=message):
+        ModelError.parse(text)
+
+
+@pytest.fixture(scope="module")
+def three_percent():
+    """20 s of each mode with and without the 3% error."""
+    out = {}
+    for mode in ("pid", "position", "tension"):
+        base = simulate(SETUP, Scenario(mode, 20.0, model_error=ModelError()))
+        run = simulate(SETUP, Scenario(mode, 20.0, model_error=THREE))
+        out[mode] = (metrics(run), model_error_share(run, base))
+    return out
+
+
+def test_position_control_fights_the_model_error(three_percent):
+    for mode in ("pid", "position"):
+        assert three_percent[mode][1] > 20.0  # tens of newtons of antagonistic force
+
+
+def test_tension_caic_keeps_the_error_share_five_times_lower(three_percent):
+    share_t = three_percent["tension"][1]
+    assert 5 * share_t <= three_percent["pid"][1] and 5 * share_t <= three_percent["position"][1]
+
+
+def test_tension_caic_respects_eq_36_under_model_error(three_percent):
+    m = three_percent["tension"][0]
+    assert m["tension_min_N"] > 10.0 and m["load_sum_max_N"] < 500.0
+    assert m["constraint_violations"] == 0
+    assert m["joint_error_max_rad"] < 0.2  # it still follows the +-0.35 rad trajectory
+
+
+def test_calibration_cancels_most_of_the_model_error():
+    cal = simulate(SETUP, Scenario("position", 10.0, model_error=THREE))
+    raw = simulate(SETUP, Scenario("position", 10.0, model_error=THREE, calibrate=False))
+    base = simulate(SETUP, Scenario("position", 10.0, model_error=ModelError()))
+    assert model_error_share(raw, base) > 5 * model_error_share(cal, base)
+
+
+def test_tension_caic_is_five_times_more_compliant_under_the_same_push():
+    push = (0.2, 0.0, 2.0, 1.0)
+    k = {}
+    for mode in ("position", "tension"):
+        sc = Scenario(mode, 6.0, model_error=ModelError(), push=push, hold=True)
+        k[mode] = push_response(simulate(SETUP, sc), simulate(SETUP, Scenario(mode, 6.0, model_error=ModelError(), hold=True)))
+    assert k["tension"]["stiffness_Nm_per_rad"] * 5 <= k["position"]["stiffness_Nm_per_rad"]
+    assert k["tension"]["deflection_rad"][1] > 0  # a torque about +x tilts theta2 positive
+
+
+def test_kbar_override_changes_the_stiffness():
+    push = (0.2, 0.0, 3.0, 2.0)
+    ks = []
+    for kbar in (0.1, 100.0):
+        sc = Scenario("tension", 10.0, model_error=ModelError(), push=push, hold=True, kbar=kbar)
+        ref = Scenario("tension", 10.0, model_error=ModelError(), hold=True, kbar=kbar)
+        ks.append(push_response(simulate(SETUP, sc), simulate(SETUP, ref))["stiffness_Nm_per_rad"])
+    assert ks[0] > 0 and ks[1] > 10 * ks[0]
+
+
+def test_cli_baseline_and_sweep_write_their_tables(tmp_path):
+    out = tmp_path / "one"
+    assert main(["sim", "rig", "--mode", "tension", "--duration", "6", "--model-error",
+                 "R=+3%,L=-3%,phi=+2deg", "--baseline", "--out", str(out)]) == 0
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["model_error_share_N"] >= 0 and "baseline" in doc
+    assert (out / "compare.png").exists() and (out / "baseline" / "timeseries.csv").exists()
+    with (out / "timeseries.csv").open() as fh:
+        assert "antag" in fh.readline().strip().split(",")
+    sw = tmp_path / "sweep"
+    assert main(["sweep", "model-error", "--mode", "tension", "--levels", "0,3", "--duration", "6",
+                 "--out", str(sw)]) == 0
+    table = json.loads((sw / "model-error.json").read_text())
+    assert [r["level_percent"] for r in table["rows"]] == [0.0, 3.0]
+    assert table["rows"][0]["model_error_share_N"] == 0.0
+    assert (sw / "model-error.png").stat().st_size > 10_000
+    assert main(["sweep", "model-error", "--levels", "1,x", "--out", str(sw)]) == 2
