@@ -25,16 +25,17 @@ class AICParams:
     gamma2: float = 20.0
 
 
-def numbers(params, names=None) -> dict:
-    """The dataclass fields as floats; a field that is not a number raises ConfigError naming it."""
-    out = {}
-    for f in fields(params):
-        value = getattr(params, f.name)
-        try:
-            out[f.name] = float(value)
-        except (TypeError, ValueError):
-            raise ConfigError(f"{f.name}: must be a number, got {value!r}") from None
-    return out
+def number(name: str, value) -> float:
+    """value as a float, else ConfigError naming it (range checks are the C core's)."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name}: must be a number, got {value!r}") from None
+
+
+def numbers(params) -> dict:
+    """The dataclass fields as floats, each through `number`."""
+    return {f.name: number(f.name, getattr(params, f.name)) for f in fields(params)}
 
 
 def count(n) -> int:
@@ -56,11 +57,7 @@ class AIC:
         self.params = params
         self.n = count(n)
         p = numbers(params)
-        try:
-            dt = float(dt)
-        except (TypeError, ValueError):
-            raise ConfigError(f"dt: must be a number, got {dt!r}") from None
-        self.dt = dt
+        self.dt = dt = number("dt", dt)
         self._cfg = ffi.new("caic_aic_cfg *", {**p, "dt_s": dt})
         self._slots = np.zeros((2 * self.n, 8))  # caic_aic_slot: w[4], wdot[4]; two halves
         self._s = ffi.new("caic_aic *")

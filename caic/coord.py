@@ -6,7 +6,7 @@ from typing import NamedTuple
 import numpy as np
 
 from caic._native import Vector, check, dptr, ffi, lib
-from caic.aic import AICParams, count, numbers
+from caic.aic import AICParams, count, number, numbers
 from caic.errors import ConfigError
 from caic.pid import PIDParams
 
@@ -40,14 +40,9 @@ class CAIC:
         if self.n > lib.CAIC_COORD_MAX:
             raise ConfigError(f"n: at most {lib.CAIC_COORD_MAX} actuators, got {n}")
         a, p = numbers(aic), numbers(pid)
-        extra = {}
-        for name, v in (("dt", dt), ("tau_v", tau_v), ("tension_min", tension_min),
-                        ("load_sum_max", load_sum_max), ("torque_arm", torque_arm),
-                        ("torque_tol", torque_tol)):
-            try:
-                extra[name] = float(v)
-            except (TypeError, ValueError):
-                raise ConfigError(f"{name}: must be a number, got {v!r}") from None
+        extra = {name: number(name, v) for name, v in (
+            ("dt", dt), ("tau_v", tau_v), ("tension_min", tension_min), ("load_sum_max", load_sum_max),
+            ("torque_arm", torque_arm), ("torque_tol", torque_tol))}
         self.dt = extra["dt"]
         self._cfg = ffi.new("caic_coord_cfg *", {
             "aic": {**a, "dt_s": self.dt},

@@ -6,8 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from caic._native import Vector, check, dptr, ffi, lib
-from caic.aic import count, numbers
-from caic.errors import ConfigError
+from caic.aic import count, number, numbers
 
 
 @dataclass(frozen=True)
@@ -35,11 +34,7 @@ class ForcePID:
         self.params = params
         self.n = count(n)
         p = numbers(params)
-        try:
-            dt = float(dt)
-        except (TypeError, ValueError):
-            raise ConfigError(f"dt: must be a number, got {dt!r}") from None
-        self.dt = dt
+        self.dt = dt = number("dt", dt)
         cfg = {"kp": p["kp"], "ki": p["ki"], "kd": p["kd"], "tau_d_s": p["tau_d"],
                "out_min": p["out_min"], "out_max": p["out_max"], "dt_s": dt}
         self._cfg = ffi.new("caic_pid_cfg *", cfg)
