@@ -216,7 +216,7 @@ caic_status caic_aic_step(caic_aic *s, const caic_real *x1, const caic_real *x2,
 {
     const caic_aic_slot *a;
     caic_aic_slot *b;
-    caic_aic_cfg c;
+    const caic_aic_cfg *c;
     caic_real h, dt;
     size_t i, n;
     caic_real z = CAIC_R(0.0);
@@ -224,17 +224,17 @@ caic_status caic_aic_step(caic_aic *s, const caic_real *x1, const caic_real *x2,
     if (st != CAIC_OK) {
         return st;
     }
-    c = s->cfg;
+    c = &s->cfg;
     n = s->n;
     h = s->half_dt;
-    dt = c.dt_s;
+    dt = c->dt_s;
     a = s->buf + (size_t)s->cur * n;
     b = s->buf + (size_t)(s->cur ^ 1u) * n;
     for (i = 0; i < n; ++i) {
         aic_at_x X;
         caic_real w[4];
         caic_real ui;
-        aic_prepare(&c, x1[i], x2[i], &X);
+        aic_prepare(c, x1[i], x2[i], &X);
         if (s->primed) {
             /* Heun over [t_{k-1}, t_k]: k1 = wdot at the last sample (stored), predictor
              * w + dt*k1, k2 at this sample; dw1/dt at this sample does not depend on w. */
