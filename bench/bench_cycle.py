@@ -7,6 +7,8 @@
   with the same input arrays every call (updated in place, as a control loop would) and once with
   a different array every call.
 - NumPy: the same for the pure-NumPy reference in tests/reference.py, and the ratio.
+- Instructions per actuator-step under callgrind, which do not depend on how busy the machine is
+  (the wall-clock figures here vary by up to 2x between runs on a shared VM).
 Targets on the project's machine: C <= 25 ns per actuator-step, AIC.step(n=3) <= 2 us, and at
 least 20x faster than the NumPy reference at n=3. This script reports; it asserts nothing.
 """
@@ -48,6 +50,26 @@ def c_core() -> dict:
     return res
 
 
+def instructions() -> dict | None:
+    """Instructions per actuator-step from valgrind's callgrind (deterministic, unlike time): the
+    difference of 2000 steps and 0 steps, per step and actuator. None without valgrind."""
+    import shutil
+    import tempfile
+    if shutil.which("valgrind") is None:
+        return None
+    exe = str(ROOT / "csrc" / "build" / "bench" / "bench_core")
+
+    def total(n, steps):
+        with tempfile.TemporaryDirectory() as d:
+            out = pathlib.Path(d) / "cg.out"
+            subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", exe,
+                            "--count", str(n), str(steps)], check=True, capture_output=True)
+            m = re.search(r"^summary:\s+(\d+)", out.read_text(), re.M)
+            return int(m[1])
+
+    return {n: (total(n, 2000) - total(n, 0)) / (2000 * n) for n in (1, 3, 300)}
+
+
 def per_call_ns(make, n, fresh: bool, batches=200, calls=50) -> float:
     """Median ns per step call. fresh=False passes the same two arrays every call (a loop that
     updates its measurement arrays in place); fresh=True passes a different array every call."""
@@ -70,6 +92,8 @@ def per_call_ns(make, n, fresh: bool, batches=200, calls=50) -> float:
 def main() -> int:
     print("building and running the C benchmark ...", file=sys.stderr)
     c = c_core()
+    print("counting instructions under callgrind ...", file=sys.stderr)
+    ins = instructions()
     rows = []
     for n in NS:
         print(f"timing Python and NumPy steps, n={n} ...", file=sys.stderr)
@@ -91,6 +115,9 @@ def main() -> int:
               f"{r['c_ns_per_actuator_step_min']:>7.1f} {r['c_pid_ns_per_actuator_step']:>9.1f} "
               f"{r['python_step_us']:>12.2f} {r['python_step_fresh_arrays_us']:>15.2f} "
               f"{r['numpy_step_us']:>9.1f} {r['speedup_vs_numpy']:>8.1f}x")
+    if ins:
+        print("instructions per actuator-step (callgrind): "
+              + ", ".join(f"n={n}: {v:.0f}" for n, v in ins.items()))
     n3 = next(r for r in rows if r["n"] == 3)
     targets = {
         "c_ns_per_actuator_step_max": 25.0, "python_step_us_n3_max": 2.0, "speedup_n3_min": 20.0,
@@ -100,7 +127,7 @@ def main() -> int:
             "speedup_n3": n3["speedup_vs_numpy"] >= 20.0}}
     doc = {"machine": {"processor": platform.processor() or platform.machine(),
                        "python": platform.python_version(), "numpy": np.__version__},
-           "rows": rows, "targets": targets}
+           "rows": rows, "instructions_per_actuator_step": ins, "targets": targets}
     out = ROOT / "bench" / "results"
     out.mkdir(parents=True, exist_ok=True)
     (out / "cycle.json").write_text(json.dumps(doc, indent=2) + "\n")

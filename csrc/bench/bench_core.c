@@ -6,6 +6,7 @@
 #define _POSIX_C_SOURCE 199309L
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 #include <time.h>
 
 #include "caic/caic.h"
@@ -32,7 +33,21 @@ static caic_real x1[INPUTS][NMAX], x2[INPUTS][NMAX], u[NMAX], w0[4 * NMAX];
 static caic_aic_slot abuf[2 * NMAX];
 static caic_pid_slot pbuf[2 * NMAX];
 
-int main(void)
+/* "--count N STEPS": STEPS steps of an N-actuator bank and nothing else, for instruction counting
+ * under valgrind --tool=callgrind (bench/bench_cycle.py subtracts a 0-step run). */
+static int count_only(size_t n, long steps)
+{
+    const caic_aic_cfg ac = {0.0, 170.0, 170.0, 20.0, 20.0, 0.01};
+    caic_aic aic;
+    long s;
+    if (n == 0 || n > NMAX || caic_aic_init(&aic, &ac, n, abuf, w0) != CAIC_OK) return 1;
+    for (s = 0; s < steps; ++s) {
+        if (caic_aic_step(&aic, x1[s % INPUTS], x2[s % INPUTS], u) != CAIC_OK) return 2;
+    }
+    return 0;
+}
+
+int main(int argc, char **argv)
 {
     static const size_t ns[] = {1, 3, 30, 300};
     const caic_aic_cfg ac = {0.0, 170.0, 170.0, 20.0, 20.0, 0.01};
@@ -48,6 +63,9 @@ int main(void)
     }
     for (i = 0; i < NMAX; ++i) {
         w0[4 * i + 3] = 300.0;
+    }
+    if (argc == 4 && strcmp(argv[1], "--count") == 0) {
+        return count_only((size_t)strtoul(argv[2], NULL, 10), strtol(argv[3], NULL, 10));
     }
     for (k = 0; k < sizeof ns / sizeof ns[0]; ++k) {
         const size_t n = ns[k];
