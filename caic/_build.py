@@ -84,10 +84,30 @@ caic_status caic_coord_reset(caic_coord *s, const caic_real *w0);
 caic_status caic_coord_step(caic_coord *s, const caic_coord_in *in, caic_coord_out *out);
 caic_status caic_coord_monitor(const caic_coord_cfg *cfg, size_t m, const caic_real *preload_N,
                                const caic_real *T_N, const caic_real *cmd, uint16_t *flags);
+
+#define CAIC_FRAME_MAX_ACT 16
+#define CAIC_FRAME_CMD 1
+#define CAIC_FRAME_FB 2
+#define CAIC_FRAME_MAX_WIRE ...
+typedef struct { uint8_t seq; uint8_t n; int16_t cmd[16]; } caic_frame_cmd;
+typedef struct { uint8_t seq; uint8_t n; int32_t counts[16]; uint16_t adc[16]; uint8_t status[16]; } caic_frame_fb;
+typedef struct {
+    uint8_t expect; uint8_t have_seq; uint8_t last_seq; uint8_t dropping;
+    uint32_t ok, bad_cobs, bad_crc, bad_type, bad_length, stale, overflow;
+    ...;
+} caic_frame_rx;
+uint16_t caic_crc16(const uint8_t *p, size_t n);
+size_t caic_cobs_encode(const uint8_t *in, size_t n, uint8_t *out, size_t cap);
+size_t caic_cobs_decode(const uint8_t *in, size_t n, uint8_t *out, size_t cap);
+size_t caic_frame_encode_cmd(const caic_frame_cmd *f, uint8_t *out, size_t cap);
+size_t caic_frame_encode_fb(const caic_frame_fb *f, uint8_t *out, size_t cap);
+void caic_frame_rx_init(caic_frame_rx *rx, uint8_t expect);
+size_t caic_frame_rx_feed(caic_frame_rx *rx, const uint8_t *in, size_t n, caic_frame_cmd *cmd,
+                          caic_frame_fb *fb, int *got);
 """
 
 SOURCES = ["csrc/src/caic_aic.c", "csrc/src/caic_pid.c", "csrc/src/caic_kin.c",
-           "csrc/src/caic_coord.c", "csrc/src/caic_status.c"]
+           "csrc/src/caic_coord.c", "csrc/src/caic_frame.c", "csrc/src/caic_status.c"]
 
 ffibuilder = FFI()
 ffibuilder.cdef(CDEF)

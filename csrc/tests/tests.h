@@ -9,4 +9,6 @@ extern const ctest_case kin_cases[];
 extern const int kin_case_count;
 extern const ctest_case coord_cases[];
 extern const int coord_case_count;
+extern const ctest_case frame_cases[];
+extern const int frame_case_count;
 #endif

@@ -7,5 +7,6 @@
 #include "caic/caic_pid.h"
 #include "caic/caic_kin.h"
 #include "caic/caic_coord.h"
+#include "caic/caic_frame.h"
 
 #endif /* CAIC_H */

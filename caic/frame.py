@@ -1,0 +1,105 @@
+"""The serial board protocol (csrc/include/caic/caic_frame.h): pure codec, bytes in, values out.
+
+COBS framing with a 0x00 delimiter, CRC-16/CCITT-FALSE, a sequence number; one command frame
+(host -> board: a motor command per actuator) and one feedback frame (board -> host: encoder count,
+tension ADC code and status per actuator) per cycle. The C code is what a board would run.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from caic._native import ffi, lib
+
+MAX_ACTUATORS = lib.CAIC_FRAME_MAX_ACT
+COMMAND_SCALE = 32767  # int16 command = round(duty * COMMAND_SCALE)
+
+
+class Command(NamedTuple):
+    seq: int
+    duty: np.ndarray      # (n,) in [-1, 1]
+
+
+class Feedback(NamedTuple):
+    seq: int
+    counts: np.ndarray    # (n,) int64 encoder counts
+    adc: np.ndarray       # (n,) int64 tension ADC codes
+    status: np.ndarray    # (n,) uint8 board status bits
+
+
+def _n(values, name) -> int:
+    n = len(values)
+    if not 1 <= n <= MAX_ACTUATORS:
+        raise ValueError(f"{name}: 1 to {MAX_ACTUATORS} actuators per frame, got {n}")
+    return n
+
+
+def encode_command(seq: int, duty) -> bytes:
+    """A wire frame for duty cycles in [-1, 1] (clipped)."""
+    duty = np.asarray(duty, dtype=float)
+    n = _n(duty, "duty")
+    f = ffi.new("caic_frame_cmd *")
+    f.seq, f.n = seq & 0xFF, n
+    f.cmd[0:n] = [int(v) for v in np.rint(np.clip(duty, -1.0, 1.0) * COMMAND_SCALE)]
+    out = ffi.new(f"uint8_t[{lib.CAIC_FRAME_MAX_WIRE}]")
+    size = lib.caic_frame_encode_cmd(f, out, lib.CAIC_FRAME_MAX_WIRE)
+    return bytes(ffi.buffer(out, size))
+
+
+def encode_feedback(seq: int, counts, adc, status) -> bytes:
+    counts, adc, status = (np.asarray(v) for v in (counts, adc, status))
+    n = _n(counts, "counts")
+    if len(adc) != n or len(status) != n:
+        raise ValueError("counts, adc and status must have the same length")
+    f = ffi.new("caic_frame_fb *")
+    f.seq, f.n = seq & 0xFF, n
+    f.counts[0:n] = [int(v) for v in counts]
+    f.adc[0:n] = [int(v) & 0xFFFF for v in adc]
+    f.status[0:n] = [int(v) & 0xFF for v in status]
+    out = ffi.new(f"uint8_t[{lib.CAIC_FRAME_MAX_WIRE}]")
+    size = lib.caic_frame_encode_fb(f, out, lib.CAIC_FRAME_MAX_WIRE)
+    return bytes(ffi.buffer(out, size))
+
+
+class Receiver:
+    """A byte-stream parser for one frame type ('command' on a board, 'feedback' on a host).
+    `feed` never blocks and never raises on bad input; bad frames are dropped and counted."""
+
+    def __init__(self, kind: str):
+        if kind not in ("command", "feedback"):
+            raise ValueError(f"kind: 'command' or 'feedback', got {kind!r}")
+        self.kind = kind
+        self._rx = ffi.new("caic_frame_rx *")
+        lib.caic_frame_rx_init(self._rx, lib.CAIC_FRAME_CMD if kind == "command" else lib.CAIC_FRAME_FB)
+        self._cmd = ffi.new("caic_frame_cmd *")
+        self._fb = ffi.new("caic_frame_fb *")
+        self._got = ffi.new("int *")
+
+    def feed(self, data: bytes) -> list:
+        """Every valid frame completed by data, in order."""
+        frames = []
+        buf = ffi.from_buffer(data)
+        pos, total = 0, len(data)
+        while pos < total:
+            used = lib.caic_frame_rx_feed(self._rx, buf + pos, total - pos, self._cmd, self._fb, self._got)
+            pos += used
+            if self._got[0]:
+                frames.append(self._decoded())
+        return frames
+
+    def _decoded(self):
+        if self.kind == "command":
+            c = self._cmd
+            return Command(c.seq, np.array(list(c.cmd)[:c.n], dtype=float) / COMMAND_SCALE)
+        f = self._fb
+        n = f.n
+        return Feedback(f.seq, np.array(list(f.counts)[:n], dtype=np.int64),
+                        np.array(list(f.adc)[:n], dtype=np.int64),
+                        np.array(list(f.status)[:n], dtype=np.uint8))
+
+    @property
+    def counters(self) -> dict:
+        r = self._rx
+        return {"ok": r.ok, "bad_cobs": r.bad_cobs, "bad_crc": r.bad_crc, "bad_type": r.bad_type,
+                "bad_length": r.bad_length, "stale": r.stale, "overflow": r.overflow}

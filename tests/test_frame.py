@@ -1,0 +1,95 @@
+"""The serial board protocol: round trips, and a decoder that never crashes or accepts a bad frame."""
+import os
+
+import numpy as np
+import pytest
+import serial
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from caic.frame import Receiver, encode_command, encode_feedback
+
+counts_st = st.lists(st.integers(-2**31, 2**31 - 1), min_size=1, max_size=16)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 255), counts_st, st.data())
+def test_feedback_round_trips(seq, counts, data):
+    n = len(counts)
+    adc = data.draw(st.lists(st.integers(0, 65535), min_size=n, max_size=n))
+    status = data.draw(st.lists(st.integers(0, 255), min_size=n, max_size=n))
+    wire = encode_feedback(seq, counts, adc, status)
+    assert wire.endswith(b"\x00") and b"\x00" not in wire[:-1]
+    (fb,) = Receiver("feedback").feed(wire)
+    assert fb.seq == seq and fb.counts.tolist() == counts and fb.adc.tolist() == adc
+    assert fb.status.tolist() == status
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=600))
+def test_random_bytes_never_crash_and_yield_only_valid_frames(junk):
+    rx = Receiver("command")
+    frames = rx.feed(junk)
+    for f in frames:  # whatever it accepts must re-encode to a frame present in the input
+        assert encode_command(f.seq, f.duty) in junk
+    c = rx.counters
+    assert c["ok"] == len(frames)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 255), st.lists(st.floats(-1, 1), min_size=1, max_size=16), st.data())
+def test_a_corrupted_frame_is_never_accepted(seq, duty, data):
+    wire = bytearray(encode_command(seq, duty))
+    i = data.draw(st.integers(0, len(wire) - 2))
+    wire[i] ^= data.draw(st.integers(1, 255))
+    rx = Receiver("command")
+    frames = rx.feed(bytes(wire))
+    assert not frames, f"accepted a corrupted frame: {frames}"
+    assert sum(v for k, v in rx.counters.items() if k != "ok") >= 1  # and counted it
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.floats(-1, 1), min_size=3, max_size=3), st.integers(1, 40))
+def test_truncated_frames_and_stale_sequences_are_dropped(duty, cut):
+    rx = Receiver("command")
+    good = encode_command(9, duty)
+    assert rx.feed(good[:-1][:max(1, len(good) - 1 - cut)] + b"\x00") == []
+    assert len(rx.feed(good)) == 1
+    assert rx.feed(good) == [] and rx.counters["stale"] == 1
+    assert len(rx.feed(encode_command(10, duty))) == 1
+
+
+def test_command_scaling_and_clipping():
+    (c,) = Receiver("command").feed(encode_command(1, [0.5, -2.0, 1.0]))
+    np.testing.assert_allclose(c.duty, [0.5, -1.0, 1.0], atol=1 / 32767)
+
+
+def test_round_trip_over_pyserial_loop():
+    port = serial.serial_for_url("loop://", timeout=0.5)
+    rx = Receiver("feedback")
+    for seq in range(5):
+        port.write(encode_feedback(seq, [seq, -seq, 7], [1, 2, 3], [0, 0, 0]))
+    got = rx.feed(port.read(4096))
+    assert [f.seq for f in got] == list(range(5))
+    port.close()
+
+
+def test_round_trip_over_a_pseudo_terminal():
+    import tty
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    port = serial.Serial(os.ttyname(slave), baudrate=1_000_000, timeout=0.5)
+    try:
+        wire = encode_command(3, [0.25, -0.5])
+        os.write(master, wire)
+        (c,) = Receiver("command").feed(port.read(len(wire)))
+        np.testing.assert_allclose(c.duty, [0.25, -0.5], atol=1e-4)
+    finally:
+        port.close()
+        os.close(master)
+        os.close(slave)
+
+
+def test_receiver_rejects_an_unknown_kind():
+    with pytest.raises(ValueError, match="kind"):
+        Receiver("status")
