@@ -53,6 +53,9 @@ def table(doc: dict, name: str, schema: dict, source: str) -> dict:
         elif kind is str:
             if not isinstance(v, str):
                 raise RigFileError(f"{where}: expected a string, got {v!r}")
+        elif kind is bool:
+            if not isinstance(v, bool):
+                raise RigFileError(f"{where}: expected true or false, got {v!r}")
         if rule is not None:
             problem = rule(v)
             if problem:

@@ -73,6 +73,22 @@ def build_parser() -> argparse.ArgumentParser:
     rig.add_argument("--dbar", type=_positive("--dbar"), metavar="NS/M",
                      help="override Dbar of the CAIC preset (or set [caic] Dbar in the rig file)")
     rig.add_argument("--out", metavar="DIR", help="output directory (default out/rig-MODE)")
+    run = sub.add_parser(
+        "run", help="the rig controller through a real link (CANopen drives, emulated or not)",
+        description="Run the controller of 'caic sim rig' through the link a run file names: "
+                    "CiA 402 drives over CAN through canopen, emulated in this process by default. "
+                    "Writes the same files as 'caic sim rig'.")
+    run.add_argument("--config", metavar="FILE",
+                     help="run file (TOML); default firmware_sim/rigs/run_virtual.toml")
+    run.add_argument("--mode", choices=("pid", "position", "tension"),
+                     help="override the run file's mode")
+    run.add_argument("--lockstep", action="store_true",
+                     help="the emulated plant advances one cycle per SYNC and nothing sleeps")
+    run.add_argument("--duration", type=_positive("--duration"), default=50.0, metavar="S",
+                     help="experiment time after pretension in s (default 50)")
+    run.add_argument("--out", metavar="DIR", help="output directory (default out/run-MODE)")
+    run.add_argument("--can-log", metavar="FILE",
+                     help="record the bus traffic (.blf, .asc or .log, by suffix)")
     sweep = sub.add_parser("sweep", help="grids of rig runs over all cores, one table and figure",
                            description="Run grids of Section VI experiments in parallel.")
     swsub = sweep.add_subparsers(dest="grid", required=True, metavar="GRID")
@@ -110,6 +126,9 @@ def main(argv=None) -> int:
     if args.command == "sim" and args.scenario == "rig":
         from caic.cli import rig
         return rig.main(args)
+    if args.command == "run":
+        from caic.cli import run
+        return run.main(args)
     if args.command == "sweep":
         from caic.cli import sweep
         return sweep.main(args)

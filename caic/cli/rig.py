@@ -24,6 +24,7 @@ import firmware_sim
 from caic import CAIC, AICParams, Chain, ForcePID, PIDParams, Segment
 from caic.coord import LOAD_SUM, TENSION_LOW, TORQUE
 from firmware_sim.config import RigFileError, load_toml, nonneg, positive, table
+from caic.drivers import Feedback, Link
 from firmware_sim.rig import Rig, RigParams
 
 DEFAULT_RIG = pathlib.Path(firmware_sim.__file__).resolve().parent / "rigs" / "caic2dof.toml"
@@ -236,15 +237,49 @@ def controller(setup: Setup, sc: Scenario, dt: float):
                 torque_arm=p.mechanism_disc_radius_m, torque_tol=setup.monitor["torque_tol_Nm"])
 
 
+class DirectLink(Link):
+    """The plant in this process, read and driven as a board would be: the Link that `caic sim
+    rig` uses. Like the emulated CAN boards, it holds the calibration support for the rig's
+    pretension time."""
+
+    def __init__(self, rig: Rig):
+        self.rig, self.n = rig, 3
+        self.m_per_count = rig.p.encoder_m_per_count
+        self._states = ("OPERATION ENABLED",) * 3
+
+    def open(self) -> None:
+        pass
+
+    def read(self, timeout: float) -> Feedback:
+        counts, codes = self.rig.read()
+        return Feedback(counts, codes * self.rig.p.tension_N_per_code, self._states)
+
+    def write(self, cmd) -> None:
+        self.rig.support(self.rig.time < self.rig.p.plant_pretension_s)
+        self.rig.advance(cmd)
+
+    def close(self) -> None:
+        pass
+
+
 def simulate(setup: Setup, sc: Scenario, progress=None) -> Run:
-    """One experiment (see the module docstring and Scenario)."""
+    """One experiment on the plant in this process (see the module docstring and Scenario)."""
+    rig = Rig(setup.plant)
+    return experiment(setup, sc, DirectLink(rig), rig, progress)
+
+
+def experiment(setup: Setup, sc: Scenario, link: Link, rig: Rig | None = None, progress=None,
+               pace=None) -> Run:
+    """One experiment through `link` (opened by the caller). `rig`, when the plant is in this
+    process, supplies what no sensor sees (true angles, lengths, tensions; NaN otherwise).
+    `pace(k)` is called at the start of each control cycle (the wall-clock runtime sleeps there);
+    the feedback deadline is one period."""
     if sc.mode not in MODES:
         raise ValueError(f"mode: must be one of {', '.join(MODES)}, got {sc.mode!r}")
     if not (math.isfinite(sc.duration) and sc.duration > 0):
         raise ValueError(f"duration: must be > 0 s, got {sc.duration}")
     p = setup.plant
     dt = p.plant_control_period_s
-    rig = Rig(p)
     err = setup.model_error if sc.model_error is None else sc.model_error
     chain = setup.model_chain(err)
     offsets = np.asarray(err.attach_m, dtype=float)
@@ -253,14 +288,15 @@ def simulate(setup: Setup, sc: Scenario, progress=None) -> Run:
                tension_min=setup.monitor["tension_min_N"], load_sum_max=setup.monitor["load_sum_max_N"],
                torque_arm=p.mechanism_disc_radius_m, torque_tol=setup.monitor["torque_tol_Nm"])
     t_wall = time.perf_counter()
+    timeout = max(dt, 0.5) if pace is None else dt
 
-    # calibration steps 1-3: support in, tension loop to the preload, encoders zeroed, support out
+    # calibration steps 1-3: the support holds the straight pose while a tension loop brings the
+    # cables to their preload; the encoders are zeroed; the support comes out
     pre = ForcePID(PIDParams(kp=setup.pretension["kp_duty_per_N"], ki=setup.pretension["ki_duty_per_Ns"],
                              out_min=-1.0, out_max=1.0), n=3, dt=dt)
     for _ in range(int(round(p.plant_pretension_s / dt))):
-        _, codes = rig.read()
-        rig.advance(pre.step(preload, codes * p.tension_N_per_code))
-    counts0, _ = rig.read()
+        link.write(pre.step(preload, link.read(timeout).tension_N))
+    counts0 = link.read(timeout).counts
     if sc.calibrate:
         # zeroed where the controller's model says the lengths are (equal, at the straight pose)
         l_cal = chain.cable_lengths(np.zeros(2)) + offsets
@@ -268,8 +304,9 @@ def simulate(setup: Setup, sc: Scenario, progress=None) -> Run:
         # no calibration: the encoder zero is the rig's nominal (true) length, the model never
         # meets the rig at a common pose
         l_cal = setup.true_chain().cable_lengths(np.zeros(2))
-    rig.support(False)
     ctl = controller(setup, sc, dt)
+    m_per_count = link.m_per_count
+    nan3 = np.full(3, np.nan)
 
     n = int(round(sc.duration / dt))
     rec = {key: np.zeros((n, width)) for key, width in
@@ -280,19 +317,20 @@ def simulate(setup: Setup, sc: Scenario, progress=None) -> Run:
     u = np.zeros(3)
     r_t, r_th, r_lt, r_Tt, r_thd = rec["t"], rec["theta"], rec["lt"], rec["Tt"], rec["theta_d"]
     r_ld, r_l, r_T, r_u, r_cmd = rec["ld"], rec["l"], rec["T"], rec["u"], rec["cmd"]
-    m_per_count, n_per_code = p.encoder_m_per_count, p.tension_N_per_code
     for k in range(n):
+        if pace is not None:
+            pace(k)
         t = k * dt
         th_d, thd_d = trajectory(setup.trajectory, t, sc.hold)
         ld, ld_dot = chain.lengths_and_rates(th_d, thd_d)
         ld = ld + offsets
-        if sc.push is not None:
+        if sc.push is not None and rig is not None:
             tx, ty, start, ramp = sc.push
             f = 0.0 if t < start else min(1.0, (t - start) / ramp) if ramp > 0 else 1.0
             rig.push((f * tx, f * ty))
-        counts, codes = rig.read()                                  # read
-        l = l_cal - (counts - counts0) * m_per_count
-        T = codes * n_per_code
+        fb = link.read(timeout)                                     # read
+        l = l_cal - (fb.counts - counts0) * m_per_count
+        T = fb.tension_N
         if sc.mode == "pid":                                        # estimate, law, force loop
             cmd = ctl.step(l, ld)
             flags[k] = mon.monitor(T, cmd)
@@ -301,10 +339,11 @@ def simulate(setup: Setup, sc: Scenario, progress=None) -> Run:
             cmd, u = out.cmd, out.u
             flags[k] = out.flags
         r_t[k] = t                                                  # what no sensor sees, before
-        r_th[k] = rig.joint_angles()                                # the plant moves on
-        r_lt[k] = rig.cable_lengths()
-        r_Tt[k] = rig.tension()
-        rig.advance(cmd)                                            # write
+        if rig is not None:                                         # the plant moves on
+            r_th[k], r_lt[k], r_Tt[k] = rig.joint_angles(), rig.cable_lengths(), rig.tension()
+        else:
+            r_th[k], r_lt[k], r_Tt[k] = nan3[:2], nan3, T
+        link.write(cmd)                                             # write
         r_thd[k], r_ld[k], r_l[k], r_T[k], r_u[k], r_cmd[k] = th_d, ld, l, T, u, cmd
         if progress and k % report == 0:
             progress(t, sc.duration)
@@ -316,7 +355,8 @@ def simulate(setup: Setup, sc: Scenario, progress=None) -> Run:
             columns[f"{key}_{i + 1}"] = rec[key][:, i]
     for i in range(3):
         columns[f"Tt_{i + 1}"] = rec["Tt"][:, i]
-    columns["antag"] = antagonistic(setup.true_chain(), rec["theta"], rec["Tt"])
+    columns["antag"] = (antagonistic(setup.true_chain(), rec["theta"], rec["Tt"]) if rig is not None
+                        else np.full(n, np.nan))
     return Run(sc, columns, flags, wall, p.plant_pretension_s + sc.duration, preload)
 
 
@@ -500,6 +540,12 @@ def plot_compare(runs: dict, path: pathlib.Path, title: str) -> None:
     plt.close(fig)
 
 
+def summary(m: dict, keys) -> str:
+    """'key value, ...' for the metrics present (floats to 4 digits, None as None)."""
+    return ", ".join(f"{k} {m[k]:.4g}" if isinstance(m[k], float) else f"{k} {m[k]}"
+                     for k in keys if k in m)
+
+
 def scenario_from_args(args) -> Scenario:
     return Scenario(mode=args.mode, duration=args.duration,
                     model_error=ModelError.parse(args.model_error) if args.model_error else None,
@@ -554,8 +600,7 @@ def main(args) -> int:
     show = ("tracking_error_max_m", "true_length_error_max_m", "joint_error_max_rad", "tension_min_N",
             "tension_max_N", "tension_std_N", "vertex_jump_N", "aic_output_range_N",
             "constraint_violations", "model_error_share_N", "realtime_factor")
-    print("rig: " + ", ".join(f"{k} {m[k]:.4g}" if isinstance(m[k], float) else f"{k} {m[k]}"
-                              for k in show if k in m), file=sys.stderr)
+    print("rig: " + summary(m, show), file=sys.stderr)
     a = m["antagonistic_force_N"]
     if a:
         print(f"rig: antagonistic force mean {a['mean']:.1f} N, range {a['min']:.1f} .. {a['max']:.1f} N",

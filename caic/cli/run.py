@@ -1,0 +1,169 @@
+"""`caic run`: the controller of `caic sim rig` through the link a run file names.
+
+Lock-step (--lockstep): the emulated plant advances one cycle per SYNC and nothing sleeps, so a
+run is deterministic and as fast as the bus allows. Wall clock (default): the loop keeps a 10 ms
+cycle on absolute deadlines, waits for feedback up to the end of the cycle, and counts late and
+missed cycles and the cycle-start jitter (in metrics.json). --can-log records the bus traffic
+through python-can's loggers (.blf, .asc, .log by suffix).
+"""
+from __future__ import annotations
+
+import json
+import pathlib
+import sys
+import time
+
+import can
+import numpy as np
+
+from caic.cli.rig import Scenario, experiment, load, metrics, plot, summary, write_csv
+from caic.drivers import Feedback, FeedbackTimeout, Link, LinkError
+from firmware_sim.config import RigFileError, load_toml, nonneg, positive, table
+
+DEFAULT_RUN = pathlib.Path(__file__).resolve().parent.parent.parent / "firmware_sim" / "rigs" / "run_virtual.toml"
+LINK_SCHEMA = {"type": (str, lambda v: None if v in ("can",) else "must be 'can'"),
+               "emulate": (bool, None),
+               "node_ids": (list, lambda v: None if len(v) == 3 and all(1 <= x <= 127 and x == int(x) for x in v)
+                            else "needs 3 node ids in 1..127"),
+               "heartbeat_timeout_s": (float, positive), "rpdo_timeout_ms": (float, nonneg)}
+
+
+class PacedLink(Link):
+    """Wraps a link for the wall-clock runtime: a cycle whose feedback misses its deadline is
+    counted as missed and runs on the last feedback instead of stopping the run."""
+
+    def __init__(self, link: Link):
+        self.link, self.n, self.m_per_count = link, link.n, link.m_per_count
+        self.missed, self._last = 0, None
+
+    def open(self):
+        self.link.open()
+
+    def read(self, timeout: float) -> Feedback:
+        try:
+            self._last = self.link.read(timeout)
+        except FeedbackTimeout:
+            if self._last is None:
+                raise
+            self.missed += 1
+        return self._last
+
+    def write(self, cmd):
+        self.link.write(cmd)
+
+    def close(self):
+        self.link.close()
+
+
+class Pacer:
+    """Absolute 10 ms deadlines: sleeps to each cycle start, records how late it was."""
+
+    def __init__(self, period: float):
+        self.period = period
+        self.t0 = None
+        self.jitter = []
+        self.late = 0
+
+    def __call__(self, k: int) -> None:
+        now = time.perf_counter()
+        if self.t0 is None:
+            self.t0 = now
+        start = self.t0 + k * self.period
+        if now < start:
+            time.sleep(start - now)
+            now = time.perf_counter()
+        elif now > start + self.period:
+            self.late += 1
+        self.jitter.append(now - start)
+
+    def stats(self) -> dict:
+        j = np.array(self.jitter[1:]) * 1e3 if len(self.jitter) > 1 else np.zeros(1)
+        return {"cycles": len(self.jitter), "late_cycles": self.late,
+                "jitter_ms": {"median": float(np.median(j)), "p99": float(np.percentile(j, 99)),
+                              "max": float(j.max())}}
+
+
+def build(run_file):
+    """(setup, mode, link config, bus kwargs) from a run file; errors name file and key."""
+    path = pathlib.Path(run_file)
+    doc = load_toml(path)
+    run = table(doc, "run", {"rig": (str, None), "mode": (str, lambda v: None if v in ("pid", "position", "tension")
+                                                         else "must be pid, position or tension")}, str(path))
+    link = table(doc, "link", LINK_SCHEMA, str(path))
+    bus = dict(doc.get("link", {}).get("bus", {}))
+    rig_path = (path.parent / run["rig"]).resolve()
+    return load(rig_path), run["mode"], link, bus
+
+
+def open_bus(bus_kwargs: dict) -> can.BusABC:
+    return can.Bus(**bus_kwargs) if bus_kwargs else can.Bus()
+
+
+def main(args) -> int:
+    from caic.drivers.can402 import CanLink
+    try:
+        setup, mode, cfg, bus_kwargs = build(args.config or DEFAULT_RUN)
+        mode = args.mode or mode
+    except RigFileError as exc:
+        print(f"caic run: error: {exc}", file=sys.stderr)
+        return 2
+    out = pathlib.Path(args.out or f"out/run-{mode}")
+    out.mkdir(parents=True, exist_ok=True)
+    rig = boards = board_net = tap = None
+    pieces = []
+    try:
+        if cfg["emulate"]:
+            import canopen
+
+            from firmware_sim.boards import EmulatedBoards
+            from firmware_sim.rig import Rig
+            rig = Rig(setup.plant)
+            board_net = canopen.Network(open_bus(bus_kwargs))
+            board_net.connect()
+            boards = EmulatedBoards(rig, board_net, node_ids=[int(x) for x in cfg["node_ids"]])
+            boards.start()
+        if args.can_log:
+            tap = open_bus(bus_kwargs)
+            logger = can.Logger(args.can_log)
+            pieces.append(can.Notifier(tap, [logger]))
+        link = CanLink(open_bus(bus_kwargs), node_ids=[int(x) for x in cfg["node_ids"]],
+                       heartbeat_timeout=cfg["heartbeat_timeout_s"], rpdo_timeout_ms=int(cfg["rpdo_timeout_ms"]))
+        print(f"run: {mode} through CANopen ({bus_kwargs or 'can.conf'}), "
+              f"{'lock-step' if args.lockstep else 'wall clock'}, "
+              f"{'emulated drives' if cfg['emulate'] else 'drives on the bus'}", file=sys.stderr)
+        pacer = None if args.lockstep else Pacer(setup.plant.plant_control_period_s)
+        wrapped = link if args.lockstep else PacedLink(link)
+        wrapped.open()
+        print("run: drives in OPERATION ENABLED", file=sys.stderr)
+        try:
+            result = experiment(setup, Scenario(mode, args.duration), wrapped, rig,
+                                progress=lambda t, total: print(f"run: {t:5.1f} / {total:g} s", file=sys.stderr),
+                                pace=pacer)
+        finally:
+            wrapped.close()
+    except LinkError as exc:
+        print(f"caic run: stopped: {exc}", file=sys.stderr)
+        return 3
+    finally:
+        for n in pieces:
+            n.stop()
+        if tap is not None:
+            tap.shutdown()
+        if boards is not None:
+            boards.stop()
+            board_net.disconnect()
+    m = metrics(result)
+    m["link"] = {"type": cfg["type"], "lockstep": args.lockstep, "bus": bus_kwargs,
+                 **({} if pacer is None else {**pacer.stats(), "missed_cycles": wrapped.missed})}
+    (out / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
+    write_csv(result, out / "timeseries.csv")
+    plot(result, out / f"rig-{mode}.png")
+    print("run: " + summary(m, ("tracking_error_max_m", "tension_min_N", "tension_max_N",
+                                "constraint_violations", "realtime_factor")), file=sys.stderr)
+    if pacer is not None:
+        st = m["link"]
+        print(f"run: {st['cycles']} cycles, {st['late_cycles']} late, {st['missed_cycles']} missed, "
+              f"jitter p99 {st['jitter_ms']['p99']:.3f} ms", file=sys.stderr)
+    print(f"run: wrote {out}/timeseries.csv, metrics.json, rig-{mode}.png"
+          + (f", {args.can_log}" if args.can_log else ""), file=sys.stderr)
+    return 0

@@ -1,0 +1,191 @@
+"""CiA 402 cable drives over CAN: canopen's BaseNode402 on a python-can bus.
+
+Set-up by SDO (the drive's tension and travel scales, its RPDO timeout, cyclic synchronous torque
+mode), NMT to OPERATIONAL, the 402 state machine to OPERATION ENABLED, then per cycle: the RPDOs
+(controlword, target torque) and a SYNC; each drive answers with TPDO1 (statusword, position,
+cable tension) and, every 10th SYNC, TPDO2 (velocity, torque); see the EDS and the DBC. A fault stops the run in a defined way: an EMCY, a
+missing heartbeat, or a drive leaving OPERATION ENABLED raises LinkError naming the node and the
+code, after every drive has been commanded to quick stop.
+"""
+from __future__ import annotations
+
+import logging
+import pathlib
+import struct
+import threading
+import time
+
+import can
+import canopen
+import numpy as np
+from canopen.profiles.p402 import BaseNode402
+
+from caic.drivers import Feedback, FeedbackTimeout, Link, LinkError
+
+EDS = pathlib.Path(__file__).resolve().parent.parent.parent / "firmware_sim" / "devices" / "caic_drive.eds"
+log = logging.getLogger("caic.can")
+CW_ENABLE, CW_QUICK_STOP = 0x0F, 0x02
+CST = 10  # modes of operation: cyclic synchronous torque
+
+
+def bus_from(bus=None, **kwargs) -> can.BusABC:
+    """An injected python-can bus, or one built from python-can keyword arguments (interface,
+    channel, bitrate, ...), or, with none given, from the user's can.conf / environment."""
+    return bus if bus is not None else can.Bus(**kwargs)
+
+
+class CanLink(Link):
+    def __init__(self, bus: can.BusABC, node_ids=(1, 2, 3), eds=EDS, heartbeat_timeout: float = 0.5,
+                 rpdo_timeout_ms: int = 100, sync_during_bringup: float = 0.01):
+        self.ids = tuple(node_ids)
+        self.n = len(self.ids)
+        logging.getLogger("canopen.profiles.p402").setLevel(logging.ERROR)  # op mode is set by SDO
+        self.network = canopen.Network(bus)
+        self.nodes = [BaseNode402(nid, canopen.import_od(str(eds), nid)) for nid in self.ids]
+        for node in self.nodes:
+            self.network.add_node(node)
+        self.heartbeat_timeout = heartbeat_timeout
+        self.rpdo_timeout_ms = rpdo_timeout_ms
+        self._bringup_period = sync_during_bringup
+        self._cond = threading.Condition()
+        self._got = set()   # node ids whose TPDO1 arrived since the last SYNC
+        self._values = {}
+        self._fault = None
+        self._last_hb = {}
+        self.m_per_count = None
+        self.N_per_code = None
+        self.opened = False
+
+    # --- callbacks (the network's notifier thread) ----------------------------------------------
+    def _on_tpdo(self, nid, which, pdo_map):
+        # the layouts of the EDS: 1A00 (statusword, position, tension) every SYNC, 1A01 (velocity,
+        # torque) every 10th; a cycle waits for TPDO1 of every drive
+        if which == 1:
+            sw, pos, tension = struct.unpack_from("<HiH", pdo_map.data)
+            vals = {0x6041: sw, 0x6064: pos, 0x2100: tension}
+        else:
+            vel, torque = struct.unpack_from("<ih", pdo_map.data)
+            vals = {0x606C: vel, 0x6077: torque}
+        with self._cond:
+            self._values.update({(nid, index): v for index, v in vals.items()})
+            if which == 1:
+                self._got.add(nid)
+                if len(self._got) == self.n:
+                    self._cond.notify_all()
+
+    def _on_emcy(self, nid, err):
+        with self._cond:
+            if err.code != 0 and self._fault is None:
+                self._fault = f"node {nid}: EMCY 0x{err.code:04X} ({err.get_desc() or 'drive fault'})"
+                log.error(self._fault)
+            self._cond.notify_all()
+
+    def _on_heartbeat(self, nid, state):
+        self._last_hb[nid] = time.monotonic()
+
+    # --- Link -------------------------------------------------------------------------------------
+    def open(self) -> None:
+        self.network.connect()
+        for node in self.nodes:
+            nid = node.id
+            node.tpdo.read(from_od=True)
+            node.rpdo.read(from_od=True)
+            node.setup_402_state_machine(read_pdos=False)
+            node.tpdo[1].add_callback(lambda m, nid=nid: self._on_tpdo(nid, 1, m))
+            node.tpdo[2].add_callback(lambda m, nid=nid: self._on_tpdo(nid, 2, m))
+            node.emcy.add_callback(lambda e, nid=nid: self._on_emcy(nid, e))
+            node.nmt.add_heartbeat_callback(lambda s, nid=nid: self._on_heartbeat(nid, s))
+        for node in self.nodes:
+            node.nmt.wait_for_heartbeat(timeout=2.0)
+            node.sdo[0x6060].raw = CST
+            node.sdo[0x2103].raw = self.rpdo_timeout_ms
+        scales = [(n.sdo[0x2102].raw, n.sdo[0x2101].raw) for n in self.nodes]
+        self.m_per_count, self.N_per_code = scales[0]
+        for node in self.nodes:
+            node.rpdo[1]["Target torque"].raw = 0
+        self._rpdo_cob = [node.rpdo[1].cob_id for node in self.nodes]
+        self.network.nmt.state = "OPERATIONAL"
+        time.sleep(0.05)
+        # canopen's 402 state machine sets the controlword in the (synchronous) RPDO and waits for
+        # statuswords, which come on SYNC: keep RPDOs and SYNC running while it does
+        for node in self.nodes:
+            node.rpdo[1].start(self._bringup_period)
+        self.network.sync.start(self._bringup_period)
+        try:
+            for node in self.nodes:
+                node.state = "OPERATION ENABLED"
+        finally:
+            self.network.sync.stop()
+            for node in self.nodes:
+                node.rpdo[1].stop()
+        for node in self.nodes:  # from here on the cycle decodes the TPDOs itself (_on_tpdo)
+            for m in (node.tpdo[1], node.tpdo[2]):
+                if node.on_TPDOs_update_callback in m.callbacks:
+                    m.callbacks.remove(node.on_TPDOs_update_callback)
+        self._drain()
+        self.opened = True
+        self.write(np.zeros(self.n))  # one exchange, so the first read has feedback
+
+    def _drain(self):
+        with self._cond:
+            self._got.clear()
+
+    def write(self, cmd) -> None:
+        cmd = np.clip(np.asarray(cmd, dtype=float), -1.0, 1.0)
+        with self._cond:
+            self._got.clear()
+        for cob, c in zip(self._rpdo_cob, cmd):   # the layout of 1600: controlword, target torque
+            self.network.send_message(cob, struct.pack("<Hh", CW_ENABLE, int(round(c * 1000))))
+        self.network.sync.transmit()
+
+    def read(self, timeout: float) -> Feedback:
+        need = set(self.ids)
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while not need <= self._got and self._fault is None:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    missing = sorted(need - self._got)
+                    raise FeedbackTimeout(f"no feedback from node(s) {missing} within {timeout * 1e3:.0f} ms")
+                self._cond.wait(left)
+            fault = self._fault
+            values = dict(self._values)
+        if fault is not None:
+            self._stop_all()
+            raise LinkError(fault)
+        now = time.monotonic()
+        for nid in self.ids:
+            if now - self._last_hb.get(nid, now) > self.heartbeat_timeout:
+                self._stop_all()
+                raise LinkError(f"node {nid}: heartbeat missing for more than {self.heartbeat_timeout:g} s")
+        states = []
+        for node in self.nodes:
+            sw = values[(node.id, 0x6041)]
+            state = next((s for s, (mask, bits) in canopen.profiles.p402.State402.SW_MASK.items()
+                          if sw & mask == bits), "UNKNOWN")
+            states.append(state)
+            if state != "OPERATION ENABLED":
+                self._stop_all()
+                raise LinkError(f"node {node.id}: left OPERATION ENABLED (statusword 0x{sw:04X}, {state})")
+        counts = np.array([values[(nid, 0x6064)] for nid in self.ids], dtype=np.int64)
+        codes = np.array([values[(nid, 0x2100)] for nid in self.ids], dtype=float)
+        return Feedback(counts, codes * self.N_per_code, tuple(states))
+
+    def _stop_all(self) -> None:
+        """Quick stop on every drive (RPDO with the quick-stop controlword and a SYNC)."""
+        try:
+            for cob in self._rpdo_cob:
+                self.network.send_message(cob, struct.pack("<Hh", CW_QUICK_STOP, 0))
+            self.network.sync.transmit()
+        except can.CanError as exc:  # the bus itself may be what failed
+            log.error("quick stop not sent: %s", exc)
+
+    def close(self) -> None:
+        if self.opened:
+            self._stop_all()
+            self.opened = False
+        try:
+            self.network.nmt.state = "PRE-OPERATIONAL"
+        except can.CanError:
+            pass
+        self.network.disconnect()

@@ -1,0 +1,197 @@
+"""Emulated CiA 402 cable drives on canopen.LocalNode, sharing one rig plant.
+
+Each drive is a LocalNode built from the shipped EDS (devices/caic_drive.eds), so its object
+dictionary, PDO mapping and SDO server are the real canopen stack's. On every SYNC (the PDOs are
+synchronous, transmission type 1): each drive applies the last RPDO it received (controlword,
+target torque), runs its 402 state machine, the plant advances exactly one control period, and
+each drive sends TPDO1 (statusword, position = encoder counts, tension ADC code), and every 10th
+SYNC TPDO2 (velocity, torque). Faults: an EMCY and the FAULT state on a sustained current limit (0x2310) or a nut outside
+its travel (0x8611); a drive whose RPDOs stop arriving for longer than 0x2103 [ms] (wall clock)
+quick-stops, so a host that dies does not leave the cables pulling. The emulated drive takes the
+target torque, in per mille, as the H-bridge duty of the rig's PWM drive (firmware_sim.rig): the
+same plant as `caic sim rig`. A real EPOS4 in CST mode closes a current loop instead.
+"""
+from __future__ import annotations
+
+import pathlib
+import struct
+import threading
+import time
+
+import canopen
+import numpy as np
+
+from firmware_sim.rig import Rig
+
+EDS = pathlib.Path(__file__).resolve().parent / "devices" / "caic_drive.eds"
+SYNC_COB = 0x80
+
+# statusword values of the 402 states (bits 0-6), as canopen.profiles.p402.State402.SW_MASK
+SW = {"SWITCH ON DISABLED": 0x40, "READY TO SWITCH ON": 0x21, "SWITCHED ON": 0x23,
+      "OPERATION ENABLED": 0x27, "QUICK STOP ACTIVE": 0x07, "FAULT": 0x08}
+EMCY_OVER_CURRENT = 0x2310
+EMCY_FOLLOWING_ERROR = 0x8611
+RATED_TORQUE_NM = 0.0856   # RE30 nominal torque (data sheet), the unit of 0x6071/0x6077 per mille
+
+
+class Drive402:
+    """The CiA 402 power state machine of one drive (controlword in, statusword out)."""
+
+    def __init__(self):
+        self.state = "SWITCH ON DISABLED"
+        self._last_cw = 0
+
+    def command(self, cw: int) -> None:
+        s = self.state
+        if s == "FAULT":
+            if cw & 0x80 and not self._last_cw & 0x80:   # fault reset, rising edge
+                self.state = "SWITCH ON DISABLED"
+        elif not cw & 0x02:                                # disable voltage
+            self.state = "SWITCH ON DISABLED"
+        elif not cw & 0x04 and s in ("OPERATION ENABLED", "QUICK STOP ACTIVE"):
+            self.state = "QUICK STOP ACTIVE"               # quick stop
+        elif not cw & 0x04:
+            self.state = "SWITCH ON DISABLED"
+        elif cw & 0x0F == 0x06:                            # shutdown
+            if s in ("SWITCH ON DISABLED", "SWITCHED ON", "OPERATION ENABLED"):
+                self.state = "READY TO SWITCH ON"
+        elif cw & 0x0F == 0x07:                            # switch on
+            if s in ("READY TO SWITCH ON", "OPERATION ENABLED"):
+                self.state = "SWITCHED ON"
+        elif cw & 0x0F == 0x0F:                            # enable operation
+            if s in ("SWITCHED ON", "QUICK STOP ACTIVE"):
+                self.state = "OPERATION ENABLED"
+        self._last_cw = cw
+
+    def fault(self) -> None:
+        self.state = "FAULT"
+
+    def quick_stop(self) -> None:
+        if self.state == "OPERATION ENABLED":
+            self.state = "QUICK STOP ACTIVE"
+
+    @property
+    def statusword(self) -> int:
+        return SW[self.state] | (0x10 if self.state in ("SWITCHED ON", "OPERATION ENABLED",
+                                                        "QUICK STOP ACTIVE") else 0)
+
+    @property
+    def enabled(self) -> bool:
+        return self.state == "OPERATION ENABLED"
+
+
+class EmulatedBoards:
+    """The drives of one rig on a canopen network (node ids 1..3 by default)."""
+
+    def __init__(self, rig: Rig, network: canopen.Network, node_ids=(1, 2, 3),
+                 over_current_s: float = 0.5, travel_m: float = 0.02):
+        self.rig, self.network = rig, network
+        self.ids = tuple(node_ids)
+        self.drives = [Drive402() for _ in self.ids]
+        self.nodes = []
+        p = rig.p
+        for nid in self.ids:
+            node = canopen.LocalNode(nid, canopen.import_od(str(EDS), nid))
+            network.add_node(node)
+            node.sdo[0x2101].raw = p.tension_N_per_code
+            node.sdo[0x2102].raw = p.encoder_m_per_count
+            node.rpdo.read(from_od=True)
+            node.tpdo.read(from_od=True)
+            self.nodes.append(node)
+        self._target = np.zeros(len(self.ids))
+        self._cw = [0] * len(self.ids)
+        self._last_rpdo = [time.monotonic()] * len(self.ids)
+        self._sat_cycles = [0] * len(self.ids)
+        self._over_current_cycles = int(round(over_current_s / p.plant_control_period_s))
+        self._travel = travel_m
+        self._fmax = p.screw_efficiency * p.screw_ratio_rad_per_m * p.motor_torque_constant_Nm_per_A \
+            * p.motor_current_limit_A
+        self._counts_prev = rig.read()[0]
+        self.cycles = 0
+        self.support_until = p.plant_pretension_s   # the calibration cylinder, removed on time
+        self._lock = threading.Lock()
+        self._tpdo_cob = [(node.tpdo[1].cob_id, node.tpdo[2].cob_id) for node in self.nodes]
+        self._tpdo2_every = self.nodes[0].tpdo[2].trans_type
+        self._rpdo_timeout = [node.sdo[0x2103].raw / 1000.0 for node in self.nodes]
+        for i, node in enumerate(self.nodes):
+            node.rpdo[1].add_callback(lambda m, i=i: self._on_rpdo(i, m))
+            node.add_write_callback(lambda index, subindex, od, data, i=i: self._on_write(i, index, data))
+        network.subscribe(SYNC_COB, self._on_sync)
+        self._stop = threading.Event()
+        self._watchdog = threading.Thread(target=self._watch, name="rpdo-watchdog", daemon=True)
+
+    def start(self) -> None:
+        """Boot the drives into PRE-OPERATIONAL (their heartbeat starts at 0x1017 ms) and start the
+        RPDO watchdog."""
+        for node in self.nodes:
+            node.nmt.state = "PRE-OPERATIONAL"
+        self._watchdog.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        for node in self.nodes:
+            node.nmt.stop_heartbeat()
+
+    # --- the bus side --------------------------------------------------------------------------
+    def _on_write(self, i: int, index: int, data: bytes) -> None:
+        if index == 0x2103:  # the RPDO timeout, set by SDO
+            self._rpdo_timeout[i] = struct.unpack("<H", data)[0] / 1000.0
+
+    def _on_rpdo(self, i: int, pdo_map) -> None:
+        cw, target = struct.unpack_from("<Hh", pdo_map.data)   # the layout of 1600
+        with self._lock:
+            self._cw[i] = cw
+            self._target[i] = target / 1000.0
+            self._last_rpdo[i] = time.monotonic()
+
+    def _on_sync(self, can_id, data, timestamp) -> None:
+        with self._lock:
+            if any(n.nmt.state != "OPERATIONAL" for n in self.nodes):
+                return
+            for i, d in enumerate(self.drives):
+                d.command(self._cw[i])
+            duty = np.array([self._target[i] if d.enabled else 0.0 for i, d in enumerate(self.drives)])
+            self.rig.support(self.rig.time < self.support_until)
+            self.rig.advance(duty)
+            self.cycles += 1
+            counts, codes = self.rig.read()
+            force = self.rig.data.actuator_force[:len(self.ids)]
+            for i, (node, d) in enumerate(zip(self.nodes, self.drives)):
+                self._check_faults(i, node, d, force[i], counts[i])
+                vel = (counts[i] - self._counts_prev[i]) / self.rig.p.plant_control_period_s
+                torque = force[i] / (self.rig.p.screw_efficiency * self.rig.p.screw_ratio_rad_per_m)
+                # the TPDO layouts of the EDS: 1A00 every SYNC, 1A01 every 10th (1801 type 10)
+                self.network.send_message(self._tpdo_cob[i][0], struct.pack(
+                    "<HiH", d.statusword, int(counts[i]), int(codes[i])))
+                if self.cycles % self._tpdo2_every == 0:
+                    per_mille = int(np.clip(round(torque / RATED_TORQUE_NM * 1000), -32768, 32767))
+                    self.network.send_message(self._tpdo_cob[i][1], struct.pack(
+                        "<ih", int(np.clip(round(vel), -2**31, 2**31 - 1)), per_mille))
+            self._counts_prev = counts
+
+    def _check_faults(self, i, node, d, force, counts) -> None:
+        if not d.enabled:
+            self._sat_cycles[i] = 0
+            return
+        self._sat_cycles[i] = self._sat_cycles[i] + 1 if abs(force) >= 0.999 * self._fmax else 0
+        code = None
+        if self._sat_cycles[i] > self._over_current_cycles:
+            code = EMCY_OVER_CURRENT
+        elif abs(counts * self.rig.p.encoder_m_per_count) > self._travel:
+            code = EMCY_FOLLOWING_ERROR
+        if code is not None:
+            d.fault()
+            node.emcy.send(code, 0x01)
+
+    def _watch(self) -> None:
+        while not self._stop.wait(0.005):
+            now = time.monotonic()
+            with self._lock:
+                for i, d in enumerate(self.drives):
+                    timeout = self._rpdo_timeout[i]
+                    if d.enabled and timeout > 0 and now - self._last_rpdo[i] > timeout:
+                        d.quick_stop()
+                        self._target[i] = 0.0
+
+    def states(self) -> list:
+        return [d.state for d in self.drives]

@@ -1,0 +1,121 @@
+"""CiA 402 drives over CAN: the real canopen stack on python-can's virtual bus, emulated drives."""
+import itertools
+import time
+
+import can
+import canopen
+import cantools
+import numpy as np
+import pytest
+
+from caic.cli import main
+from caic.cli.rig import DEFAULT_RIG, Scenario, experiment, load, metrics, simulate
+from caic.drivers import LinkError
+from caic.drivers.can402 import CanLink
+from firmware_sim.boards import EDS, EMCY_OVER_CURRENT, EmulatedBoards
+from firmware_sim.rig import Rig
+
+SETUP = load(DEFAULT_RIG)
+DBC = EDS.with_suffix(".dbc")
+_channels = itertools.count()
+
+
+@pytest.fixture
+def bench():
+    """Emulated drives and the plant on one virtual bus, a master CanLink on another."""
+    channel = f"caic-test-{next(_channels)}"
+    rig = Rig(SETUP.plant)
+    net = canopen.Network(can.Bus(interface="virtual", channel=channel))
+    net.connect()
+    boards = EmulatedBoards(rig, net)
+    boards.start()
+    link = CanLink(can.Bus(interface="virtual", channel=channel), rpdo_timeout_ms=100)
+    yield rig, boards, link, channel
+    try:
+        link.close()
+    except Exception:
+        pass
+    boards.stop()
+    net.disconnect()
+
+
+def test_drives_reach_operation_enabled_and_report_their_scales(bench):
+    rig, boards, link, _ = bench
+    link.open()
+    assert boards.states() == ["OPERATION ENABLED"] * 3
+    assert link.m_per_count == pytest.approx(SETUP.plant.encoder_m_per_count, rel=1e-6)
+    assert link.N_per_code == pytest.approx(SETUP.plant.tension_N_per_code, rel=1e-6)
+    fb = link.read(0.5)
+    assert fb.status == ("OPERATION ENABLED",) * 3 and fb.counts.dtype.kind == "i"
+
+
+def test_lockstep_position_run_agrees_with_caic_sim_rig_within_10_percent(bench):
+    rig, boards, link, _ = bench
+    link.open()
+    over_can = metrics(experiment(SETUP, Scenario("position", 10.0), link, rig))
+    direct = metrics(simulate(SETUP, Scenario("position", 10.0)))
+    for key in ("tracking_error_max_m", "tension_std_N", "aic_output_range_N", "tension_max_N"):
+        assert over_can[key] == pytest.approx(direct[key], rel=0.10), key
+    assert over_can["constraint_violations"] == 0
+
+
+def test_an_emcy_stops_the_run_naming_node_and_code(bench):
+    rig, boards, link, _ = bench
+    link.open()
+    for _ in range(3):
+        link.read(0.5)
+        link.write(np.zeros(3))
+    boards.nodes[1].emcy.send(EMCY_OVER_CURRENT, 0x01)
+    time.sleep(0.05)
+    with pytest.raises(LinkError, match=r"node 2: EMCY 0x2310"):
+        link.read(0.5)
+    time.sleep(0.05)
+    assert all(s == "QUICK STOP ACTIVE" for s in boards.states())  # the master quick-stopped all
+
+
+def test_a_silent_master_makes_the_drives_quick_stop_within_the_timeout(bench):
+    rig, boards, link, _ = bench
+    link.open()
+    link.read(0.5)
+    link.write(np.full(3, 0.05))
+    t0 = time.monotonic()
+    while boards.states() != ["QUICK STOP ACTIVE"] * 3 and time.monotonic() - t0 < 1.0:
+        time.sleep(0.002)
+    waited = time.monotonic() - t0
+    assert boards.states() == ["QUICK STOP ACTIVE"] * 3
+    assert waited < 0.1 + 0.05  # the 100 ms RPDO timeout, plus the watchdog's 5 ms tick and slack
+
+
+def test_a_drive_leaving_operation_enabled_stops_the_run(bench):
+    rig, boards, link, _ = bench
+    link.open()
+    link.read(0.5)
+    boards.drives[2].fault()
+    link.write(np.zeros(3))
+    with pytest.raises(LinkError, match=r"node 3: left OPERATION ENABLED"):
+        link.read(0.5)
+
+
+def test_recorded_can_log_decodes_with_the_shipped_dbc(tmp_path):
+    log = tmp_path / "bus.asc"
+    out = tmp_path / "run"
+    assert main(["run", "--lockstep", "--mode", "position", "--duration", "2", "--out", str(out),
+                 "--can-log", str(log)]) == 0
+    db = cantools.database.load_file(str(DBC))
+    counts = {}
+    decoded = 0
+    for msg in can.LogReader(str(log)):
+        try:
+            m = db.get_message_by_frame_id(msg.arbitration_id)
+        except KeyError:
+            continue  # SDO and NMT traffic of the set-up
+        counts[m.name] = counts.get(m.name, 0) + 1
+        if m.signals:
+            db.decode_message(msg.arbitration_id, msg.data)
+            decoded += 1
+    cycles = int(round((SETUP.plant.plant_pretension_s + 2.0) / SETUP.plant.plant_control_period_s))
+    assert cycles <= counts["SYNC"] <= cycles + 100  # one per cycle, plus those of the bring-up
+    for n in (1, 2, 3):
+        assert counts[f"RPDO1_{n}"] >= cycles and counts[f"TPDO1_{n}"] >= cycles
+        assert counts[f"TPDO2_{n}"] >= cycles // 10 and counts[f"Heartbeat_{n}"] >= 1
+    assert decoded > 6 * cycles
