@@ -119,3 +119,66 @@ def test_recorded_can_log_decodes_with_the_shipped_dbc(tmp_path):
         assert counts[f"RPDO1_{n}"] >= cycles and counts[f"TPDO1_{n}"] >= cycles
         assert counts[f"TPDO2_{n}"] >= cycles // 10 and counts[f"Heartbeat_{n}"] >= 1
     assert decoded > 6 * cycles
+
+
+def _free_port():
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_across_processes_through_the_hub_a_10_s_lockstep_run_misses_no_cycle(tmp_path):
+    """`caic hub` in one process, `caic boards` in another, `caic run` in a third."""
+    import json
+    import subprocess
+    import sys
+    port = _free_port()
+    run_file = tmp_path / "hub.toml"
+    run_file.write_text(f'''[run]
+rig = "{DEFAULT_RIG}"
+mode = "position"
+[link]
+type = "can"
+emulate = false
+node_ids = [1, 2, 3]
+heartbeat_timeout_s = 0.5
+rpdo_timeout_ms = 100
+[link.bus]
+interface = "socketcand"
+host = "127.0.0.1"
+port = {port}
+channel = "caic"
+tcp_tune = true
+''')
+    caic = [sys.executable, "-c", "import sys; from caic.cli import main; sys.exit(main())"]
+    hub = subprocess.Popen(caic + ["hub", "--port", str(port)], stderr=subprocess.PIPE, text=True)
+    boards = None
+    try:
+        assert "hub: socketcand" in hub.stderr.readline()
+        boards = subprocess.Popen(caic + ["boards", "--config", str(run_file)], stderr=subprocess.PIPE, text=True)
+        assert "waiting for the master" in boards.stderr.readline()
+        out = tmp_path / "out"
+        r = subprocess.run(caic + ["run", "--config", str(run_file), "--lockstep", "--duration", "10",
+                                   "--out", str(out)], capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        m = json.loads((out / "metrics.json").read_text())
+        assert m["tracking_error_max_m"] < 1e-4 and m["constraint_violations"] == 0
+        assert m["link"]["lockstep"] is True  # a lock-step cycle that missed its feedback would stop the run
+    finally:
+        for p in (boards, hub):
+            if p is not None:
+                p.terminate()
+                p.wait(timeout=10)
+    assert boards.returncode == 0
+
+
+def test_wall_clock_run_keeps_its_deadlines_and_reports_jitter(tmp_path):
+    import json
+    out = tmp_path / "wall"
+    assert main(["run", "--mode", "position", "--duration", "1", "--out", str(out)]) == 0
+    link = json.loads((out / "metrics.json").read_text())["link"]
+    expected = int(round((SETUP.plant.plant_pretension_s + 1.0) / SETUP.plant.plant_control_period_s))
+    assert link["lockstep"] is False and link["cycles"] == expected
+    assert {"late_cycles", "missed_cycles", "jitter_ms"} <= set(link)
+    assert link["jitter_ms"]["median"] >= 0.0

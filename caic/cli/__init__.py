@@ -89,6 +89,17 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", metavar="DIR", help="output directory (default out/run-MODE)")
     run.add_argument("--can-log", metavar="FILE",
                      help="record the bus traffic (.blf, .asc or .log, by suffix)")
+    hub = sub.add_parser(
+        "hub", help="a loopback CAN hub speaking socketcand, for buses across processes",
+        description="Serve a CAN hub on TCP that python-can's socketcand interface connects to "
+                    "(interface=socketcand, host, port, channel). Runs until interrupted.")
+    hub.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    hub.add_argument("--port", type=int, default=29536, help="TCP port (default 29536)")
+    boards = sub.add_parser(
+        "boards", help="the emulated CiA 402 drives and the plant as their own process",
+        description="Run the emulated drives and the MuJoCo rig on the bus a run file names "
+                    "(its [link.bus]), until interrupted.")
+    boards.add_argument("--config", required=True, metavar="FILE", help="run file (TOML)")
     sweep = sub.add_parser("sweep", help="grids of rig runs over all cores, one table and figure",
                            description="Run grids of Section VI experiments in parallel.")
     swsub = sweep.add_subparsers(dest="grid", required=True, metavar="GRID")
@@ -129,6 +140,17 @@ def main(argv=None) -> int:
     if args.command == "run":
         from caic.cli import run
         return run.main(args)
+    if args.command == "hub":
+        from firmware_sim.hub import serve
+        print(f"hub: socketcand protocol on {args.host}:{args.port}", file=sys.stderr, flush=True)
+        try:
+            serve(args.host, args.port)
+        except KeyboardInterrupt:
+            pass
+        return 0
+    if args.command == "boards":
+        from firmware_sim.boards_main import run as run_boards
+        return run_boards(args.config)
     if args.command == "sweep":
         from caic.cli import sweep
         return sweep.main(args)

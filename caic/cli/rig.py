@@ -294,7 +294,10 @@ def experiment(setup: Setup, sc: Scenario, link: Link, rig: Rig | None = None, p
     # cables to their preload; the encoders are zeroed; the support comes out
     pre = ForcePID(PIDParams(kp=setup.pretension["kp_duty_per_N"], ki=setup.pretension["ki_duty_per_Ns"],
                              out_min=-1.0, out_max=1.0), n=3, dt=dt)
-    for _ in range(int(round(p.plant_pretension_s / dt))):
+    n_pre = int(round(p.plant_pretension_s / dt))
+    for k in range(n_pre):
+        if pace is not None:
+            pace(k)
         link.write(pre.step(preload, link.read(timeout).tension_N))
     counts0 = link.read(timeout).counts
     if sc.calibrate:
@@ -319,7 +322,7 @@ def experiment(setup: Setup, sc: Scenario, link: Link, rig: Rig | None = None, p
     r_ld, r_l, r_T, r_u, r_cmd = rec["ld"], rec["l"], rec["T"], rec["u"], rec["cmd"]
     for k in range(n):
         if pace is not None:
-            pace(k)
+            pace(n_pre + k)
         t = k * dt
         th_d, thd_d = trajectory(setup.trajectory, t, sc.hold)
         ld, ld_dot = chain.lengths_and_rates(th_d, thd_d)

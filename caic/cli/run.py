@@ -33,8 +33,12 @@ class PacedLink(Link):
     counted as missed and runs on the last feedback instead of stopping the run."""
 
     def __init__(self, link: Link):
-        self.link, self.n, self.m_per_count = link, link.n, link.m_per_count
+        self.link, self.n = link, link.n
         self.missed, self._last = 0, None
+
+    @property
+    def m_per_count(self):
+        return self.link.m_per_count
 
     def open(self):
         self.link.open()
@@ -56,7 +60,9 @@ class PacedLink(Link):
 
 
 class Pacer:
-    """Absolute 10 ms deadlines: sleeps to each cycle start, records how late it was."""
+    """Absolute 10 ms deadlines: sleeps to within a millisecond of each cycle start, then spins
+    (the scheduler's wake-up is too coarse for sub-millisecond starts), and records how late each
+    cycle started."""
 
     def __init__(self, period: float):
         self.period = period
@@ -70,8 +76,10 @@ class Pacer:
             self.t0 = now
         start = self.t0 + k * self.period
         if now < start:
-            time.sleep(start - now)
-            now = time.perf_counter()
+            if start - now > 1e-3:
+                time.sleep(start - now - 1e-3)
+            while (now := time.perf_counter()) < start:
+                pass
         elif now > start + self.period:
             self.late += 1
         self.jitter.append(now - start)
