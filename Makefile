@@ -1,9 +1,10 @@
 # caic: the README's two commands.
-#   make demo   set up .venv, install, run the Section V simulation and the tension-based CAIC
-#               experiment of Section VI on the MuJoCo rig, results in out/
+#   make demo   set up .venv, install, run the Section V simulation, the tension-based CAIC
+#               experiment of Section VI on the MuJoCo rig, and the same through the full stack
+#               (emulated CiA 402 drives on an in-process CAN bus), results in out/
 #   make test   set up .venv and the cross tools, C tests (double, float, sanitizers), the
 #               Cortex-M4F cross build under qemu, and pytest
-#   make bench  the cycle and rig benchmarks (bench/results/cycle.json, rig.json)
+#   make bench  the cycle, rig and link benchmarks (bench/results/cycle.json, rig.json, link.json)
 PYTHON ?= python3
 VENV := .venv
 VPY := $(VENV)/bin/python
@@ -31,6 +32,7 @@ tools:
 demo: $(STAMP)
 	$(VENV)/bin/caic sim section5 --out out/section5
 	$(VENV)/bin/caic sim rig --mode tension --out out/rig-tension
+	$(VENV)/bin/caic run --lockstep --out out/run-tension --can-log out/run-tension/can.asc
 
 c-test:
 	$(MAKE) -C csrc test
@@ -43,6 +45,7 @@ test: c-test cross pytest
 bench: $(STAMP)
 	$(VPY) bench/bench_cycle.py
 	$(VPY) bench/bench_rig.py
+	$(VPY) bench/bench_link.py
 
 clean:
 	rm -rf $(VENV) csrc/build build out bench/results *.egg-info caic/_caic*.so

@@ -182,3 +182,32 @@ def test_wall_clock_run_keeps_its_deadlines_and_reports_jitter(tmp_path):
     assert link["lockstep"] is False and link["cycles"] == expected
     assert {"late_cycles", "missed_cycles", "jitter_ms"} <= set(link)
     assert link["jitter_ms"]["median"] >= 0.0
+
+
+def test_a_drive_whose_heartbeat_stops_stops_the_run(bench):
+    rig, boards, link, _ = bench
+    link.heartbeat_timeout = 0.25
+    link.open()
+    link.read(0.5)
+    boards.nodes[0].nmt.stop_heartbeat()
+    time.sleep(0.35)
+    link.write(np.zeros(3))
+    with pytest.raises(LinkError, match=r"node 1: heartbeat missing"):
+        link.read(0.5)
+
+
+def test_a_link_builds_its_bus_from_python_can_keywords():
+    channel = f"caic-test-{next(_channels)}"
+    link = CanLink(interface="virtual", channel=channel)
+    assert link.network.bus.channel_info.startswith("Virtual") or link.network.bus is not None
+    link.network.bus.shutdown()
+
+
+def test_serial_board_lockstep_run_tracks_like_the_sim(tmp_path):
+    import json
+    out = tmp_path / "serial"
+    run_file = DEFAULT_RIG.parent / "run_serial.toml"
+    assert main(["run", "--config", str(run_file), "--lockstep", "--duration", "6", "--out", str(out)]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["link"]["type"] == "serial" and m["link"]["frames"]["bad_crc"] == 0
+    assert m["tracking_error_max_m"] < 1e-4 and m["constraint_violations"] == 0

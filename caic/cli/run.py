@@ -21,11 +21,15 @@ from caic.drivers import Feedback, FeedbackTimeout, Link, LinkError
 from firmware_sim.config import RigFileError, load_toml, nonneg, positive, table
 
 DEFAULT_RUN = pathlib.Path(__file__).resolve().parent.parent.parent / "firmware_sim" / "rigs" / "run_virtual.toml"
-LINK_SCHEMA = {"type": (str, lambda v: None if v in ("can",) else "must be 'can'"),
-               "emulate": (bool, None),
-               "node_ids": (list, lambda v: None if len(v) == 3 and all(1 <= x <= 127 and x == int(x) for x in v)
-                            else "needs 3 node ids in 1..127"),
-               "heartbeat_timeout_s": (float, positive), "rpdo_timeout_ms": (float, nonneg)}
+LINK_SCHEMA = {
+    "can": {"type": (str, None), "emulate": (bool, None),
+            "node_ids": (list, lambda v: None if len(v) == 3 and all(1 <= x <= 127 and x == int(x) for x in v)
+                         else "needs 3 node ids in 1..127"),
+            "heartbeat_timeout_s": (float, positive), "rpdo_timeout_ms": (float, nonneg)},
+    "serial": {"type": (str, None), "emulate": (bool, None), "port": (str, None),
+               "baudrate": (int, positive), "watchdog_ms": (float, positive),
+               "m_per_count": (float, positive), "N_per_code": (float, positive)},
+}
 
 
 class PacedLink(Link):
@@ -97,18 +101,21 @@ def build(run_file):
     doc = load_toml(path)
     run = table(doc, "run", {"rig": (str, None), "mode": (str, lambda v: None if v in ("pid", "position", "tension")
                                                          else "must be pid, position or tension")}, str(path))
-    link = table(doc, "link", LINK_SCHEMA, str(path))
+    kind = doc.get("link", {}).get("type")
+    if kind not in LINK_SCHEMA:
+        raise RigFileError(f"{path}: [link] type: must be one of {', '.join(LINK_SCHEMA)}, got {kind!r}")
+    link = table(doc, "link", LINK_SCHEMA[kind], str(path))
     bus = dict(doc.get("link", {}).get("bus", {}))
     rig_path = (path.parent / run["rig"]).resolve()
     return load(rig_path), run["mode"], link, bus
 
 
 def open_bus(bus_kwargs: dict) -> can.BusABC:
-    return can.Bus(**bus_kwargs) if bus_kwargs else can.Bus()
+    """A python-can bus from the run file's [link.bus], or the user's can.conf without one."""
+    return can.Bus(**bus_kwargs)
 
 
 def main(args) -> int:
-    from caic.drivers.can402 import CanLink
     try:
         setup, mode, cfg, bus_kwargs = build(args.config or DEFAULT_RUN)
         mode = args.mode or mode
@@ -117,32 +124,50 @@ def main(args) -> int:
         return 2
     out = pathlib.Path(args.out or f"out/run-{mode}")
     out.mkdir(parents=True, exist_ok=True)
-    rig = boards = board_net = tap = None
+    rig = boards = board_net = tap = board = None
     pieces = []
     try:
-        if cfg["emulate"]:
-            import canopen
+        if cfg["type"] == "serial":
+            import serial
 
-            from firmware_sim.boards import EmulatedBoards
-            from firmware_sim.rig import Rig
-            rig = Rig(setup.plant)
-            board_net = canopen.Network(open_bus(bus_kwargs))
-            board_net.connect()
-            boards = EmulatedBoards(rig, board_net, node_ids=[int(x) for x in cfg["node_ids"]])
-            boards.start()
-        if args.can_log:
-            tap = open_bus(bus_kwargs)
-            logger = can.Logger(args.can_log)
-            pieces.append(can.Notifier(tap, [logger]))
-        link = CanLink(open_bus(bus_kwargs), node_ids=[int(x) for x in cfg["node_ids"]],
-                       heartbeat_timeout=cfg["heartbeat_timeout_s"], rpdo_timeout_ms=int(cfg["rpdo_timeout_ms"]))
-        print(f"run: {mode} through CANopen ({bus_kwargs or 'can.conf'}), "
-              f"{'lock-step' if args.lockstep else 'wall clock'}, "
-              f"{'emulated drives' if cfg['emulate'] else 'drives on the bus'}", file=sys.stderr)
+            from caic.drivers.serial_link import SerialLink
+            if cfg["emulate"]:
+                from firmware_sim.rig import Rig
+                from firmware_sim.serial_board import SerialBoard
+                rig = Rig(setup.plant)
+                board = SerialBoard(rig, watchdog_s=cfg["watchdog_ms"] / 1000.0)
+                board.start()
+                port_name = board.path
+            else:
+                port_name = cfg["port"]
+            link = SerialLink(serial.Serial(port_name, baudrate=cfg["baudrate"], timeout=0.05), n=3,
+                              m_per_count=cfg["m_per_count"], N_per_code=cfg["N_per_code"])
+            where = f"serial {port_name}"
+        else:
+            from caic.drivers.can402 import CanLink
+            if cfg["emulate"]:
+                import canopen
+
+                from firmware_sim.boards import EmulatedBoards
+                from firmware_sim.rig import Rig
+                rig = Rig(setup.plant)
+                board_net = canopen.Network(open_bus(bus_kwargs))
+                board_net.connect()
+                boards = EmulatedBoards(rig, board_net, node_ids=[int(x) for x in cfg["node_ids"]])
+                boards.start()
+            if args.can_log:
+                tap = open_bus(bus_kwargs)
+                pieces.append(can.Notifier(tap, [can.Logger(args.can_log)]))
+            link = CanLink(open_bus(bus_kwargs), node_ids=[int(x) for x in cfg["node_ids"]],
+                           heartbeat_timeout=cfg["heartbeat_timeout_s"],
+                           rpdo_timeout_ms=int(cfg["rpdo_timeout_ms"]))
+            where = f"CANopen ({bus_kwargs or 'can.conf'})"
+        print(f"run: {mode} through {where}, {'lock-step' if args.lockstep else 'wall clock'}, "
+              f"{'emulated boards' if cfg['emulate'] else 'boards on the wire'}", file=sys.stderr)
         pacer = None if args.lockstep else Pacer(setup.plant.plant_control_period_s)
         wrapped = link if args.lockstep else PacedLink(link)
         wrapped.open()
-        print("run: drives in OPERATION ENABLED", file=sys.stderr)
+        print("run: drives enabled", file=sys.stderr)
         try:
             result = experiment(setup, Scenario(mode, args.duration), wrapped, rig,
                                 progress=lambda t, total: print(f"run: {t:5.1f} / {total:g} s", file=sys.stderr),
@@ -160,8 +185,11 @@ def main(args) -> int:
         if boards is not None:
             boards.stop()
             board_net.disconnect()
+        if board is not None:
+            board.stop()
     m = metrics(result)
-    m["link"] = {"type": cfg["type"], "lockstep": args.lockstep, "bus": bus_kwargs,
+    m["link"] = {"type": cfg["type"], "lockstep": args.lockstep, "bus": bus_kwargs or None,
+                 **({"frames": link.rx.counters} if cfg["type"] == "serial" else {}),
                  **({} if pacer is None else {**pacer.stats(), "missed_cycles": wrapped.missed})}
     (out / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
     write_csv(result, out / "timeseries.csv")

@@ -28,15 +28,14 @@ CW_ENABLE, CW_QUICK_STOP = 0x0F, 0x02
 CST = 10  # modes of operation: cyclic synchronous torque
 
 
-def bus_from(bus=None, **kwargs) -> can.BusABC:
-    """An injected python-can bus, or one built from python-can keyword arguments (interface,
-    channel, bitrate, ...), or, with none given, from the user's can.conf / environment."""
-    return bus if bus is not None else can.Bus(**kwargs)
-
-
 class CanLink(Link):
-    def __init__(self, bus: can.BusABC, node_ids=(1, 2, 3), eds=EDS, heartbeat_timeout: float = 0.5,
-                 rpdo_timeout_ms: int = 100, sync_during_bringup: float = 0.01):
+    def __init__(self, bus: can.BusABC | None = None, node_ids=(1, 2, 3), eds=EDS,
+                 heartbeat_timeout: float = 0.5, rpdo_timeout_ms: int = 100,
+                 sync_during_bringup: float = 0.01, **bus_kwargs):
+        """bus: an injected python-can bus; without one, a bus is built from python-can keyword
+        arguments (interface=, channel=, bitrate=, ...) or, with none given, the user's can.conf."""
+        if bus is None:
+            bus = can.Bus(**bus_kwargs)
         self.ids = tuple(node_ids)
         self.n = len(self.ids)
         logging.getLogger("canopen.profiles.p402").setLevel(logging.ERROR)  # op mode is set by SDO
@@ -157,7 +156,9 @@ class CanLink(Link):
         for nid in self.ids:
             if now - self._last_hb.get(nid, now) > self.heartbeat_timeout:
                 self._stop_all()
-                raise LinkError(f"node {nid}: heartbeat missing for more than {self.heartbeat_timeout:g} s")
+                msg = f"node {nid}: heartbeat missing for more than {self.heartbeat_timeout:g} s"
+                log.error(msg)
+                raise LinkError(msg)
         states = []
         for node in self.nodes:
             sw = values[(node.id, 0x6041)]
@@ -166,7 +167,9 @@ class CanLink(Link):
             states.append(state)
             if state != "OPERATION ENABLED":
                 self._stop_all()
-                raise LinkError(f"node {node.id}: left OPERATION ENABLED (statusword 0x{sw:04X}, {state})")
+                msg = f"node {node.id}: left OPERATION ENABLED (statusword 0x{sw:04X}, {state})"
+                log.error(msg)
+                raise LinkError(msg)
         counts = np.array([values[(nid, 0x6064)] for nid in self.ids], dtype=np.int64)
         codes = np.array([values[(nid, 0x2100)] for nid in self.ids], dtype=float)
         return Feedback(counts, codes * self.N_per_code, tuple(states))

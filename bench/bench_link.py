@@ -1,0 +1,140 @@
+"""Link benchmark: prints a table and writes bench/results/link.json.
+
+1. SYNC-to-all-feedback latency (median, p99, max): the time from the SYNC a cycle sends until
+   TPDO1 of all three emulated drives is in, in lock-step, on python-can's virtual bus (drives in
+   this process) and through `caic hub` (drives in a `caic boards` process); and the lock-step
+   speed against real time of those cycles (plant included).
+2. A 60 s wall-clock `caic run` through the hub (pretension included): cycle-start jitter, late
+   and missed cycles.
+Targets on the project's machine: no missed cycle in the 60 s run, p99 jitter <= 1 ms, lock-step
+>= 10x real time.
+"""
+from __future__ import annotations
+
+import json
+import pathlib
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+
+import can
+import canopen
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+CAIC = [sys.executable, "-c", "import sys; from caic.cli import main; sys.exit(main())"]
+
+from caic.cli.rig import DEFAULT_RIG  # noqa: E402
+from caic.drivers.can402 import CanLink  # noqa: E402
+from firmware_sim.boards import EmulatedBoards  # noqa: E402
+from firmware_sim.rig import Rig, RigParams  # noqa: E402
+
+
+def latency(link: CanLink, cycles: int) -> dict:
+    lat = []
+    t0 = time.perf_counter()
+    for _ in range(cycles):
+        t = time.perf_counter()
+        link.write(np.zeros(3))
+        link.read(0.5)
+        lat.append(time.perf_counter() - t)
+    wall = time.perf_counter() - t0
+    a = np.array(lat) * 1e3
+    return {"cycles": cycles, "median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)),
+            "max_ms": float(a.max()), "lockstep_x_realtime": cycles * 0.01 / wall}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def hub_run_file(port: int, directory: pathlib.Path) -> pathlib.Path:
+    text = (ROOT / "firmware_sim" / "rigs" / "run_hub.toml").read_text()
+    text = text.replace('rig = "caic2dof.toml"', f'rig = "{DEFAULT_RIG}"').replace("port = 29536", f"port = {port}")
+    path = directory / "run_hub.toml"
+    path.write_text(text)
+    return path
+
+
+def main() -> int:
+    params = RigParams.from_file(DEFAULT_RIG)
+    out = {}
+    print("latency on the virtual bus ...", file=sys.stderr)
+    net = canopen.Network(can.Bus(interface="virtual", channel="bench"))
+    net.connect()
+    boards = EmulatedBoards(Rig(params), net)
+    boards.start()
+    link = CanLink(can.Bus(interface="virtual", channel="bench"))
+    link.open()
+    out["virtual"] = latency(link, 2000)
+    link.close()
+    boards.stop()
+    net.disconnect()
+
+    with tempfile.TemporaryDirectory() as d:
+        port = free_port()
+        run_file = hub_run_file(port, pathlib.Path(d))
+        hub = subprocess.Popen(CAIC + ["hub", "--port", str(port)], stderr=subprocess.PIPE, text=True)
+        hub.stderr.readline()
+        procs = [hub]
+        try:
+            bp = subprocess.Popen(CAIC + ["boards", "--config", str(run_file)], stderr=subprocess.PIPE, text=True)
+            procs.append(bp)
+            bp.stderr.readline()
+            print("latency through the hub ...", file=sys.stderr)
+            link = CanLink(can.Bus(interface="socketcand", host="127.0.0.1", port=port, channel="caic",
+                                   tcp_tune=True))
+            link.open()
+            out["hub"] = latency(link, 1000)
+            link.close()
+            bp.terminate()
+            bp.wait(10)
+            bp = subprocess.Popen(CAIC + ["boards", "--config", str(run_file)], stderr=subprocess.PIPE, text=True)
+            procs.append(bp)
+            bp.stderr.readline()
+            print("60 s wall-clock run through the hub ...", file=sys.stderr)
+            run_dir = pathlib.Path(d) / "wall"
+            duration = 60.0 - params.plant_pretension_s
+            r = subprocess.run(CAIC + ["run", "--config", str(run_file), "--duration", str(duration),
+                                       "--out", str(run_dir)], capture_output=True, text=True)
+            if r.returncode != 0:
+                print(r.stderr, file=sys.stderr)
+                out["wall_clock_60s"] = {"error": r.stderr.strip().splitlines()[-1]}
+            else:
+                m = json.loads((run_dir / "metrics.json").read_text())
+                out["wall_clock_60s"] = {k: m["link"][k] for k in ("cycles", "late_cycles", "missed_cycles", "jitter_ms")}
+        finally:
+            for p in reversed(procs):
+                p.terminate()
+                try:
+                    p.wait(10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+
+    w = out["wall_clock_60s"]
+    out["targets"] = {"missed_cycles_60s": 0, "jitter_p99_ms_max": 1.0, "lockstep_x_realtime_min": 10.0,
+                      "met": {"missed": w.get("missed_cycles") == 0,
+                              "jitter": w.get("jitter_ms", {}).get("p99", 1e9) <= 1.0,
+                              "lockstep_virtual": out["virtual"]["lockstep_x_realtime"] >= 10.0,
+                              "lockstep_hub": out["hub"]["lockstep_x_realtime"] >= 10.0}}
+    print(f"{'path':>8} {'median ms':>10} {'p99 ms':>8} {'max ms':>8} {'lock-step x':>12}")
+    for k in ("virtual", "hub"):
+        r = out[k]
+        print(f"{k:>8} {r['median_ms']:>10.3f} {r['p99_ms']:>8.3f} {r['max_ms']:>8.3f} {r['lockstep_x_realtime']:>12.1f}")
+    if "jitter_ms" in w:
+        print(f"60 s wall clock through the hub: {w['cycles']} cycles, {w['late_cycles']} late, "
+              f"{w['missed_cycles']} missed, jitter median {w['jitter_ms']['median']:.3f} ms, "
+              f"p99 {w['jitter_ms']['p99']:.3f} ms, max {w['jitter_ms']['max']:.3f} ms")
+    res = ROOT / "bench" / "results"
+    res.mkdir(parents=True, exist_ok=True)
+    (res / "link.json").write_text(json.dumps(out, indent=2) + "\n")
+    print(f"targets met: {out['targets']['met']}; wrote {res / 'link.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

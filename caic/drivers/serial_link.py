@@ -1,0 +1,81 @@
+"""A custom motor board on a UART: the COBS protocol of caic.frame carried by pyserial.
+
+Per cycle the host sends one command frame (a sequence number and a duty per actuator) and the
+board answers with one feedback frame of the same sequence number (encoder counts, tension ADC
+codes, status). Bad frames are dropped and counted by the receiver, never raised; a cycle whose
+feedback does not arrive before the deadline raises FeedbackTimeout. The board has no object
+dictionary, so the scales come from the run file.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from caic.drivers import Feedback, FeedbackTimeout, Link, LinkError
+from caic.frame import Receiver, encode_command
+
+STATUS_ENABLED = 0x01
+STATUS_FAULT = 0x02
+STATUS_WATCHDOG = 0x04
+
+
+def state_of(status: int) -> str:
+    if status & STATUS_FAULT:
+        return "FAULT"
+    if status & STATUS_WATCHDOG:
+        return "QUICK STOP ACTIVE"
+    return "OPERATION ENABLED" if status & STATUS_ENABLED else "SWITCH ON DISABLED"
+
+
+class SerialLink(Link):
+    def __init__(self, port, n: int, m_per_count: float, N_per_code: float):
+        """port: an open pyserial port (serial.Serial or serial_for_url), read timeouts short."""
+        self.port, self.n = port, n
+        self.m_per_count, self.N_per_code = m_per_count, N_per_code
+        self.rx = Receiver("feedback")
+        self.seq = 0
+        self._pending = []
+        self._last = None  # (seq, Feedback): a second read in the same cycle returns it again
+
+    def open(self) -> None:
+        self.write(np.zeros(self.n))
+
+    def write(self, cmd) -> None:
+        self.seq = (self.seq + 1) & 0xFF
+        self.port.write(encode_command(self.seq, np.asarray(cmd, dtype=float)))
+
+    def read(self, timeout: float) -> Feedback:
+        if self._last is not None and self._last[0] == self.seq:
+            return self._last[1]
+        deadline = time.monotonic() + timeout
+        while True:
+            for f in self._pending:
+                if f.seq == self.seq:
+                    self._pending = []
+                    if len(f.counts) != self.n:
+                        raise LinkError(f"serial board: {len(f.counts)} actuators, expected {self.n}")
+                    states = tuple(state_of(int(s)) for s in f.status)
+                    bad = [i for i, s in enumerate(states) if s != "OPERATION ENABLED"]
+                    if bad:
+                        raise LinkError(f"serial board: actuator {bad[0] + 1} is {states[bad[0]]} "
+                                        f"(status 0x{int(f.status[bad[0]]):02X})")
+                    fb = Feedback(f.counts, f.adc * self.N_per_code, states)
+                    self._last = (self.seq, fb)
+                    return fb
+            self._pending = []
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise FeedbackTimeout(f"serial board: no feedback for frame {self.seq} within "
+                                      f"{timeout * 1e3:.0f} ms ({self.rx.counters})")
+            self.port.timeout = min(left, 0.05)
+            data = self.port.read(max(1, self.port.in_waiting))
+            if data:
+                self._pending = self.rx.feed(data)
+
+    def close(self) -> None:
+        try:
+            self.port.write(encode_command((self.seq + 1) & 0xFF, np.zeros(self.n)))
+            self.port.flush()
+        finally:
+            self.port.close()

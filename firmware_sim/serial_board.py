@@ -1,0 +1,67 @@
+"""A custom motor board on a pseudo-terminal, backed by the rig plant.
+
+The board reads command frames from the pty (the C codec through caic.frame, as the board's own
+firmware would run it), applies the duties, advances the plant exactly one control period per
+command (so a host that paces itself sets the time: lock-step by construction), and answers with
+a feedback frame of the same sequence number. It holds the calibration support for the rig's
+pretension time, like the CAN drives. If no command arrives for `watchdog_s` (wall clock) it
+stops driving and reports STATUS_WATCHDOG, so a dead host does not leave the cables pulling.
+"""
+from __future__ import annotations
+
+import os
+import select
+import threading
+import time
+import tty
+
+import numpy as np
+
+from caic.frame import Receiver, encode_feedback
+from firmware_sim.rig import Rig
+
+STATUS_ENABLED, STATUS_FAULT, STATUS_WATCHDOG = 0x01, 0x02, 0x04
+
+
+class SerialBoard:
+    def __init__(self, rig: Rig, watchdog_s: float = 0.1):
+        self.rig = rig
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        self.path = os.ttyname(self.slave)
+        self.rx = Receiver("command")
+        self.watchdog_s = watchdog_s
+        self.status = STATUS_ENABLED
+        self.cycles = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._serve, name="serial-board", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        os.close(self.master)
+        os.close(self.slave)
+
+    def _serve(self) -> None:
+        last = time.monotonic()
+        while not self._stop.is_set():
+            ready, _, _ = select.select([self.master], [], [], 0.005)
+            if not ready:
+                if self.status & STATUS_ENABLED and time.monotonic() - last > self.watchdog_s:
+                    self.status = STATUS_WATCHDOG  # the host went silent: stop driving
+                continue
+            try:
+                data = os.read(self.master, 4096)
+            except OSError:
+                break
+            for cmd in self.rx.feed(data):
+                last = time.monotonic()
+                duty = cmd.duty if self.status & STATUS_ENABLED else np.zeros(len(cmd.duty))
+                self.rig.support(self.rig.time < self.rig.p.plant_pretension_s)
+                self.rig.advance(duty)
+                self.cycles += 1
+                counts, codes = self.rig.read()
+                os.write(self.master, encode_feedback(cmd.seq, counts, codes, [self.status] * len(counts)))
