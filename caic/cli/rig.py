@@ -245,17 +245,21 @@ class DirectLink(Link):
     def __init__(self, rig: Rig):
         self.rig, self.n = rig, 3
         self.m_per_count = rig.p.encoder_m_per_count
+        self._N_per_code = rig.p.tension_N_per_code
         self._states = ("OPERATION ENABLED",) * 3
+        self._supported = True
 
     def open(self) -> None:
         pass
 
     def read(self, timeout: float) -> Feedback:
         counts, codes = self.rig.read()
-        return Feedback(counts, codes * self.rig.p.tension_N_per_code, self._states)
+        return Feedback(counts, codes * self._N_per_code, self._states)
 
     def write(self, cmd) -> None:
-        self.rig.support(self.rig.time < self.rig.p.plant_pretension_s)
+        if self._supported and self.rig.time >= self.rig.p.plant_pretension_s:
+            self.rig.support(False)
+            self._supported = False
         self.rig.advance(cmd)
 
     def close(self) -> None:
@@ -326,7 +330,7 @@ def experiment(setup: Setup, sc: Scenario, link: Link, rig: Rig | None = None, p
         t = k * dt
         th_d, thd_d = trajectory(setup.trajectory, t, sc.hold)
         ld, ld_dot = chain.lengths_and_rates(th_d, thd_d)
-        ld = ld + offsets
+        ld += offsets
         if sc.push is not None and rig is not None:
             tx, ty, start, ramp = sc.push
             f = 0.0 if t < start else min(1.0, (t - start) / ramp) if ramp > 0 else 1.0
