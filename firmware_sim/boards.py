@@ -1,6 +1,6 @@
 """Emulated CiA 402 cable drives on canopen.LocalNode, sharing one rig plant.
 
-Each drive is a LocalNode built from the shipped EDS (devices/caic_drive.eds), so its object
+Each drive is a LocalNode built from the shipped EDS (caic/drivers/devices/caic_drive.eds), so its object
 dictionary, PDO mapping and SDO server are the real canopen stack's. On every SYNC (the PDOs are
 synchronous, transmission type 1): each drive applies the last RPDO it received (controlword,
 target torque), runs its 402 state machine, the plant advances exactly one control period, and
@@ -13,7 +13,6 @@ same plant as `caic sim rig`. A real EPOS4 in CST mode closes a current loop ins
 """
 from __future__ import annotations
 
-import pathlib
 import struct
 import threading
 import time
@@ -21,9 +20,8 @@ import time
 import canopen
 import numpy as np
 
+from caic.drivers.can402 import EDS  # the published device description the drive implements
 from firmware_sim.rig import Rig
-
-EDS = pathlib.Path(__file__).resolve().parent / "devices" / "caic_drive.eds"
 SYNC_COB = 0x80
 
 # statusword values of the 402 states (bits 0-6), as canopen.profiles.p402.State402.SW_MASK

@@ -12,7 +12,8 @@ from caic.cli import main
 from caic.cli.rig import DEFAULT_RIG, Scenario, experiment, load, metrics, simulate
 from caic.drivers import LinkError
 from caic.drivers.can402 import CanLink
-from firmware_sim.boards import EDS, EMCY_OVER_CURRENT, EmulatedBoards
+from caic.drivers.can402 import EDS
+from firmware_sim.boards import EMCY_OVER_CURRENT, EmulatedBoards
 from firmware_sim.rig import Rig
 
 SETUP = load(DEFAULT_RIG)

@@ -16,11 +16,12 @@ import time
 import can
 import numpy as np
 
+import firmware_sim
 from caic.cli.rig import Scenario, experiment, load, metrics, plot, summary, write_csv
 from caic.drivers import Feedback, FeedbackTimeout, Link, LinkError
 from firmware_sim.config import RigFileError, load_toml, nonneg, positive, table
 
-DEFAULT_RUN = pathlib.Path(__file__).resolve().parent.parent.parent / "firmware_sim" / "rigs" / "run_virtual.toml"
+DEFAULT_RUN = pathlib.Path(firmware_sim.__file__).resolve().parent / "rigs" / "run_virtual.toml"
 LINK_SCHEMA = {
     "can": {"type": (str, None), "emulate": (bool, None),
             "node_ids": (list, lambda v: None if len(v) == 3 and all(1 <= x <= 127 and x == int(x) for x in v)

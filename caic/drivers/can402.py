@@ -3,7 +3,8 @@
 Set-up by SDO (the drive's tension and travel scales, its RPDO timeout, cyclic synchronous torque
 mode), NMT to OPERATIONAL, the 402 state machine to OPERATION ENABLED, then per cycle: the RPDOs
 (controlword, target torque) and a SYNC; each drive answers with TPDO1 (statusword, position,
-cable tension) and, every 10th SYNC, TPDO2 (velocity, torque); see the EDS and the DBC. A fault stops the run in a defined way: an EMCY, a
+cable tension) and, every 10th SYNC, TPDO2 (velocity, torque); see devices/caic_drive.eds (the
+drive's object dictionary and PDO mapping) and devices/caic_drive.dbc (the traffic, for tools). A fault stops the run in a defined way: an EMCY, a
 missing heartbeat, or a drive leaving OPERATION ENABLED raises LinkError naming the node and the
 code, after every drive has been commanded to quick stop.
 """
@@ -22,7 +23,7 @@ from canopen.profiles.p402 import BaseNode402
 
 from caic.drivers import Feedback, FeedbackTimeout, Link, LinkError
 
-EDS = pathlib.Path(__file__).resolve().parent.parent.parent / "firmware_sim" / "devices" / "caic_drive.eds"
+EDS = pathlib.Path(__file__).resolve().parent / "devices" / "caic_drive.eds"  # the drive, CiA 306
 log = logging.getLogger("caic.can")
 CW_ENABLE, CW_QUICK_STOP = 0x0F, 0x02
 CST = 10  # modes of operation: cyclic synchronous torque
