@@ -123,6 +123,10 @@ class CanLink(Link):
                 if node.on_TPDOs_update_callback in m.callbacks:
                     m.callbacks.remove(node.on_TPDOs_update_callback)
         self._drain()
+        # from here on the cycle's own thread reads the bus: one thread hand-off less per cycle
+        self.network.notifier.stop(self.network.NOTIFIER_SHUTDOWN_TIMEOUT)
+        self.network.notifier = None
+        self._listener = self.network.listeners[0]
         self.opened = True
         self.write(np.zeros(self.n))  # one exchange, so the first read has feedback
 
@@ -141,13 +145,16 @@ class CanLink(Link):
     def read(self, timeout: float) -> Feedback:
         need = set(self.ids)
         deadline = time.monotonic() + timeout
+        bus = self.network.bus
+        while not need <= self._got and self._fault is None:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                missing = sorted(need - self._got)
+                raise FeedbackTimeout(f"no feedback from node(s) {missing} within {timeout * 1e3:.0f} ms")
+            msg = bus.recv(left)
+            if msg is not None:
+                self._listener.on_message_received(msg)  # canopen's dispatch, in this thread
         with self._cond:
-            while not need <= self._got and self._fault is None:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    missing = sorted(need - self._got)
-                    raise FeedbackTimeout(f"no feedback from node(s) {missing} within {timeout * 1e3:.0f} ms")
-                self._cond.wait(left)
             fault = self._fault
             values = dict(self._values)
         if fault is not None:
@@ -188,6 +195,7 @@ class CanLink(Link):
         if self.opened:
             self._stop_all()
             self.opened = False
+            self.network.notifier = can.Notifier(self.network.bus, self.network.listeners, 1.0)
         try:
             self.network.nmt.state = "PRE-OPERATIONAL"
         except can.CanError:
