@@ -18,7 +18,8 @@ What is modelled, and where (parameters and their sources in rigs/*.toml):
 - `support(True)` holds the straight pose (the calibration cylinder, steps 1-3 of VI-A); `push`
   applies an external torque to the moving disc.
 The controller never appears here: `advance` takes duty cycles and returns nothing; the caller reads
-the sensors like a board would. `truth` gives what no sensor sees (for metrics and plots).
+the sensors like a board would. `joint_angles`, `cable_lengths` and `tension` give what no sensor
+sees (for metrics and plots).
 """
 from __future__ import annotations
 
@@ -199,7 +200,6 @@ class Rig:
         m = self.model
         self._nut_q = np.array([m.jnt_qposadr[m.joint(f"nut{i}").id] for i in range(3)])
         self._theta_q = np.array([m.jnt_qposadr[m.joint(n).id] for n in ("theta1", "theta2")])
-        self._theta_v = [m.jnt_dofadr[m.joint(n).id] for n in ("theta1", "theta2")]
         self._disc = m.body("disc").id
         self._hole = np.array([m.site(f"hole{i}").id for i in range(3)])
         self._att = np.array([m.site(f"att{i}").id for i in range(3)])
@@ -252,10 +252,3 @@ class Rig:
         """True cable lengths between the discs [m] (base hole to disc attachment)."""
         d = self.data
         return np.sqrt(np.sum((d.site_xpos[self._att] - d.site_xpos[self._hole]) ** 2, axis=1))
-
-    def truth(self) -> dict:
-        """Everything no sensor sees, as copies."""
-        d = self.data
-        return {"theta": self.joint_angles().copy(), "theta_dot": d.qvel[self._theta_v].copy(),
-                "tension": self.tension(), "length": self.cable_lengths(),
-                "nut": d.qpos[self._nut_q].copy(), "motor_force": d.actuator_force[:3].copy()}

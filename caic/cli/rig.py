@@ -288,9 +288,11 @@ def experiment(setup: Setup, sc: Scenario, link: Link, rig: Rig | None = None, p
     chain = setup.model_chain(err)
     offsets = np.asarray(err.attach_m, dtype=float)
     preload = p.plant_preload_N
+    # the pid mode has no coordinator: it gets the same eq. (36) monitor from a CAIC's C code
     mon = CAIC(AICParams(), PIDParams(), n=3, dt=dt, preload=preload,
                tension_min=setup.monitor["tension_min_N"], load_sum_max=setup.monitor["load_sum_max_N"],
-               torque_arm=p.mechanism_disc_radius_m, torque_tol=setup.monitor["torque_tol_Nm"])
+               torque_arm=p.mechanism_disc_radius_m, torque_tol=setup.monitor["torque_tol_Nm"]) \
+        if sc.mode == "pid" else None
     t_wall = time.perf_counter()
     timeout = max(dt, 0.5) if pace is None else dt
 

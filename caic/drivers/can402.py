@@ -47,7 +47,7 @@ class CanLink(Link):
         self.heartbeat_timeout = heartbeat_timeout
         self.rpdo_timeout_ms = rpdo_timeout_ms
         self._bringup_period = sync_during_bringup
-        self._cond = threading.Condition()
+        self._lock = threading.Lock()  # the notifier thread (bring-up, close) against the cycle
         self._got = set()   # node ids whose TPDO1 arrived since the last SYNC
         self._values = {}
         self._fault = None
@@ -66,19 +66,16 @@ class CanLink(Link):
         else:
             vel, torque = struct.unpack_from("<ih", pdo_map.data)
             vals = {0x606C: vel, 0x6077: torque}
-        with self._cond:
+        with self._lock:
             self._values.update({(nid, index): v for index, v in vals.items()})
             if which == 1:
                 self._got.add(nid)
-                if len(self._got) == self.n:
-                    self._cond.notify_all()
 
     def _on_emcy(self, nid, err):
-        with self._cond:
+        with self._lock:
             if err.code != 0 and self._fault is None:
                 self._fault = f"node {nid}: EMCY 0x{err.code:04X} ({err.get_desc() or 'drive fault'})"
                 log.error(self._fault)
-            self._cond.notify_all()
 
     def _on_heartbeat(self, nid, state):
         self._last_hb[nid] = time.monotonic()
@@ -131,12 +128,12 @@ class CanLink(Link):
         self.write(np.zeros(self.n))  # one exchange, so the first read has feedback
 
     def _drain(self):
-        with self._cond:
+        with self._lock:
             self._got.clear()
 
     def write(self, cmd) -> None:
         cmd = np.clip(np.asarray(cmd, dtype=float), -1.0, 1.0)
-        with self._cond:
+        with self._lock:
             self._got.clear()
         for cob, c in zip(self._rpdo_cob, cmd):   # the layout of 1600: controlword, target torque
             self.network.send_message(cob, struct.pack("<Hh", CW_ENABLE, int(round(c * 1000))))
@@ -154,7 +151,7 @@ class CanLink(Link):
             msg = bus.recv(left)
             if msg is not None:
                 self._listener.on_message_received(msg)  # canopen's dispatch, in this thread
-        with self._cond:
+        with self._lock:
             fault = self._fault
             values = dict(self._values)
         if fault is not None:
