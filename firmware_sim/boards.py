@@ -99,6 +99,7 @@ class EmulatedBoards:
         self._target = np.zeros(len(self.ids))
         self._cw = [0] * len(self.ids)
         self._last_rpdo = [time.monotonic()] * len(self.ids)
+        self.quick_stop_delay = [None] * len(self.ids)  # [s] last RPDO to watchdog quick stop
         self._sat_cycles = [0] * len(self.ids)
         self._over_current_cycles = int(round(over_current_s / p.plant_control_period_s))
         self._travel = travel_m
@@ -190,6 +191,7 @@ class EmulatedBoards:
                     if d.enabled and timeout > 0 and now - self._last_rpdo[i] > timeout:
                         d.quick_stop()
                         self._target[i] = 0.0
+                        self.quick_stop_delay[i] = now - self._last_rpdo[i]
 
     def states(self) -> list:
         return [d.state for d in self.drives]

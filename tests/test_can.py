@@ -82,9 +82,11 @@ def test_a_silent_master_makes_the_drives_quick_stop_within_the_timeout(bench):
     t0 = time.monotonic()
     while boards.states() != ["QUICK STOP ACTIVE"] * 3 and time.monotonic() - t0 < 1.0:
         time.sleep(0.002)
-    waited = time.monotonic() - t0
     assert boards.states() == ["QUICK STOP ACTIVE"] * 3
-    assert waited < 0.1 + 0.05  # the 100 ms RPDO timeout, plus the watchdog's 5 ms tick and slack
+    # each drive stopped after the configured 100 ms without RPDOs, within its watchdog's 5 ms tick
+    # (and what a loaded machine adds to a thread's wake-up)
+    for delay in boards.quick_stop_delay:
+        assert 0.1 <= delay < 0.1 + 0.03
 
 
 def test_a_drive_leaving_operation_enabled_stops_the_run(bench):

@@ -151,6 +151,8 @@ class CanLink(Link):
             msg = bus.recv(left)
             if msg is not None:
                 self._listener.on_message_received(msg)  # canopen's dispatch, in this thread
+        while (msg := bus.recv(0)) is not None:  # and whatever else is queued: EMCY, heartbeats
+            self._listener.on_message_received(msg)
         with self._lock:
             fault = self._fault
             values = dict(self._values)
