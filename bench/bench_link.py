@@ -1,9 +1,10 @@
 """Link benchmark: prints a table and writes bench/results/link.json.
 
 1. SYNC-to-all-feedback latency (median, p99, max): the time from the SYNC a cycle sends until
-   TPDO1 of all three emulated drives is in, in lock-step, on python-can's virtual bus (drives in
-   this process) and through `caic hub` (drives in a `caic boards` process); and the lock-step
-   speed against real time of those cycles (plant included).
+   TPDO1 of all three emulated drives is in, in lock-step, on python-can's virtual bus with the
+   drives in this process (in this thread, as `caic run --lockstep` runs them, and, for
+   comparison, on canopen's notifier thread) and through `caic hub` (drives in a `caic boards`
+   process); and the lock-step speed against real time of those cycles (plant included).
 2. A 60 s wall-clock `caic run` through the hub (pretension included): cycle-start jitter, late
    and missed cycles.
 Targets on the project's machine: no missed cycle in the 60 s run, p99 jitter <= 1 ms, lock-step
@@ -70,7 +71,12 @@ def main() -> int:
     boards.start()
     link = CanLink(can.Bus(interface="virtual", channel="bench"))
     link.open()
+    out["virtual_threads"] = latency(link, 2000)
+    boards.detach()            # as `caic run --lockstep` runs in-process drives: in one thread
+    link.pump = boards.pump
     out["virtual"] = latency(link, 2000)
+    link.pump = None
+    boards.attach()
     link.close()
     boards.stop()
     net.disconnect()
@@ -121,10 +127,10 @@ def main() -> int:
                               "jitter": w.get("jitter_ms", {}).get("p99", 1e9) <= 1.0,
                               "lockstep_virtual": out["virtual"]["lockstep_x_realtime"] >= 10.0,
                               "lockstep_hub": out["hub"]["lockstep_x_realtime"] >= 10.0}}
-    print(f"{'path':>8} {'median ms':>10} {'p99 ms':>8} {'max ms':>8} {'lock-step x':>12}")
-    for k in ("virtual", "hub"):
+    print(f"{'path':>16} {'median ms':>10} {'p99 ms':>8} {'max ms':>8} {'lock-step x':>12}")
+    for k in ("virtual", "virtual_threads", "hub"):
         r = out[k]
-        print(f"{k:>8} {r['median_ms']:>10.3f} {r['p99_ms']:>8.3f} {r['max_ms']:>8.3f} {r['lockstep_x_realtime']:>12.1f}")
+        print(f"{k:>16} {r['median_ms']:>10.3f} {r['p99_ms']:>8.3f} {r['max_ms']:>8.3f} {r['lockstep_x_realtime']:>12.1f}")
     if "jitter_ms" in w:
         print(f"60 s wall clock through the hub: {w['cycles']} cycles, {w['late_cycles']} late, "
               f"{w['missed_cycles']} missed, jitter median {w['jitter_ms']['median']:.3f} ms, "

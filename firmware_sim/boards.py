@@ -126,6 +126,25 @@ class EmulatedBoards:
             node.nmt.state = "PRE-OPERATIONAL"
         self._watchdog.start()
 
+    def detach(self) -> None:
+        """Stop the network's notifier thread: from now on `pump` delivers the frames, in the
+        caller's thread (lock-step in one thread: no hand-off between threads per cycle)."""
+        if self.network.notifier is not None:
+            self.network.notifier.stop(self.network.NOTIFIER_SHUTDOWN_TIMEOUT)
+            self.network.notifier = None
+
+    def attach(self) -> None:
+        """Back to a notifier thread (undoes `detach`)."""
+        if self.network.notifier is None:
+            import can
+            self.network.notifier = can.Notifier(self.network.bus, self.network.listeners, 1.0)
+
+    def pump(self) -> None:
+        """Handle every frame queued for the drives (after `detach`)."""
+        bus, listener = self.network.bus, self.network.listeners[0]
+        while (msg := bus.recv(0)) is not None:
+            listener.on_message_received(msg)
+
     def stop(self) -> None:
         self._stop.set()
         for node in self.nodes:

@@ -50,9 +50,13 @@ def test_drives_reach_operation_enabled_and_report_their_scales(bench):
     assert fb.status == ("OPERATION ENABLED",) * 3 and fb.counts.dtype.kind == "i"
 
 
-def test_lockstep_position_run_agrees_with_caic_sim_rig_within_10_percent(bench):
+@pytest.mark.parametrize("one_thread", [False, True])
+def test_lockstep_position_run_agrees_with_caic_sim_rig_within_10_percent(bench, one_thread):
     rig, boards, link, _ = bench
     link.open()
+    if one_thread:  # the drives in this thread, as caic run --lockstep runs in-process drives
+        boards.detach()
+        link.pump = boards.pump
     over_can = metrics(experiment(SETUP, Scenario("position", 10.0), link, rig))
     direct = metrics(simulate(SETUP, Scenario("position", 10.0)))
     for key in ("tracking_error_max_m", "tension_std_N", "aic_output_range_N", "tension_max_N"):

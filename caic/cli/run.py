@@ -169,11 +169,18 @@ def main(args) -> int:
         wrapped = link if args.lockstep else PacedLink(link)
         wrapped.open()
         print("run: drives enabled", file=sys.stderr)
+        one_thread = args.lockstep and boards is not None
+        if one_thread:  # lock-step with the drives in this process: run them in this thread too
+            boards.detach()
+            link.pump = boards.pump
         try:
             result = experiment(setup, Scenario(mode, args.duration), wrapped, rig,
                                 progress=lambda t, total: print(f"run: {t:5.1f} / {total:g} s", file=sys.stderr),
                                 pace=pacer)
         finally:
+            if one_thread:
+                link.pump = None
+                boards.attach()
             wrapped.close()
     except LinkError as exc:
         print(f"caic run: stopped: {exc}", file=sys.stderr)

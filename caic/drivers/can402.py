@@ -55,6 +55,7 @@ class CanLink(Link):
         self.m_per_count = None
         self.N_per_code = None
         self.opened = False
+        self.pump = None  # lock-step with the drives in this thread: read() runs them first
 
     # --- callbacks (the network's notifier thread) ----------------------------------------------
     def _on_tpdo(self, nid, which, pdo_map):
@@ -148,6 +149,8 @@ class CanLink(Link):
             if left <= 0:
                 missing = sorted(need - self._got)
                 raise FeedbackTimeout(f"no feedback from node(s) {missing} within {timeout * 1e3:.0f} ms")
+            if self.pump is not None:
+                self.pump()
             msg = bus.recv(left)
             if msg is not None:
                 self._listener.on_message_received(msg)  # canopen's dispatch, in this thread
