@@ -65,9 +65,11 @@ class PacedLink(Link):
 
 
 class Pacer:
-    """Absolute 10 ms deadlines: sleeps to within a millisecond of each cycle start, then spins
-    (the scheduler's wake-up is too coarse for sub-millisecond starts), and records how late each
-    cycle started."""
+    """Absolute 10 ms deadlines: sleeps to within SPIN_S of each cycle start, then spins (the
+    scheduler's wake-up is coarser than that), and records how late each cycle started. (A 0.2 ms
+    spin was tried: p99 jitter 4.1 ms through the hub against 0.23-0.85 ms with 1 ms.)"""
+
+    SPIN_S = 1e-3
 
     def __init__(self, period: float):
         self.period = period
@@ -81,8 +83,8 @@ class Pacer:
             self.t0 = now
         start = self.t0 + k * self.period
         if now < start:
-            if start - now > 1e-3:
-                time.sleep(start - now - 1e-3)
+            if start - now > self.SPIN_S:
+                time.sleep(start - now - self.SPIN_S)
             while (now := time.perf_counter()) < start:
                 pass
         elif now > start + self.period:
