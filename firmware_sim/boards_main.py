@@ -2,6 +2,7 @@
 a run file names (e.g. through `caic hub`). Runs until SIGINT or SIGTERM."""
 from __future__ import annotations
 
+import gc
 import signal
 import sys
 import threading
@@ -26,6 +27,8 @@ def run(run_file, stop: threading.Event | None = None) -> int:
     net.connect()
     boards = EmulatedBoards(Rig(params), net, node_ids=ids)
     boards.start()
+    gc.collect()
+    gc.freeze()  # what is set up now is never traversed by a full collection mid-run
     print(f"boards: drives {ids} on {bus_kwargs or 'can.conf'}, waiting for the master", file=sys.stderr,
           flush=True)
     stop = stop or threading.Event()

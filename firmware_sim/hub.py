@@ -8,6 +8,7 @@ go out as `< frame ID SEC.USEC HEX >`. Binds to loopback only unless told otherw
 """
 from __future__ import annotations
 
+import gc
 import socket
 import socketserver
 import threading
@@ -105,6 +106,8 @@ class Hub(socketserver.ThreadingTCPServer):
 
 def serve(host: str, port: int, ready=None) -> None:
     with Hub(host, port) as hub:
+        gc.collect()
+        gc.freeze()  # keep full collections short while frames flow
         if ready is not None:
             ready(hub)
         hub.serve_forever(poll_interval=0.1)

@@ -8,6 +8,7 @@ through python-can's loggers (.blf, .asc, .log by suffix).
 """
 from __future__ import annotations
 
+import gc
 import json
 import pathlib
 import sys
@@ -171,6 +172,10 @@ def main(args) -> int:
         wrapped = link if args.lockstep else PacedLink(link)
         wrapped.open()
         print("run: drives enabled", file=sys.stderr)
+        # a full collection of everything set up so far took 48 ms mid-run (two missed cycles
+        # each): collect it once now and exempt it from later collections
+        gc.collect()
+        gc.freeze()
         one_thread = args.lockstep and boards is not None
         if one_thread:  # lock-step with the drives in this process: run them in this thread too
             boards.detach()
