@@ -20,7 +20,8 @@ import time
 import canopen
 import numpy as np
 
-from caic.drivers.can402 import EDS  # the published device description the drive implements
+# the published device description the drive implements, and its PDO byte layouts
+from caic.drivers.can402 import EDS, RPDO1, TPDO1, TPDO2
 from firmware_sim.rig import Rig
 SYNC_COB = 0x80
 
@@ -156,7 +157,7 @@ class EmulatedBoards:
             self._rpdo_timeout[i] = struct.unpack("<H", data)[0] / 1000.0
 
     def _on_rpdo(self, i: int, pdo_map) -> None:
-        cw, target = struct.unpack_from("<Hh", pdo_map.data)   # the layout of 1600
+        cw, target = RPDO1.unpack_from(pdo_map.data)
         with self._lock:
             self._cw[i] = cw
             self._target[i] = target / 1000.0
@@ -179,12 +180,12 @@ class EmulatedBoards:
                 vel = (counts[i] - self._counts_prev[i]) / self.rig.p.plant_control_period_s
                 torque = force[i] / (self.rig.p.screw_efficiency * self.rig.p.screw_ratio_rad_per_m)
                 # the TPDO layouts of the EDS: 1A00 every SYNC, 1A01 every 10th (1801 type 10)
-                self.network.send_message(self._tpdo_cob[i][0], struct.pack(
-                    "<HiH", d.statusword, int(counts[i]), int(codes[i])))
+                self.network.send_message(self._tpdo_cob[i][0], TPDO1.pack(
+                    d.statusword, int(counts[i]), int(codes[i])))
                 if self.cycles % self._tpdo2_every == 0:
                     per_mille = int(np.clip(round(torque / RATED_TORQUE_NM * 1000), -32768, 32767))
-                    self.network.send_message(self._tpdo_cob[i][1], struct.pack(
-                        "<ih", int(np.clip(round(vel), -2**31, 2**31 - 1)), per_mille))
+                    self.network.send_message(self._tpdo_cob[i][1], TPDO2.pack(
+                        int(np.clip(round(vel), -2**31, 2**31 - 1)), per_mille))
             self._counts_prev = counts
 
     def _check_faults(self, i, node, d, force, counts) -> None:

@@ -50,6 +50,17 @@ def test_drives_reach_operation_enabled_and_report_their_scales(bench):
     assert fb.status == ("OPERATION ENABLED",) * 3 and fb.counts.dtype.kind == "i"
 
 
+def test_pdo_layouts_match_the_eds_mapping():
+    from caic.drivers.can402 import RPDO1, TPDO1, TPDO2
+    od = canopen.import_od(str(EDS), 1)
+    fmt = {canopen.objectdictionary.UNSIGNED16: "H", canopen.objectdictionary.INTEGER16: "h",
+           canopen.objectdictionary.INTEGER32: "i"}
+    for layout, mapping in ((RPDO1, 0x1600), (TPDO1, 0x1A00), (TPDO2, 0x1A01)):
+        entries = [od[mapping][k].default for k in range(1, od[mapping][0].default + 1)]
+        codes = "".join(fmt[od[e >> 16].data_type] for e in entries)
+        assert layout.format == "<" + codes and layout.size * 8 == sum(e & 0xFF for e in entries)
+
+
 @pytest.mark.parametrize("one_thread", [False, True])
 def test_lockstep_position_run_agrees_with_caic_sim_rig_within_10_percent(bench, one_thread):
     rig, boards, link, _ = bench

@@ -29,7 +29,7 @@ class Link(ABC):
     feedback of the last cycle and `write` this cycle's commands; `close` stops them safely."""
 
     n: int
-    m_per_count: float
+    m_per_count: float  # [m] cable travel per encoder count: a float, or (n,) when drives differ
 
     @abstractmethod
     def open(self) -> None: ...

@@ -26,6 +26,10 @@ from caic.drivers import Feedback, FeedbackTimeout, Link, LinkError
 EDS = pathlib.Path(__file__).resolve().parent / "devices" / "caic_drive.eds"  # the drive, CiA 306
 log = logging.getLogger("caic.can")
 CW_ENABLE, CW_QUICK_STOP = 0x0F, 0x02
+# the byte layouts of the EDS's PDO mappings, for both ends of the wire (struct formats)
+RPDO1 = struct.Struct("<Hh")   # 1600: controlword, target torque [per mille]
+TPDO1 = struct.Struct("<HiH")  # 1A00: statusword, position actual [counts], cable tension [code]
+TPDO2 = struct.Struct("<ih")   # 1A01: velocity actual [counts/s], torque actual [per mille]
 CST = 10  # modes of operation: cyclic synchronous torque
 
 
@@ -62,10 +66,10 @@ class CanLink(Link):
         # the layouts of the EDS: 1A00 (statusword, position, tension) every SYNC, 1A01 (velocity,
         # torque) every 10th; a cycle waits for TPDO1 of every drive
         if which == 1:
-            sw, pos, tension = struct.unpack_from("<HiH", pdo_map.data)
+            sw, pos, tension = TPDO1.unpack_from(pdo_map.data)
             vals = {0x6041: sw, 0x6064: pos, 0x2100: tension}
         else:
-            vel, torque = struct.unpack_from("<ih", pdo_map.data)
+            vel, torque = TPDO2.unpack_from(pdo_map.data)
             vals = {0x606C: vel, 0x6077: torque}
         with self._lock:
             self._values.update({(nid, index): v for index, v in vals.items()})
@@ -97,8 +101,9 @@ class CanLink(Link):
             node.nmt.wait_for_heartbeat(timeout=2.0)
             node.sdo[0x6060].raw = CST
             node.sdo[0x2103].raw = self.rpdo_timeout_ms
-        scales = [(n.sdo[0x2102].raw, n.sdo[0x2101].raw) for n in self.nodes]
-        self.m_per_count, self.N_per_code = scales[0]
+        # each drive's own scales (n,): travel per count, tension per ADC code
+        self.m_per_count = np.array([n.sdo[0x2102].raw for n in self.nodes])
+        self.N_per_code = np.array([n.sdo[0x2101].raw for n in self.nodes])
         for node in self.nodes:
             node.rpdo[1]["Target torque"].raw = 0
         self._rpdo_cob = [node.rpdo[1].cob_id for node in self.nodes]
@@ -120,7 +125,6 @@ class CanLink(Link):
             for m in (node.tpdo[1], node.tpdo[2]):
                 if node.on_TPDOs_update_callback in m.callbacks:
                     m.callbacks.remove(node.on_TPDOs_update_callback)
-        self._drain()
         # from here on the cycle's own thread reads the bus: one thread hand-off less per cycle
         self.network.notifier.stop(self.network.NOTIFIER_SHUTDOWN_TIMEOUT)
         self.network.notifier = None
@@ -128,16 +132,12 @@ class CanLink(Link):
         self.opened = True
         self.write(np.zeros(self.n))  # one exchange, so the first read has feedback
 
-    def _drain(self):
-        with self._lock:
-            self._got.clear()
-
     def write(self, cmd) -> None:
         cmd = np.clip(np.asarray(cmd, dtype=float), -1.0, 1.0)
         with self._lock:
             self._got.clear()
-        for cob, c in zip(self._rpdo_cob, cmd):   # the layout of 1600: controlword, target torque
-            self.network.send_message(cob, struct.pack("<Hh", CW_ENABLE, int(round(c * 1000))))
+        for cob, c in zip(self._rpdo_cob, cmd):
+            self.network.send_message(cob, RPDO1.pack(CW_ENABLE, int(round(c * 1000))))
         self.network.sync.transmit()
 
     def read(self, timeout: float) -> Feedback:
@@ -188,7 +188,7 @@ class CanLink(Link):
         """Quick stop on every drive (RPDO with the quick-stop controlword and a SYNC)."""
         try:
             for cob in self._rpdo_cob:
-                self.network.send_message(cob, struct.pack("<Hh", CW_QUICK_STOP, 0))
+                self.network.send_message(cob, RPDO1.pack(CW_QUICK_STOP, 0))
             self.network.sync.transmit()
         except can.CanError as exc:  # the bus itself may be what failed
             log.error("quick stop not sent: %s", exc)
