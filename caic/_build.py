@@ -88,6 +88,9 @@ caic_status caic_coord_monitor(const caic_coord_cfg *cfg, size_t m, const caic_r
 #define CAIC_FRAME_MAX_ACT 16
 #define CAIC_FRAME_CMD 1
 #define CAIC_FRAME_FB 2
+#define CAIC_FRAME_ENABLED 1
+#define CAIC_FRAME_FAULT 2
+#define CAIC_FRAME_WATCHDOG 4
 #define CAIC_FRAME_MAX_WIRE ...
 typedef struct { uint8_t seq; uint8_t n; int16_t cmd[16]; } caic_frame_cmd;
 typedef struct { uint8_t seq; uint8_t n; int32_t counts[16]; uint16_t adc[16]; uint8_t status[16]; } caic_frame_fb;

@@ -13,6 +13,9 @@ import numpy as np
 from caic._native import ffi, lib
 
 MAX_ACTUATORS = lib.CAIC_FRAME_MAX_ACT
+STATUS_ENABLED = lib.CAIC_FRAME_ENABLED    # feedback status bits, per actuator
+STATUS_FAULT = lib.CAIC_FRAME_FAULT
+STATUS_WATCHDOG = lib.CAIC_FRAME_WATCHDOG
 COMMAND_SCALE = 32767  # int16 command = round(duty * COMMAND_SCALE)
 
 

@@ -17,10 +17,8 @@ import tty
 
 import numpy as np
 
-from caic.frame import Receiver, encode_feedback
+from caic.frame import STATUS_ENABLED, STATUS_WATCHDOG, Receiver, encode_feedback
 from firmware_sim.rig import Rig
-
-STATUS_ENABLED, STATUS_FAULT, STATUS_WATCHDOG = 0x01, 0x02, 0x04
 
 
 class SerialBoard:

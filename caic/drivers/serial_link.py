@@ -13,11 +13,7 @@ import time
 import numpy as np
 
 from caic.drivers import Feedback, FeedbackTimeout, Link, LinkError
-from caic.frame import Receiver, encode_command
-
-STATUS_ENABLED = 0x01
-STATUS_FAULT = 0x02
-STATUS_WATCHDOG = 0x04
+from caic.frame import STATUS_ENABLED, STATUS_FAULT, STATUS_WATCHDOG, Receiver, encode_command
 
 
 def state_of(status: int) -> str:

@@ -26,6 +26,10 @@ extern "C" {
 #define CAIC_FRAME_MAX_ACT 16
 #define CAIC_FRAME_CMD 0x01u
 #define CAIC_FRAME_FB 0x02u
+/** Status bits of a feedback frame, per actuator. */
+#define CAIC_FRAME_ENABLED 0x01u   /**< driving its motor */
+#define CAIC_FRAME_FAULT 0x02u     /**< faulted, not driving */
+#define CAIC_FRAME_WATCHDOG 0x04u  /**< commands stopped arriving: not driving */
 /** Largest payload (a feedback frame of CAIC_FRAME_MAX_ACT) plus CRC, and its COBS wire form. */
 #define CAIC_FRAME_MAX_RAW (3u + 7u * CAIC_FRAME_MAX_ACT + 2u)
 #define CAIC_FRAME_MAX_WIRE (CAIC_FRAME_MAX_RAW + CAIC_FRAME_MAX_RAW / 254u + 2u)
