@@ -14,9 +14,7 @@ least 20x faster than the NumPy reference at n=3. This script reports; it assert
 """
 from __future__ import annotations
 
-import json
 import pathlib
-import platform
 import re
 import statistics
 import subprocess
@@ -24,6 +22,8 @@ import sys
 import time
 
 import numpy as np
+
+import results_file
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
@@ -125,14 +125,10 @@ def main() -> int:
             "c_ns_per_actuator_step": all(r["c_ns_per_actuator_step"] <= 25.0 for r in rows),
             "python_step_us_n3": n3["python_step_us"] <= 2.0,
             "speedup_n3": n3["speedup_vs_numpy"] >= 20.0}}
-    doc = {"machine": {"processor": platform.processor() or platform.machine(),
-                       "python": platform.python_version(), "numpy": np.__version__},
-           "rows": rows, "instructions_per_actuator_step": ins, "targets": targets}
-    out = ROOT / "bench" / "results"
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "cycle.json").write_text(json.dumps(doc, indent=2) + "\n")
+    path = results_file.write("cycle", {"rows": rows, "instructions_per_actuator_step": ins,
+                                        "targets": targets})
     print(f"targets met: {targets['met']}")
-    print(f"wrote {out / 'cycle.json'}")
+    print(f"wrote {path}")
     return 0
 
 

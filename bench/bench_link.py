@@ -24,6 +24,8 @@ import can
 import canopen
 import numpy as np
 
+import results_file
+
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 CAIC = [sys.executable, "-c", "import sys; from caic.cli import main; sys.exit(main())"]
 
@@ -135,10 +137,8 @@ def main() -> int:
         print(f"60 s wall clock through the hub: {w['cycles']} cycles, {w['late_cycles']} late, "
               f"{w['missed_cycles']} missed, jitter median {w['jitter_ms']['median']:.3f} ms, "
               f"p99 {w['jitter_ms']['p99']:.3f} ms, max {w['jitter_ms']['max']:.3f} ms")
-    res = ROOT / "bench" / "results"
-    res.mkdir(parents=True, exist_ok=True)
-    (res / "link.json").write_text(json.dumps(out, indent=2) + "\n")
-    print(f"targets met: {out['targets']['met']}; wrote {res / 'link.json'}")
+    path = results_file.write("link", out, canopen=canopen.__version__, python_can=can.__version__)
+    print(f"targets met: {out['targets']['met']}; wrote {path}")
     return 0
 
 

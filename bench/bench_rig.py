@@ -7,15 +7,13 @@ controller's C call, recording). Target on the project's machine: realtime facto
 """
 from __future__ import annotations
 
-import json
-import pathlib
-import platform
 import sys
 import time
 
-ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 import mujoco  # noqa: E402
+
+import results_file  # noqa: E402
 
 import firmware_sim.rig as plant  # noqa: E402
 from caic.cli.rig import DEFAULT_RIG, Scenario, load, metrics, simulate  # noqa: E402
@@ -53,15 +51,11 @@ def main() -> int:
     for r in rows:
         print(f"{r['mode']:>9} {r['simulated_s']:>6.0f} {r['wall_s']:>7.2f} {r['realtime_factor']:>6.1f} "
               f"{r['mujoco_s']:>9.2f} {r['mujoco_us_per_step']:>8.2f} {r['python_us_per_cycle']:>9.1f}")
-    doc = {"machine": {"processor": platform.processor() or platform.machine(),
-                       "python": platform.python_version(), "mujoco": mujoco.__version__},
-           "plant_step_s": setup.plant.plant_step_s, "rows": rows,
-           "target": {"realtime_factor_min": 40.0,
-                      "met": all(r["realtime_factor"] >= 40.0 for r in rows)}}
-    out = ROOT / "bench" / "results"
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "rig.json").write_text(json.dumps(doc, indent=2) + "\n")
-    print(f"target met: {doc['target']['met']}; wrote {out / 'rig.json'}")
+    met = all(r["realtime_factor"] >= 40.0 for r in rows)
+    path = results_file.write("rig", {"plant_step_s": setup.plant.plant_step_s, "rows": rows,
+                                      "target": {"realtime_factor_min": 40.0, "met": met}},
+                              mujoco=mujoco.__version__)
+    print(f"target met: {met}; wrote {path}")
     return 0
 
 
