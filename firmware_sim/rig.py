@@ -144,7 +144,7 @@ def mjcf(p: RigParams) -> str:
     ks, ds = p.mechanism_support_stiffness_Nm_per_rad, p.mechanism_support_damping_Nms_per_rad
     V = p.motor_supply_voltage_V
     angles = [phi + 2 * math.pi * i / 3 for i in range(3)]
-    out = [f'<mujoco model="caic-rig">',
+    out = ['<mujoco model="caic-rig">',
            f'  <option timestep="{p.plant_step_s!r}" gravity="0 0 {-p.mechanism_gravity_mps2!r}" '
            f'integrator="implicitfast" jacobian="dense">',
            '    <flag contact="disable" island="disable" energy="disable"/>',

@@ -191,7 +191,7 @@ def main(args) -> int:
     (out / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")
     write_csv(run, out / "timeseries.csv", every=max(1, int(round(1e-3 / args.plant_step))))
     plot(run, out / "section5.png", f"Section V, {label}", Section5Plant().G)
-    print(f"section5: max|e| " + ", ".join(
+    print("section5: max|e| " + ", ".join(
         f"{k} s: {v:.2e} m" for k, v in m["max_abs_e"].items() if v is not None)
         + f"; max|u| {m['max_abs_u']:.1f} N", file=sys.stderr)
     print(f"section5: wrote {out}/timeseries.csv, metrics.json, section5.png ({wall:.1f} s)",

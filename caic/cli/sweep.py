@@ -17,7 +17,6 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
 
-import numpy as np
 
 from caic.cli.rig import (DEFAULT_RIG, ModelError, Scenario, load, metrics, model_error_share,
                           parse_push, push_response, simulate)
