@@ -5,103 +5,176 @@ channel). Every frame a client sends on a channel reaches every other client tha
 channel, in order, as a CAN bus would (no echo to the sender). Only the part of the protocol that
 python-can uses is served: `< open CH >`, `< rawmode >`, `< send ID DLC B.. >`, `< echo >`; frames
 go out as `< frame ID SEC.USEC HEX >`. Binds to loopback only unless told otherwise.
+
+One thread serves every client from a selector: what one read from a client holds (a master's
+three RPDOs and its SYNC often come in one) is forwarded to each receiver in one write, so a cycle
+costs the hub one wake-up per burst rather than a thread hand-off per frame. (The first hub was a
+thread per client: 0.78 ms median for a 4-frame-out, 3-frame-back exchange, 11x real time with no
+plant at all; see bench/bench_link.py for the figures of this one.)
 """
 from __future__ import annotations
 
 import gc
+import selectors
 import socket
-import socketserver
-import threading
 import time
 
 DEFAULT_PORT = 29536
 
 
-class _Client(socketserver.BaseRequestHandler):
-    def setup(self):
-        self.request.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+class _Client:
+    def __init__(self, sock: socket.socket):
+        self.sock = sock
         self.channel = None
-        self.lock = threading.Lock()
-        self.request.sendall(b"< hi >")
+        self.inbuf = b""
+        self.outbuf = bytearray()   # what a full socket buffer could not take yet
 
-    def send(self, text: str) -> None:
-        with self.lock:
-            self.request.sendall(text.encode())
 
-    def handle(self):
-        hub = self.server
-        buf = ""
-        while True:
-            try:
-                chunk = self.request.recv(65536)
-            except OSError:
-                break
-            if not chunk:
-                break
-            buf += chunk.decode(errors="replace")
-            while True:
-                start = buf.find("<")
-                end = buf.find(">", start + 1)
-                if start < 0 or end < 0:
-                    buf = buf[start:] if start >= 0 else ""
-                    break
-                self.command(buf[start + 1:end].strip().split())
-                buf = buf[end + 1:]
-        hub.leave(self)
+class Hub:
+    def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT):
+        self.listener = socket.create_server((host, port), reuse_port=False)
+        self.listener.setblocking(False)
+        self.address = self.listener.getsockname()
+        self.sel = selectors.DefaultSelector()
+        self.sel.register(self.listener, selectors.EVENT_READ, None)
+        self.clients: dict[socket.socket, _Client] = {}
+        self.frames = 0
+        self._running = False
 
-    def command(self, words):
-        hub = self.server
-        if not words:
+    # --- the loop -----------------------------------------------------------------------------
+    def serve_forever(self, poll_interval: float = 0.1) -> None:
+        self._running = True
+        while self._running:
+            for key, events in self.sel.select(poll_interval):
+                if key.data is None:
+                    self._accept()
+                    continue
+                c = key.data
+                if events & selectors.EVENT_WRITE:
+                    self._flush(c)
+                if events & selectors.EVENT_READ and c.sock in self.clients:
+                    self._read(c)
+
+    def shutdown(self) -> None:
+        self._running = False
+
+    def close(self) -> None:
+        for c in list(self.clients.values()):
+            self._drop(c)
+        self.sel.unregister(self.listener)
+        self.listener.close()
+        self.sel.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # --- clients ------------------------------------------------------------------------------
+    def _accept(self) -> None:
+        try:
+            sock, _ = self.listener.accept()
+        except BlockingIOError:
             return
-        if words[0] == "open" and len(words) == 2:
-            self.channel = words[1]
-            hub.join(self)
-            self.send("< ok >")
-        elif words[0] == "rawmode":
-            self.send("< ok >")
-        elif words[0] == "echo":
-            self.send("< echo >")
-        elif words[0] == "send" and len(words) >= 3 and self.channel is not None:
+        sock.setblocking(False)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        c = _Client(sock)
+        self.clients[sock] = c
+        self.sel.register(sock, selectors.EVENT_READ, c)
+        self._send(c, b"< hi >")
+
+    def _drop(self, c: _Client) -> None:
+        if self.clients.pop(c.sock, None) is not None:
+            self.sel.unregister(c.sock)
+            c.sock.close()
+
+    def _read(self, c: _Client) -> None:
+        try:
+            chunk = c.sock.recv(65536)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            chunk = b""
+        if not chunk:
+            self._drop(c)
+            return
+        buf = c.inbuf + chunk
+        frames = []
+        pos = 0
+        while True:
+            start = buf.find(b"<", pos)
+            if start < 0:
+                pos = len(buf)
+                break
+            end = buf.find(b">", start + 1)
+            if end < 0:
+                pos = start
+                break
+            frame = self._command(c, buf[start + 1:end].split())
+            if frame is not None:
+                frames.append(frame)
+            pos = end + 1
+        c.inbuf = buf[pos:]
+        if frames:
+            self.frames += len(frames)
+            burst = b"".join(frames)
+            for other in list(self.clients.values()):
+                if other is not c and other.channel == c.channel:
+                    self._send(other, burst)
+
+    def _command(self, c: _Client, words) -> bytes | None:
+        """Answers a control command; returns the frame text to forward for a `send`."""
+        if not words:
+            return None
+        cmd = words[0]
+        if cmd == b"send" and len(words) >= 3 and c.channel is not None:
             try:
-                can_id = words[1]
                 dlc = int(words[2], 16)
                 data = bytes(int(b, 16) for b in words[3:3 + dlc])
             except ValueError:
-                self.send("< error bad send >")
-                return
+                self._send(c, b"< error bad send >")
+                return None
             t = time.time()
-            hub.broadcast(self, f"< frame {can_id} {int(t)}.{int((t % 1) * 1e6):06d} {data.hex().upper()} >")
+            return b"< frame %s %d.%06d %s >" % (words[1], int(t), int((t % 1) * 1e6), data.hex().upper().encode())
+        if cmd == b"open" and len(words) == 2:
+            c.channel = words[1]
+            self._send(c, b"< ok >")
+        elif cmd == b"rawmode":
+            self._send(c, b"< ok >")
+        elif cmd == b"echo":
+            self._send(c, b"< echo >")
         else:
-            self.send("< error unknown command >")
+            self._send(c, b"< error unknown command >")
+        return None
 
+    def _send(self, c: _Client, data: bytes) -> None:
+        """Writes without blocking the loop; a receiver that cannot keep up is buffered, in order."""
+        if c.outbuf:
+            c.outbuf += data
+            return
+        try:
+            sent = c.sock.send(data)
+        except (BlockingIOError, InterruptedError):
+            sent = 0
+        except OSError:
+            self._drop(c)
+            return
+        if sent < len(data):
+            c.outbuf += data[sent:]
+            self.sel.modify(c.sock, selectors.EVENT_READ | selectors.EVENT_WRITE, c)
 
-class Hub(socketserver.ThreadingTCPServer):
-    daemon_threads = True
-    allow_reuse_address = True
-
-    def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT):
-        super().__init__((host, port), _Client)
-        self.clients = set()
-        self.members = threading.Lock()
-        self.frames = 0
-
-    def join(self, client):
-        with self.members:
-            self.clients.add(client)
-
-    def leave(self, client):
-        with self.members:
-            self.clients.discard(client)
-
-    def broadcast(self, sender, text: str) -> None:
-        with self.members:
-            targets = [c for c in self.clients if c is not sender and c.channel == sender.channel]
-            self.frames += 1
-        for c in targets:
-            try:
-                c.send(text)
-            except OSError:
-                self.leave(c)
+    def _flush(self, c: _Client) -> None:
+        try:
+            sent = c.sock.send(c.outbuf)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            self._drop(c)
+            return
+        del c.outbuf[:sent]
+        if not c.outbuf:
+            self.sel.modify(c.sock, selectors.EVENT_READ, c)
 
 
 def serve(host: str, port: int, ready=None) -> None:
@@ -110,4 +183,4 @@ def serve(host: str, port: int, ready=None) -> None:
         gc.freeze()  # keep full collections short while frames flow
         if ready is not None:
             ready(hub)
-        hub.serve_forever(poll_interval=0.1)
+        hub.serve_forever()

@@ -229,3 +229,52 @@ def test_serial_board_lockstep_run_tracks_like_the_sim(tmp_path):
     m = json.loads((out / "metrics.json").read_text())
     assert m["link"]["type"] == "serial" and m["link"]["frames"]["bad_crc"] == 0
     assert m["tracking_error_max_m"] < 1e-4 and m["constraint_violations"] == 0
+
+
+def test_the_hub_forwards_frames_in_order_to_the_other_clients_of_a_channel_only():
+    """Frames split across TCP reads and several frames in one read; no echo to the sender; a
+    client on another channel hears nothing; a client that disconnects is dropped."""
+    import socket
+    import threading
+
+    from firmware_sim.hub import Hub
+    hub = Hub("127.0.0.1", 0)
+    port = hub.address[1]
+    threading.Thread(target=hub.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True).start()
+    try:
+        def bus(channel):
+            return can.Bus(interface="socketcand", host="127.0.0.1", port=port, channel=channel, tcp_tune=True)
+        a, b, other = bus("c"), bus("c"), bus("d")
+        raw = socket.create_connection(("127.0.0.1", port))  # a client writing the protocol by hand
+        assert raw.recv(64) == b"< hi >"
+        raw.sendall(b"< open c >")
+        assert raw.recv(64) == b"< ok >"
+        raw.sendall(b"< send 123 2 1 2 >< send 7ff 0 ><se")   # two frames and the start of a third
+        time.sleep(0.05)
+        raw.sendall(b"nd 80 1 ff >")
+        for x in range(5):
+            a.send(can.Message(arbitration_id=0x200 + x, data=[x], is_extended_id=False))
+        got_b = [b.recv(2.0) for _ in range(8)]
+        assert [(m.arbitration_id, bytes(m.data)) for m in got_b] == \
+            [(0x123, b"\x01\x02"), (0x7FF, b""), (0x80, b"\xff")] + [(0x200 + x, bytes([x])) for x in range(5)]
+        got_a = [a.recv(2.0) for _ in range(3)]
+        assert [m.arbitration_id for m in got_a] == [0x123, 0x7FF, 0x80]   # not its own frames
+        assert a.recv(0.2) is None and other.recv(0.2) is None
+        text = b""
+        while text.count(b">") < 5:
+            text += raw.recv(4096)
+        assert [w.split()[2] for w in text.split(b">")[:5]] == [b"%X" % (0x200 + x) for x in range(5)]
+        raw.sendall(b"< bogus >")
+        assert raw.recv(64) == b"< error unknown command >"
+        raw.close()
+        b.shutdown()
+        time.sleep(0.1)
+        a.send(can.Message(arbitration_id=0x1, data=[], is_extended_id=False))
+        time.sleep(0.1)
+        assert len(hub.clients) == 2   # a and other; raw and b were dropped
+        a.shutdown()
+        other.shutdown()
+    finally:
+        hub.shutdown()
+        time.sleep(0.1)
+        hub.close()

@@ -142,9 +142,9 @@ def main(argv=None) -> int:
         return run.main(args)
     if args.command == "hub":
         from firmware_sim.hub import serve
-        print(f"hub: socketcand protocol on {args.host}:{args.port}", file=sys.stderr, flush=True)
         try:
-            serve(args.host, args.port)
+            serve(args.host, args.port, ready=lambda hub: print(
+                f"hub: socketcand protocol on {hub.address[0]}:{hub.address[1]}", file=sys.stderr, flush=True))
         except KeyboardInterrupt:
             pass
         return 0
