@@ -278,3 +278,17 @@ def test_the_hub_forwards_frames_in_order_to_the_other_clients_of_a_channel_only
         hub.shutdown()
         time.sleep(0.1)
         hub.close()
+
+
+def test_feedback_that_arrived_while_the_master_was_held_up_is_not_called_missing(bench):
+    from caic.drivers import FeedbackTimeout
+    rig, boards, link, _ = bench
+    link.open()
+    link.write(np.zeros(3))
+    time.sleep(0.1)                # the drives answer; the master is busy elsewhere
+    assert link.read(0.0).status == ("OPERATION ENABLED",) * 3
+    boards.detach()                # the drives stop answering
+    link.write(np.zeros(3))
+    with pytest.raises(FeedbackTimeout, match=r"node\(s\) \[1, 2, 3\]"):
+        link.read(0.0)
+    boards.attach()

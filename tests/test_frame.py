@@ -93,3 +93,19 @@ def test_round_trip_over_a_pseudo_terminal():
 def test_receiver_rejects_an_unknown_kind():
     with pytest.raises(ValueError, match="kind"):
         Receiver("status")
+
+
+def test_feedback_that_arrived_while_the_host_was_held_up_is_not_called_missing():
+    from caic.drivers import FeedbackTimeout
+    from caic.drivers.serial_link import SerialLink
+    from caic.frame import STATUS_ENABLED
+    port = serial.serial_for_url("loop://", timeout=0.05)
+    link = SerialLink(port, n=3, m_per_count=1e-6, N_per_code=1.0)
+    link.write(np.zeros(3))      # (its command frame comes back on the loop: dropped, counted)
+    port.write(encode_feedback(link.seq, [1, 2, 3], [10, 20, 30], [STATUS_ENABLED] * 3))
+    fb = link.read(0.0)          # the deadline has passed, the answer is waiting
+    assert list(fb.counts) == [1, 2, 3] and list(fb.tension_N) == [10, 20, 30]
+    link.write(np.zeros(3))      # no answer this time
+    with pytest.raises(FeedbackTimeout, match=f"frame {link.seq}"):
+        link.read(0.0)
+    port.close()

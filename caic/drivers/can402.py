@@ -147,6 +147,12 @@ class CanLink(Link):
         while not need <= self._got and self._fault is None:
             left = deadline - time.monotonic()
             if left <= 0:
+                # the deadline passed: take what has arrived meanwhile (this process may have been
+                # the one held up) before calling the feedback missing
+                while not need <= self._got and (msg := bus.recv(0)) is not None:
+                    self._listener.on_message_received(msg)
+                if need <= self._got:
+                    break
                 missing = sorted(need - self._got)
                 raise FeedbackTimeout(f"no feedback from node(s) {missing} within {timeout * 1e3:.0f} ms")
             if self.pump is not None:

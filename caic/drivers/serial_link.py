@@ -45,6 +45,7 @@ class SerialLink(Link):
         if self._last is not None and self._last[0] == self.seq:
             return self._last[1]
         deadline = time.monotonic() + timeout
+        late = False
         while True:
             for f in self._pending:
                 if f.seq == self.seq:
@@ -61,11 +62,16 @@ class SerialLink(Link):
                     return fb
             self._pending = []
             left = deadline - time.monotonic()
+            waiting = self.port.in_waiting
             if left <= 0:
-                raise FeedbackTimeout(f"serial board: no feedback for frame {self.seq} within "
-                                      f"{timeout * 1e3:.0f} ms ({self.rx.counters})")
-            self.port.timeout = min(left, 0.05)
-            data = self.port.read(max(1, self.port.in_waiting))
+                # past the deadline: one look at what has arrived meanwhile (this process may have
+                # been the one held up), then the feedback is missing
+                if late or not waiting:
+                    raise FeedbackTimeout(f"serial board: no feedback for frame {self.seq} within "
+                                          f"{timeout * 1e3:.0f} ms ({self.rx.counters})")
+                late = True
+            self.port.timeout = min(max(left, 0.0), 0.05)
+            data = self.port.read(max(1, waiting))
             if data:
                 self._pending = self.rx.feed(data)
 
