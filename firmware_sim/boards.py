@@ -106,7 +106,9 @@ class EmulatedBoards:
         self._travel = travel_m
         self._fmax = p.screw_efficiency * p.screw_ratio_rad_per_m * p.motor_torque_constant_Nm_per_A \
             * p.motor_current_limit_A
-        self._counts_prev = rig.read()[0]
+        self._counts_prev = rig.read()[0].tolist()
+        self._period = p.plant_control_period_s
+        self._N_per_rated_torque = p.screw_efficiency * p.screw_ratio_rad_per_m * RATED_TORQUE_NM  # nut force
         self.cycles = 0
         self.support_until = p.plant_pretension_s   # the calibration cylinder, removed on time
         self._lock = threading.Lock()
@@ -174,18 +176,18 @@ class EmulatedBoards:
             self.rig.advance(duty)
             self.cycles += 1
             counts, codes = self.rig.read()
-            force = self.rig.data.actuator_force[:len(self.ids)]
+            counts, codes = counts.tolist(), codes.tolist()   # Python ints: cheaper per drive
+            force = self.rig.data.actuator_force[:len(self.ids)].tolist()
+            tpdo2 = self.cycles % self._tpdo2_every == 0
             for i, (node, d) in enumerate(zip(self.nodes, self.drives)):
                 self._check_faults(i, node, d, force[i], counts[i])
-                vel = (counts[i] - self._counts_prev[i]) / self.rig.p.plant_control_period_s
-                torque = force[i] / (self.rig.p.screw_efficiency * self.rig.p.screw_ratio_rad_per_m)
                 # the TPDO layouts of the EDS: 1A00 every SYNC, 1A01 every 10th (1801 type 10)
-                self.network.send_message(self._tpdo_cob[i][0], TPDO1.pack(
-                    d.statusword, int(counts[i]), int(codes[i])))
-                if self.cycles % self._tpdo2_every == 0:
-                    per_mille = int(np.clip(round(torque / RATED_TORQUE_NM * 1000), -32768, 32767))
+                self.network.send_message(self._tpdo_cob[i][0], TPDO1.pack(d.statusword, counts[i], codes[i]))
+                if tpdo2:
+                    vel = round((counts[i] - self._counts_prev[i]) / self._period)
+                    per_mille = round(force[i] / self._N_per_rated_torque * 1000)
                     self.network.send_message(self._tpdo_cob[i][1], TPDO2.pack(
-                        int(np.clip(round(vel), -2**31, 2**31 - 1)), per_mille))
+                        min(max(vel, -2**31), 2**31 - 1), min(max(per_mille, -32768), 32767)))
             self._counts_prev = counts
 
     def _check_faults(self, i, node, d, force, counts) -> None:
