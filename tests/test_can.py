@@ -198,8 +198,36 @@ def test_wall_clock_run_keeps_its_deadlines_and_reports_jitter(tmp_path):
     link = json.loads((out / "metrics.json").read_text())["link"]
     expected = int(round((SETUP.plant.plant_pretension_s + 1.0) / SETUP.plant.plant_control_period_s))
     assert link["lockstep"] is False and link["cycles"] == expected
-    assert {"late_cycles", "missed_cycles", "jitter_ms"} <= set(link)
+    assert {"late_cycles", "missed_cycles", "jitter_ms", "late_at_s", "missed_at_s", "start_unix_s"} <= set(link)
     assert link["jitter_ms"]["median"] >= 0.0
+    assert len(link["late_at_s"]) == link["late_cycles"] and len(link["missed_at_s"]) == link["missed_cycles"]
+
+
+def test_a_missed_cycle_runs_on_the_last_feedback_and_is_counted_with_its_time():
+    from caic.cli.run import PacedLink, Pacer
+    from caic.drivers import Feedback, FeedbackTimeout, Link
+
+    class Flaky(Link):
+        n, m_per_count, calls = 3, 1e-6, 0
+
+        def open(self): pass
+        def write(self, cmd): pass
+        def close(self): pass
+
+        def read(self, timeout):
+            self.calls += 1
+            if self.calls == 3:
+                raise FeedbackTimeout("no feedback from node(s) [2]")
+            return Feedback(np.full(3, self.calls), np.zeros(3), ("OPERATION ENABLED",) * 3)
+
+    pacer, link = Pacer(0.01), PacedLink(Flaky())
+    seen = []
+    for k in range(5):
+        pacer(k)
+        seen.append(int(link.read(0.01).counts[0]))
+    assert seen == [1, 2, 2, 4, 5]
+    st = pacer.stats(link.missed_at)
+    assert st["missed_cycles"] == 1 and 0.015 < st["missed_at_s"][0] < 0.03 and st["cycles"] == 5
 
 
 def test_a_drive_whose_heartbeat_stops_stops_the_run(bench):

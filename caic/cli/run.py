@@ -36,11 +36,13 @@ LINK_SCHEMA = {
 
 class PacedLink(Link):
     """Wraps a link for the wall-clock runtime: a cycle whose feedback misses its deadline is
-    counted as missed and runs on the last feedback instead of stopping the run."""
+    counted as missed (with the time it happened, time.perf_counter) and runs on the last
+    feedback instead of stopping the run."""
 
     def __init__(self, link: Link):
         self.link, self.n = link, link.n
-        self.missed, self._last = 0, None
+        self._last = None
+        self.missed_at = []
 
     @property
     def m_per_count(self):
@@ -55,7 +57,7 @@ class PacedLink(Link):
         except FeedbackTimeout:
             if self._last is None:
                 raise
-            self.missed += 1
+            self.missed_at.append(time.perf_counter())
         return self._last
 
     def write(self, cmd):
@@ -75,13 +77,15 @@ class Pacer:
     def __init__(self, period: float):
         self.period = period
         self.t0 = None
+        self.t0_unix = None  # the same instant on the system clock: to line up with other processes
         self.jitter = []
         self.late = 0
+        self.late_at = []   # [s from the first cycle] starts more than a period late
 
     def __call__(self, k: int) -> None:
         now = time.perf_counter()
         if self.t0 is None:
-            self.t0 = now
+            self.t0, self.t0_unix = now, time.time()
         start = self.t0 + k * self.period
         if now < start:
             if start - now > self.SPIN_S:
@@ -90,13 +94,19 @@ class Pacer:
                 pass
         elif now > start + self.period:
             self.late += 1
+            self.late_at.append(k * self.period)
         self.jitter.append(now - start)
 
-    def stats(self) -> dict:
+    def stats(self, missed_at=()) -> dict:
+        """Jitter figures; late and missed cycles with their times [s from the first cycle start]
+        (missed_at: time.perf_counter instants, as PacedLink records them)."""
         j = np.array(self.jitter[1:]) * 1e3 if len(self.jitter) > 1 else np.zeros(1)
         return {"cycles": len(self.jitter), "late_cycles": self.late,
                 "jitter_ms": {"median": float(np.median(j)), "p99": float(np.percentile(j, 99)),
-                              "max": float(j.max())}}
+                              "max": float(j.max())},
+                "start_unix_s": self.t0_unix, "late_at_s": [round(t, 3) for t in self.late_at],
+                "missed_cycles": len(missed_at),
+                "missed_at_s": [round(t - self.t0, 3) for t in missed_at] if self.t0 is not None else []}
 
 
 def build(run_file):
@@ -205,7 +215,7 @@ def main(args) -> int:
     m = metrics(result)
     m["link"] = {"type": cfg["type"], "lockstep": args.lockstep, "bus": bus_kwargs or None,
                  **({"frames": link.rx.counters} if cfg["type"] == "serial" else {}),
-                 **({} if pacer is None else {**pacer.stats(), "missed_cycles": wrapped.missed})}
+                 **({} if pacer is None else pacer.stats(wrapped.missed_at))}
     (out / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
     write_csv(result, out / "timeseries.csv")
     plot(result, out / f"rig-{mode}.png")
@@ -213,8 +223,10 @@ def main(args) -> int:
                                 "constraint_violations", "realtime_factor")), file=sys.stderr)
     if pacer is not None:
         st = m["link"]
+        when = "".join(f"; {what} at {', '.join(f'{t:.2f}' for t in st[key][:10])} s"
+                       for what, key in (("late", "late_at_s"), ("missed", "missed_at_s")) if st[key])
         print(f"run: {st['cycles']} cycles, {st['late_cycles']} late, {st['missed_cycles']} missed, "
-              f"jitter p99 {st['jitter_ms']['p99']:.3f} ms", file=sys.stderr)
+              f"jitter p99 {st['jitter_ms']['p99']:.3f} ms{when}", file=sys.stderr)
     print(f"run: wrote {out}/timeseries.csv, metrics.json, rig-{mode}.png"
           + (f", {args.can_log}" if args.can_log else ""), file=sys.stderr)
     return 0
