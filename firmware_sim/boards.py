@@ -82,6 +82,8 @@ class Drive402:
 class EmulatedBoards:
     """The drives of one rig on a canopen network (node ids 1..3 by default)."""
 
+    WATCH_S = 0.05   # [s] the RPDO watchdog's longest sleep (a drive enabled meanwhile waits this long)
+
     def __init__(self, rig: Rig, network: canopen.Network, node_ids=(1, 2, 3),
                  over_current_s: float = 0.5, travel_m: float = 0.02):
         self.rig, self.network = rig, network
@@ -205,15 +207,24 @@ class EmulatedBoards:
             node.emcy.send(code, 0x01)
 
     def _watch(self) -> None:
-        while not self._stop.wait(0.005):
+        """Sleeps until the earliest moment a drive's RPDO timeout could expire (at most WATCH_S),
+        then checks: one wake-up per timeout while RPDOs flow, instead of a poll every few ms."""
+        wait = self.WATCH_S
+        while not self._stop.wait(wait):
             now = time.monotonic()
+            wait = self.WATCH_S
             with self._lock:
                 for i, d in enumerate(self.drives):
                     timeout = self._rpdo_timeout[i]
-                    if d.enabled and timeout > 0 and now - self._last_rpdo[i] > timeout:
+                    if not (d.enabled and timeout > 0):
+                        continue
+                    left = self._last_rpdo[i] + timeout - now
+                    if left < 0:
                         d.quick_stop()
                         self._target[i] = 0.0
                         self.quick_stop_delay[i] = now - self._last_rpdo[i]
+                    else:
+                        wait = min(wait, left + 1e-4)
 
     def states(self) -> list:
         return [d.state for d in self.drives]

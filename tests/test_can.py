@@ -98,7 +98,7 @@ def test_a_silent_master_makes_the_drives_quick_stop_within_the_timeout(bench):
     while boards.states() != ["QUICK STOP ACTIVE"] * 3 and time.monotonic() - t0 < 1.0:
         time.sleep(0.002)
     assert boards.states() == ["QUICK STOP ACTIVE"] * 3
-    # each drive stopped after the configured 100 ms without RPDOs, within its watchdog's 5 ms tick
+    # each drive stopped after the configured 100 ms without RPDOs: its watchdog sleeps until then
     # (and what a loaded machine adds to a thread's wake-up)
     for delay in boards.quick_stop_delay:
         assert 0.1 <= delay < 0.1 + 0.03
