@@ -6,11 +6,12 @@
    comparison, on canopen's notifier thread) and through `caic hub` (drives in a `caic boards`
    process); and the lock-step speed against real time of those cycles (plant included).
 2. A 60 s wall-clock `caic run` through the hub (pretension included): cycle-start jitter, late
-   and missed cycles. Alongside it a stall probe, a process that does nothing but sleep to 10 ms
-   deadlines, records when the machine itself did not run it on time; each late or missed cycle of
-   the run is lined up with the probe's stalls, and the host's steal time over the run is read
-   from /proc/stat. (On a shared VM a bare process is held up for ~20 ms every so often; a cycle
-   lost then is the machine's, not the stack's.)
+   and missed cycles. Alongside it a stall probe, a process that does nothing but wake at 10 ms
+   deadlines and works 0.5 ms, records when the machine itself did not run it on time; each late or
+   missed cycle of the run is lined up with the probe's stalls, and the host's steal time over the
+   run is read from /proc/stat. A tap on the hub records every frame with the hub's stamp, which
+   says for each missed cycle whether the master or the drives went quiet. (On a shared VM a
+   process is held up for ~20 ms every so often; a cycle lost then is the machine's.)
 The hub's lock-step figure is measured REPEATS times, since this machine's speed drifts by up to
 2x over minutes. Targets on the project's machine: no missed cycle in the 60 s run, p99 jitter
 <= 1 ms, lock-step >= 10x real time.
@@ -36,6 +37,7 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 CAIC = [sys.executable, "-c", "import sys; from caic.cli import main; sys.exit(main())"]
 REPEATS = 3      # hub lock-step measurements
 STALL_S = 0.005  # a probe wake-up this late is a stall of the machine
+BUSY_S = 0.0005  # what the probe works per cycle: about what the drives' process does in one
 
 from caic.cli.rig import DEFAULT_RIG  # noqa: E402
 from caic.drivers.can402 import CanLink  # noqa: E402
@@ -43,7 +45,27 @@ from firmware_sim.boards import EmulatedBoards  # noqa: E402
 from firmware_sim.rig import Rig, RigParams  # noqa: E402
 
 
-def latency(link: CanLink, cycles: int) -> dict:
+def steal_s() -> float:
+    """The host's steal time so far, summed over CPUs [s] (/proc/stat; 0 where there is none)."""
+    try:
+        fields = pathlib.Path("/proc/stat").read_text().splitlines()[0].split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
+def cpu_s(pid: int) -> float:
+    """User + system CPU time of a process so far [s] (/proc/PID/stat)."""
+    fields = pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def latency(link: CanLink, cycles: int, processes: dict | None = None) -> dict:
+    """SYNC-to-feedback figures of `cycles` lock-step exchanges; with processes ({name: pid}), the
+    CPU time each spent per cycle and the share of the CPUs the host stole meanwhile (figures
+    that say what a cycle costs whatever else the machine is doing)."""
+    processes = {"master": os.getpid(), **(processes or {})}
+    cpu0, steal0 = {k: cpu_s(pid) for k, pid in processes.items()}, steal_s()
     lat = []
     t0 = time.perf_counter()
     for _ in range(cycles):
@@ -54,12 +76,16 @@ def latency(link: CanLink, cycles: int) -> dict:
     wall = time.perf_counter() - t0
     a = np.array(lat) * 1e3
     return {"cycles": cycles, "median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)),
-            "max_ms": float(a.max()), "lockstep_x_realtime": cycles * 0.01 / wall}
+            "max_ms": float(a.max()), "lockstep_x_realtime": cycles * 0.01 / wall,
+            "cpu_us_per_cycle": {k: round((cpu_s(pid) - cpu0[k]) / cycles * 1e6, 1) for k, pid in processes.items()},
+            "steal_percent": round(100 * (steal_s() - steal0) / ((os.cpu_count() or 1) * wall), 1)}
 
 
 def probe(duration: float, path: str) -> int:
-    """The stall probe (a process of its own): sleeps to absolute 10 ms deadlines for `duration`
-    seconds and writes each wake-up later than STALL_S, with its system-clock time, to `path`."""
+    """The stall probe (a process of its own): wakes at absolute 10 ms deadlines for `duration`
+    seconds and then works (spins) for BUSY_S, as a process of the stack does each cycle; writes
+    each wake-up later than STALL_S, and each gap longer than that while it worked, with its
+    system-clock time, to `path`."""
     period = 0.01
     t0, t0_unix = time.perf_counter(), time.time()
     late = []
@@ -68,20 +94,48 @@ def probe(duration: float, path: str) -> int:
         now = time.perf_counter()
         if start > now:
             time.sleep(start - now)
-        lag = time.perf_counter() - start
-        if lag > STALL_S:
-            late.append((t0_unix + k * period, lag))
+        last = time.perf_counter()
+        if last - start > STALL_S:
+            late.append((t0_unix + k * period, last - start))
+        while (now := time.perf_counter()) < start + BUSY_S:
+            if now - last > STALL_S:
+                late.append((t0_unix + (last - t0), now - last))
+            last = now
     pathlib.Path(path).write_text(json.dumps({"wakeups": k, "stalls": late}))
     return 0
 
 
-def steal_s() -> float:
-    """The host's steal time so far, summed over CPUs [s] (/proc/stat; 0 where there is none)."""
-    try:
-        fields = pathlib.Path("/proc/stat").read_text().splitlines()[0].split()
-        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
-    except (OSError, IndexError, ValueError):
-        return 0.0
+def tap(port: int, duration: float, path: str) -> int:
+    """A listener of its own on the hub: writes (hub time stamp, CAN id) of every frame it hears
+    for `duration` seconds to `path`. The stamps are the hub's, taken when it forwarded each frame."""
+    bus = can.Bus(interface="socketcand", host="127.0.0.1", port=port, channel="caic", tcp_tune=True)
+    frames = []
+    end = time.monotonic() + duration
+    while time.monotonic() < end:
+        msg = bus.recv(0.1)
+        if msg is not None:
+            frames.append((msg.timestamp, msg.arbitration_id))
+    bus.shutdown()
+    pathlib.Path(path).write_text(json.dumps(frames))
+    return 0
+
+
+def who_was_silent(run: dict, frames: list, period: float = 0.01, late_s: float = 0.005) -> dict:
+    """For each missed cycle, which side of the hub went quiet, from the hub's stamps: the master
+    (a SYNC more than late_s later than one period after the one before) or the drives (their
+    TPDO1s more than late_s after a SYNC). A stalled hub looks like the side whose frames it held."""
+    sync = np.array([t for t, cob in frames if cob == 0x80])
+    tpdo = np.array([t for t, cob in frames if 0x181 <= cob <= 0x1FF])
+    out = {"master": 0, "drives": 0, "neither": 0}
+    for t in run["missed_at_s"]:
+        T = run["start_unix_s"] + t  # when the read gave up: one period after its cycle started
+        i0, i1 = np.searchsorted(sync, [T - 4 * period, T + period])
+        window = sync[max(i0 - 1, 0):i1]
+        master = bool(np.any(np.diff(window) > period + late_s))
+        answers = [tpdo[(tpdo >= s) & (tpdo < s + 0.1)] for s in window]
+        drives = any(len(a) < 3 or a[:3].max() - s > late_s for s, a in zip(window, answers))
+        out["master" if master else "drives" if drives else "neither"] += 1
+    return out
 
 
 def line_up(run: dict, stalls: list, window: float = 0.05) -> dict:
@@ -144,7 +198,7 @@ def main() -> int:
                 link = CanLink(can.Bus(interface="socketcand", host="127.0.0.1", port=port, channel="caic",
                                        tcp_tune=True))
                 link.open()
-                runs.append(latency(link, 1000))
+                runs.append(latency(link, 1000, {"hub": hub.pid, "boards": bp.pid}))
                 link.close()
             # the median run by speed stands for the path; every run is kept
             out["hub"] = {**sorted(runs, key=lambda r: r["lockstep_x_realtime"])[len(runs) // 2], "runs": runs}
@@ -157,13 +211,16 @@ def main() -> int:
             run_dir = pathlib.Path(d) / "wall"
             duration = 60.0 - params.plant_pretension_s
             probe_file = pathlib.Path(d) / "probe.json"
+            tap_file = pathlib.Path(d) / "tap.json"
             prober = subprocess.Popen([sys.executable, __file__, "--probe", str(duration + 5.0), str(probe_file)])
-            procs.append(prober)
+            tapper = subprocess.Popen([sys.executable, __file__, "--tap", str(port), str(duration + 5.0), str(tap_file)])
+            procs += [prober, tapper]
             steal0 = steal_s()
             r = subprocess.run(CAIC + ["run", "--config", str(run_file), "--duration", str(duration),
                                        "--out", str(run_dir)], capture_output=True, text=True)
             steal = steal_s() - steal0
             prober.wait(30)
+            tapper.wait(30)
             stalls = json.loads(probe_file.read_text())["stalls"]
             m = {}
             if r.returncode != 0:
@@ -173,7 +230,8 @@ def main() -> int:
                 m = json.loads((run_dir / "metrics.json").read_text())["link"]
                 out["wall_clock_60s"] = {**{k: m[k] for k in ("cycles", "late_cycles", "missed_cycles", "jitter_ms",
                                                               "late_at_s", "missed_at_s")},
-                                         **line_up(m, stalls)}
+                                         **line_up(m, stalls),
+                                         "missed_silent_side": who_was_silent(m, json.loads(tap_file.read_text()))}
             out["wall_clock_60s"]["machine"] = {
                 "probe_stalls": len(stalls), "probe_stall_max_ms": max((1e3 * lag for _, lag in stalls), default=0.0),
                 # [s from the run's first cycle, as late_at_s and missed_at_s], [ms]
@@ -194,16 +252,20 @@ def main() -> int:
                               "jitter": w.get("jitter_ms", {}).get("p99", 1e9) <= 1.0,
                               "lockstep_virtual": out["virtual"]["lockstep_x_realtime"] >= 10.0,
                               "lockstep_hub": out["hub"]["lockstep_x_realtime"] >= 10.0}}
-    print(f"{'path':>16} {'median ms':>10} {'p99 ms':>8} {'max ms':>8} {'lock-step x':>12}")
+    print(f"{'path':>16} {'median ms':>10} {'p99 ms':>8} {'max ms':>8} {'lock-step x':>12} {'steal %':>8}  CPU us/cycle")
     for k in ("virtual", "virtual_threads", "hub"):
         r = out[k]
-        print(f"{k:>16} {r['median_ms']:>10.3f} {r['p99_ms']:>8.3f} {r['max_ms']:>8.3f} {r['lockstep_x_realtime']:>12.1f}")
-    print("hub lock-step runs: " + ", ".join(f"{r['lockstep_x_realtime']:.1f}x" for r in out["hub"]["runs"]))
+        print(f"{k:>16} {r['median_ms']:>10.3f} {r['p99_ms']:>8.3f} {r['max_ms']:>8.3f} "
+              f"{r['lockstep_x_realtime']:>12.1f} {r['steal_percent']:>8.1f}  "
+              + ", ".join(f"{name} {us:.0f}" for name, us in r["cpu_us_per_cycle"].items()))
+    print("hub lock-step runs: " + ", ".join(f"{r['lockstep_x_realtime']:.1f}x ({r['steal_percent']:.0f}% stolen)"
+                                             for r in out["hub"]["runs"]))
     if "jitter_ms" in w:
         print(f"60 s wall clock through the hub: {w['cycles']} cycles, {w['late_cycles']} late "
               f"({w['late_with_probe_stall']} with a probe stall), {w['missed_cycles']} missed "
               f"({w['missed_with_probe_stall']} with a probe stall), jitter median {w['jitter_ms']['median']:.3f} ms, "
               f"p99 {w['jitter_ms']['p99']:.3f} ms, max {w['jitter_ms']['max']:.3f} ms")
+        print(f"missed cycles by the side that went quiet (hub stamps): {w['missed_silent_side']}")
     mach = w["machine"]
     print(f"the machine meanwhile: stall probe held up {mach['probe_stalls']} times by > {STALL_S * 1e3:g} ms "
           f"(longest {mach['probe_stall_max_ms']:.1f} ms), host steal time {mach['steal_s']:.2f} s")
@@ -215,4 +277,6 @@ def main() -> int:
 if __name__ == "__main__":
     if len(sys.argv) == 4 and sys.argv[1] == "--probe":
         sys.exit(probe(float(sys.argv[2]), sys.argv[3]))
+    if len(sys.argv) == 5 and sys.argv[1] == "--tap":
+        sys.exit(tap(int(sys.argv[2]), float(sys.argv[3]), sys.argv[4]))
     sys.exit(main())
