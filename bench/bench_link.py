@@ -10,7 +10,8 @@
    deadlines and works 0.5 ms, records when the machine itself did not run it on time; each late or
    missed cycle of the run is lined up with the probe's stalls, and the host's steal time over the
    run is read from /proc/stat. A tap on the hub records every frame with the hub's stamp, which
-   says for each missed cycle whether the master or the drives went quiet. (On a shared VM a
+   says for each missed cycle whether the SYNC (master or hub held up) or the drives' answer
+   (drives or hub held up) came late. (On a shared VM a
    process is held up for ~20 ms every so often; a cycle lost then is the machine's.)
 The hub's lock-step figure is measured REPEATS times, since this machine's speed drifts by up to
 2x over minutes. Targets on the project's machine: no missed cycle in the 60 s run, p99 jitter
@@ -120,21 +121,21 @@ def tap(port: int, duration: float, path: str) -> int:
     return 0
 
 
-def who_was_silent(run: dict, frames: list, period: float = 0.01, late_s: float = 0.005) -> dict:
-    """For each missed cycle, which side of the hub went quiet, from the hub's stamps: the master
-    (a SYNC more than late_s later than one period after the one before) or the drives (their
-    TPDO1s more than late_s after a SYNC). A stalled hub looks like the side whose frames it held."""
+def late_frames(run: dict, frames: list, period: float = 0.01, late_s: float = 0.005) -> dict:
+    """For each missed cycle, which frames the hub forwarded late, from its stamps: the SYNC (more
+    than late_s later than one period after the one before: the master or the hub was held up) or
+    the drives' TPDO1s (more than late_s after their SYNC: the drives or the hub was held up)."""
     sync = np.array([t for t, cob in frames if cob == 0x80])
     tpdo = np.array([t for t, cob in frames if 0x181 <= cob <= 0x1FF])
-    out = {"master": 0, "drives": 0, "neither": 0}
+    out = {"sync_late": 0, "feedback_late": 0, "neither": 0}
     for t in run["missed_at_s"]:
         T = run["start_unix_s"] + t  # when the read gave up: one period after its cycle started
         i0, i1 = np.searchsorted(sync, [T - 4 * period, T + period])
         window = sync[max(i0 - 1, 0):i1]
-        master = bool(np.any(np.diff(window) > period + late_s))
+        sync_late = bool(np.any(np.diff(window) > period + late_s))
         answers = [tpdo[(tpdo >= s) & (tpdo < s + 0.1)] for s in window]
-        drives = any(len(a) < 3 or a[:3].max() - s > late_s for s, a in zip(window, answers))
-        out["master" if master else "drives" if drives else "neither"] += 1
+        feedback_late = any(len(a) < 3 or a[:3].max() - s > late_s for s, a in zip(window, answers))
+        out["sync_late" if sync_late else "feedback_late" if feedback_late else "neither"] += 1
     return out
 
 
@@ -231,7 +232,7 @@ def main() -> int:
                 out["wall_clock_60s"] = {**{k: m[k] for k in ("cycles", "late_cycles", "missed_cycles", "jitter_ms",
                                                               "late_at_s", "missed_at_s")},
                                          **line_up(m, stalls),
-                                         "missed_silent_side": who_was_silent(m, json.loads(tap_file.read_text()))}
+                                         "missed_late_frames": late_frames(m, json.loads(tap_file.read_text()))}
             out["wall_clock_60s"]["machine"] = {
                 "probe_stalls": len(stalls), "probe_stall_max_ms": max((1e3 * lag for _, lag in stalls), default=0.0),
                 # [s from the run's first cycle, as late_at_s and missed_at_s], [ms]
@@ -265,7 +266,7 @@ def main() -> int:
               f"({w['late_with_probe_stall']} with a probe stall), {w['missed_cycles']} missed "
               f"({w['missed_with_probe_stall']} with a probe stall), jitter median {w['jitter_ms']['median']:.3f} ms, "
               f"p99 {w['jitter_ms']['p99']:.3f} ms, max {w['jitter_ms']['max']:.3f} ms")
-        print(f"missed cycles by the side that went quiet (hub stamps): {w['missed_silent_side']}")
+        print(f"missed cycles by what the hub forwarded late (its stamps): {w['missed_late_frames']}")
     mach = w["machine"]
     print(f"the machine meanwhile: stall probe held up {mach['probe_stalls']} times by > {STALL_S * 1e3:g} ms "
           f"(longest {mach['probe_stall_max_ms']:.1f} ms), host steal time {mach['steal_s']:.2f} s")
