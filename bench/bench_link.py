@@ -90,6 +90,11 @@ def probe(duration: float, path: str) -> int:
     period = 0.01
     t0, t0_unix = time.perf_counter(), time.time()
     late = []
+    def stall(at: float, lag: float) -> None:   # one entry per episode: the wake-ups it delayed merge
+        if late and at <= late[-1][0] + late[-1][1] + period:
+            late[-1] = (late[-1][0], max(late[-1][1], at + lag - late[-1][0]))
+        else:
+            late.append((at, lag))
     for k in range(1, int(duration / period) + 1):
         start = t0 + k * period
         now = time.perf_counter()
@@ -97,10 +102,10 @@ def probe(duration: float, path: str) -> int:
             time.sleep(start - now)
         last = time.perf_counter()
         if last - start > STALL_S:
-            late.append((t0_unix + k * period, last - start))
+            stall(t0_unix + k * period, last - start)
         while (now := time.perf_counter()) < start + BUSY_S:
             if now - last > STALL_S:
-                late.append((t0_unix + (last - t0), now - last))
+                stall(t0_unix + (last - t0), now - last)
             last = now
     pathlib.Path(path).write_text(json.dumps({"wakeups": k, "stalls": late}))
     return 0
