@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import gc
 import selectors
+import signal
 import socket
+import struct
 import time
 
 DEFAULT_PORT = 29536
@@ -59,7 +61,13 @@ class Hub:
         self._running = False
 
     def close(self) -> None:
+        """Closes every connection with a reset, not an orderly end: to its clients the bus is gone
+        (python-can's socketcand client reads an orderly end as no frame, forever)."""
         for c in list(self.clients.values()):
+            try:
+                c.sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+            except OSError:
+                pass
             self._drop(c)
         self.sel.unregister(self.listener)
         self.listener.close()
@@ -178,7 +186,10 @@ class Hub:
 
 
 def serve(host: str, port: int, ready=None) -> None:
+    """Serves until SIGINT or SIGTERM, then resets every connection (see Hub.close)."""
     with Hub(host, port) as hub:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: hub.shutdown())
         gc.collect()
         gc.freeze()  # keep full collections short while frames flow
         if ready is not None:

@@ -10,7 +10,7 @@ import pytest
 
 from caic.cli import main
 from caic.cli.rig import DEFAULT_RIG, Scenario, experiment, load, metrics, simulate
-from caic.drivers import LinkError
+from caic.drivers import Feedback, FeedbackTimeout, Link, LinkError
 from caic.drivers.can402 import CanLink
 from caic.drivers.can402 import EDS
 from firmware_sim.boards import EMCY_OVER_CURRENT, EmulatedBoards
@@ -139,6 +139,23 @@ def test_recorded_can_log_decodes_with_the_shipped_dbc(tmp_path):
     assert decoded > 6 * cycles
 
 
+def _run_file(path, bus_table: str):
+    """A run file for drives elsewhere on the bus that [link.bus] (the given lines) names."""
+    path.write_text(f'''[run]
+rig = "{DEFAULT_RIG}"
+mode = "position"
+[link]
+type = "can"
+emulate = false
+node_ids = [1, 2, 3]
+heartbeat_timeout_s = 0.5
+rpdo_timeout_ms = 100
+[link.bus]
+{bus_table}
+''')
+    return path
+
+
 def _free_port():
     import socket
     with socket.socket() as s:
@@ -152,23 +169,11 @@ def test_across_processes_through_the_hub_a_10_s_lockstep_run_misses_no_cycle(tm
     import subprocess
     import sys
     port = _free_port()
-    run_file = tmp_path / "hub.toml"
-    run_file.write_text(f'''[run]
-rig = "{DEFAULT_RIG}"
-mode = "position"
-[link]
-type = "can"
-emulate = false
-node_ids = [1, 2, 3]
-heartbeat_timeout_s = 0.5
-rpdo_timeout_ms = 100
-[link.bus]
-interface = "socketcand"
+    run_file = _run_file(tmp_path / "hub.toml", f'''interface = "socketcand"
 host = "127.0.0.1"
 port = {port}
 channel = "caic"
-tcp_tune = true
-''')
+tcp_tune = true''')
     caic = [sys.executable, "-c", "import sys; from caic.cli import main; sys.exit(main())"]
     hub = subprocess.Popen(caic + ["hub", "--port", str(port)], stderr=subprocess.PIPE, text=True)
     boards = None
@@ -203,24 +208,27 @@ def test_wall_clock_run_keeps_its_deadlines_and_reports_jitter(tmp_path):
     assert len(link["late_at_s"]) == link["late_cycles"] and len(link["missed_at_s"]) == link["missed_cycles"]
 
 
+class _ScriptedLink(Link):
+    """A link whose read number k (from 1) times out when missing(k), else returns counts k."""
+    n, m_per_count = 3, 1e-6
+
+    def __init__(self, missing):
+        self.missing, self.calls = missing, 0
+
+    def open(self): pass
+    def write(self, cmd): pass
+    def close(self): pass
+
+    def read(self, timeout):
+        self.calls += 1
+        if self.missing(self.calls):
+            raise FeedbackTimeout(f"no feedback from node(s) [2] (read {self.calls})")
+        return Feedback(np.full(3, self.calls), np.zeros(3), ("OPERATION ENABLED",) * 3)
+
+
 def test_a_missed_cycle_runs_on_the_last_feedback_and_is_counted_with_its_time():
     from caic.cli.run import PacedLink, Pacer
-    from caic.drivers import Feedback, FeedbackTimeout, Link
-
-    class Flaky(Link):
-        n, m_per_count, calls = 3, 1e-6, 0
-
-        def open(self): pass
-        def write(self, cmd): pass
-        def close(self): pass
-
-        def read(self, timeout):
-            self.calls += 1
-            if self.calls == 3:
-                raise FeedbackTimeout("no feedback from node(s) [2]")
-            return Feedback(np.full(3, self.calls), np.zeros(3), ("OPERATION ENABLED",) * 3)
-
-    pacer, link = Pacer(0.01), PacedLink(Flaky())
+    pacer, link = Pacer(0.01), PacedLink(_ScriptedLink(lambda k: k == 3))
     seen = []
     for k in range(5):
         pacer(k)
@@ -309,7 +317,6 @@ def test_the_hub_forwards_frames_in_order_to_the_other_clients_of_a_channel_only
 
 
 def test_feedback_that_arrived_while_the_master_was_held_up_is_not_called_missing(bench):
-    from caic.drivers import FeedbackTimeout
     rig, boards, link, _ = bench
     link.open()
     link.write(np.zeros(3))
@@ -320,3 +327,88 @@ def test_feedback_that_arrived_while_the_master_was_held_up_is_not_called_missin
     with pytest.raises(FeedbackTimeout, match=r"node\(s\) \[1, 2, 3\]"):
         link.read(0.0)
     boards.attach()
+
+
+class _BreakableBus(can.BusABC):
+    """A virtual bus that can be made to fail, as a bus whose adapter or hub went away."""
+
+    def __init__(self, channel):
+        self.inner = can.Bus(interface="virtual", channel=channel)
+        self.broken = False
+        super().__init__(channel=channel)
+
+    def send(self, msg, timeout=None):
+        if self.broken:
+            raise BrokenPipeError(32, "Broken pipe")
+        self.inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout):
+        if self.broken:
+            raise can.CanError("Failed to receive: [Errno 104] Connection reset by peer") \
+                from ConnectionResetError(104, "Connection reset by peer")
+        return self.inner.recv(timeout), False
+
+    def shutdown(self):
+        super().shutdown()
+        self.inner.shutdown()
+
+
+def test_a_bus_that_fails_mid_run_stops_it_with_a_link_error_and_closes_cleanly(bench):
+    rig, boards, _, channel = bench
+    bus = _BreakableBus(channel)
+    link = CanLink(bus)
+    link.open()
+    link.read(0.5)
+    link.write(np.full(3, 0.05))
+    bus.broken = True
+    with pytest.raises(LinkError, match=r"CAN bus failed: ConnectionResetError"):
+        link.read(0.5)
+    with pytest.raises(LinkError, match=r"CAN bus failed: BrokenPipeError"):
+        link.write(np.zeros(3))
+    link.close()    # nothing more is sent on a failed bus, and nothing raises
+    # the drives, cut off, stop on their own
+    time.sleep(0.2)
+    assert boards.states() == ["QUICK STOP ACTIVE"] * 3
+
+
+def test_a_bring_up_that_fails_names_the_node_and_the_step(bench):
+    rig, boards, _, channel = bench
+    link = CanLink(can.Bus(interface="virtual", channel=channel), node_ids=(1, 2, 4))
+    with pytest.raises(LinkError, match=r"node 4: waiting 2 s for its heartbeat"):
+        link.open()
+    link.close()
+
+
+def test_drives_that_fall_silent_in_a_wall_clock_run_stop_it_after_a_few_cycles():
+    from caic.cli.run import PacedLink
+    link = PacedLink(_ScriptedLink(lambda k: k > 2))
+    for _ in range(2 + PacedLink.MAX_CONSECUTIVE_MISSED):
+        link.read(0.0)      # the last good feedback, again
+    with pytest.raises(LinkError, match=r"in a row without feedback"):
+        link.read(0.0)
+
+
+def test_a_bus_that_cannot_be_opened_is_a_clear_error(tmp_path, capsys):
+    run_file = _run_file(tmp_path / "bad_bus.toml", 'interface = "no-such-interface"\nchannel = "x"')
+    assert main(["run", "--config", str(run_file), "--lockstep", "--duration", "1", "--out", str(tmp_path / "o")]) == 3
+    assert "cannot open the CAN bus" in capsys.readouterr().err
+    assert main(["boards", "--config", str(run_file)]) == 3
+    assert "cannot open the CAN bus" in capsys.readouterr().err
+    assert main(["boards", "--config", str(tmp_path / "missing.toml")]) == 2
+    assert "caic boards: error:" in capsys.readouterr().err
+
+
+def test_a_hub_that_shuts_down_resets_its_clients_so_they_see_the_bus_go():
+    import threading
+
+    from firmware_sim.hub import Hub
+    hub = Hub("127.0.0.1", 0)
+    thread = threading.Thread(target=hub.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
+    thread.start()
+    bus = can.Bus(interface="socketcand", host="127.0.0.1", port=hub.address[1], channel="c", tcp_tune=True)
+    hub.shutdown()
+    thread.join(1.0)
+    hub.close()
+    with pytest.raises(can.CanError, match="reset"):   # an orderly close would read as "no frame"
+        bus.recv(1.0)
+    bus.shutdown()

@@ -145,8 +145,9 @@ def main(argv=None) -> int:
         try:
             serve(args.host, args.port, ready=lambda hub: print(
                 f"hub: socketcand protocol on {hub.address[0]}:{hub.address[1]}", file=sys.stderr, flush=True))
-        except KeyboardInterrupt:
-            pass
+        except OSError as exc:  # e.g. the port is taken
+            print(f"caic hub: error: cannot serve on {args.host}:{args.port}: {exc}", file=sys.stderr)
+            return 3
         return 0
     if args.command == "boards":
         from firmware_sim.boards_main import run as run_boards

@@ -37,12 +37,16 @@ LINK_SCHEMA = {
 class PacedLink(Link):
     """Wraps a link for the wall-clock runtime: a cycle whose feedback misses its deadline is
     counted as missed (with the time it happened, time.perf_counter) and runs on the last
-    feedback instead of stopping the run."""
+    feedback instead of stopping the run; more than MAX_CONSECUTIVE_MISSED in a row stop it
+    (LinkError; closing the link then stops the drives): the controller must not run blind."""
+
+    MAX_CONSECUTIVE_MISSED = 5   # 50 ms at 10 ms; this machine's stalls cost 2-3 in a row
 
     def __init__(self, link: Link):
         self.link, self.n = link, link.n
         self._last = None
         self.missed_at = []
+        self._in_a_row = 0
 
     @property
     def m_per_count(self):
@@ -54,10 +58,14 @@ class PacedLink(Link):
     def read(self, timeout: float) -> Feedback:
         try:
             self._last = self.link.read(timeout)
-        except FeedbackTimeout:
+            self._in_a_row = 0
+        except FeedbackTimeout as exc:
             if self._last is None:
                 raise
             self.missed_at.append(time.perf_counter())
+            self._in_a_row += 1
+            if self._in_a_row > self.MAX_CONSECUTIVE_MISSED:
+                raise LinkError(f"{exc}: {self._in_a_row} cycles in a row without feedback") from exc
         return self._last
 
     def write(self, cmd):
@@ -126,7 +134,10 @@ def build(run_file):
 
 def open_bus(bus_kwargs: dict) -> can.BusABC:
     """A python-can bus from the run file's [link.bus], or the user's can.conf without one."""
-    return can.Bus(**bus_kwargs)
+    try:
+        return can.Bus(**bus_kwargs)
+    except (can.CanError, OSError, ValueError, ImportError) as exc:
+        raise LinkError(f"cannot open the CAN bus {bus_kwargs or '(can.conf)'}: {type(exc).__name__}: {exc}") from exc
 
 
 def main(args) -> int:
@@ -180,17 +191,17 @@ def main(args) -> int:
               f"{'emulated boards' if cfg['emulate'] else 'boards on the wire'}", file=sys.stderr)
         pacer = None if args.lockstep else Pacer(setup.plant.plant_control_period_s)
         wrapped = link if args.lockstep else PacedLink(link)
-        wrapped.open()
-        print("run: drives enabled", file=sys.stderr)
-        # a full collection of everything set up so far took 48 ms mid-run (two missed cycles
-        # each): collect it once now and exempt it from later collections
-        gc.collect()
-        gc.freeze()
         one_thread = args.lockstep and boards is not None
-        if one_thread:  # lock-step with the drives in this process: run them in this thread too
-            boards.detach()
-            link.pump = boards.pump
         try:
+            wrapped.open()
+            print("run: drives enabled", file=sys.stderr)
+            # a full collection of everything set up so far took 48 ms mid-run (two missed cycles
+            # each): collect it once now and exempt it from later collections
+            gc.collect()
+            gc.freeze()
+            if one_thread:  # lock-step with the drives in this process: run them in this thread too
+                boards.detach()
+                link.pump = boards.pump
             result = experiment(setup, Scenario(mode, args.duration), wrapped, rig,
                                 progress=lambda t, total: print(f"run: {t:5.1f} / {total:g} s", file=sys.stderr),
                                 pace=pacer)

@@ -59,6 +59,8 @@ class CanLink(Link):
         self.m_per_count = None
         self.N_per_code = None
         self.opened = False
+        self._bus_ok = True  # False once the bus itself failed: nothing more is sent on it
+        self._rpdo_cob = []  # the drives' RPDO1 COB-IDs, once read from the EDS
         self.pump = None  # lock-step with the drives in this thread: read() runs them first
 
     # --- callbacks (the network's notifier thread) ----------------------------------------------
@@ -87,7 +89,19 @@ class CanLink(Link):
 
     # --- Link -------------------------------------------------------------------------------------
     def open(self) -> None:
-        self.network.connect()
+        """Brings the drives up; a drive that does not answer raises LinkError naming it and the step."""
+        self._step = "connecting to the bus"
+        try:
+            self.network.connect()
+            self._bring_up()
+        except LinkError:
+            raise
+        except (canopen.nmt.NmtError, canopen.SdoAbortedError, canopen.SdoCommunicationError, RuntimeError,
+                ValueError, can.CanError, OSError) as exc:
+            # drives already enabled are stopped too: a failed bring-up leaves nothing pulling
+            raise self._fail(f"bring-up failed {self._step}: {type(exc).__name__}: {exc}") from exc
+
+    def _bring_up(self) -> None:
         for node in self.nodes:
             nid = node.id
             node.tpdo.read(from_od=True)
@@ -98,15 +112,19 @@ class CanLink(Link):
             node.emcy.add_callback(lambda e, nid=nid: self._on_emcy(nid, e))
             node.nmt.add_heartbeat_callback(lambda s, nid=nid: self._on_heartbeat(nid, s))
         for node in self.nodes:
+            self._step = f"at node {node.id}: waiting 2 s for its heartbeat (is it powered, on the bus, id {node.id}?)"
             node.nmt.wait_for_heartbeat(timeout=2.0)
+            self._step = f"at node {node.id}: SDO set-up (0x6060 mode, 0x2103 RPDO timeout)"
             node.sdo[0x6060].raw = CST
             node.sdo[0x2103].raw = self.rpdo_timeout_ms
         # each drive's own scales (n,): travel per count, tension per ADC code
+        self._step = "reading the drives' scales (0x2101, 0x2102)"
         self.m_per_count = np.array([n.sdo[0x2102].raw for n in self.nodes])
         self.N_per_code = np.array([n.sdo[0x2101].raw for n in self.nodes])
         for node in self.nodes:
             node.rpdo[1]["Target torque"].raw = 0
         self._rpdo_cob = [node.rpdo[1].cob_id for node in self.nodes]
+        self._step = "switching the network to OPERATIONAL"
         self.network.nmt.state = "OPERATIONAL"
         time.sleep(0.05)
         # canopen's 402 state machine sets the controlword in the (synchronous) RPDO and waits for
@@ -116,6 +134,7 @@ class CanLink(Link):
         self.network.sync.start(self._bringup_period)
         try:
             for node in self.nodes:
+                self._step = f"at node {node.id}: 402 state machine to OPERATION ENABLED"
                 node.state = "OPERATION ENABLED"
         finally:
             self.network.sync.stop()
@@ -130,17 +149,58 @@ class CanLink(Link):
         self.network.notifier = None
         self._listener = self.network.listeners[0]
         self.opened = True
+        self._step = "the first exchange"
         self.write(np.zeros(self.n))  # one exchange, so the first read has feedback
 
     def write(self, cmd) -> None:
         cmd = np.clip(np.asarray(cmd, dtype=float), -1.0, 1.0)
         with self._lock:
             self._got.clear()
-        for cob, c in zip(self._rpdo_cob, cmd):
-            self.network.send_message(cob, RPDO1.pack(CW_ENABLE, int(round(c * 1000))))
-        self.network.sync.transmit()
+        try:
+            for cob, c in zip(self._rpdo_cob, cmd):
+                self.network.send_message(cob, RPDO1.pack(CW_ENABLE, int(round(c * 1000))))
+            self.network.sync.transmit()
+        except (can.CanError, OSError) as exc:
+            raise self._bus_failed(exc) from exc
 
     def read(self, timeout: float) -> Feedback:
+        try:
+            self._receive(timeout)
+        except FeedbackTimeout:
+            self._check_faults()  # drives that fell silent: a fault or a lost heartbeat says why
+            raise
+        except (can.CanError, OSError) as exc:
+            raise self._bus_failed(exc) from exc
+        values = self._check_faults()
+        states = []
+        for node in self.nodes:
+            sw = values[(node.id, 0x6041)]
+            state = next((s for s, (mask, bits) in canopen.profiles.p402.State402.SW_MASK.items()
+                          if sw & mask == bits), "UNKNOWN")
+            states.append(state)
+            if state != "OPERATION ENABLED":
+                raise self._fail(f"node {node.id}: left OPERATION ENABLED (statusword 0x{sw:04X}, {state})")
+        counts = np.array([values[(nid, 0x6064)] for nid in self.ids], dtype=np.int64)
+        codes = np.array([values[(nid, 0x2100)] for nid in self.ids], dtype=float)
+        return Feedback(counts, codes * self.N_per_code, tuple(states))
+
+    def _check_faults(self) -> dict:
+        """Raises LinkError (after the quick stop) for an EMCY or a heartbeat older than the
+        timeout; returns the latest TPDO values."""
+        with self._lock:
+            fault = self._fault
+            values = dict(self._values)
+        if fault is not None:
+            raise self._fail(fault, logged=True)
+        now = time.monotonic()
+        for nid in self.ids:
+            if now - self._last_hb.get(nid, now) > self.heartbeat_timeout:
+                raise self._fail(f"node {nid}: heartbeat missing for more than {self.heartbeat_timeout:g} s")
+        return values
+
+    def _receive(self, timeout: float) -> None:
+        """Dispatches frames until TPDO1 of every drive is in (or a fault), then whatever else is
+        queued; FeedbackTimeout past the deadline."""
         need = set(self.ids)
         deadline = time.monotonic() + timeout
         bus = self.network.bus
@@ -162,50 +222,44 @@ class CanLink(Link):
                 self._listener.on_message_received(msg)  # canopen's dispatch, in this thread
         while (msg := bus.recv(0)) is not None:  # and whatever else is queued: EMCY, heartbeats
             self._listener.on_message_received(msg)
-        with self._lock:
-            fault = self._fault
-            values = dict(self._values)
-        if fault is not None:
-            self._stop_all()
-            raise LinkError(fault)
-        now = time.monotonic()
-        for nid in self.ids:
-            if now - self._last_hb.get(nid, now) > self.heartbeat_timeout:
-                self._stop_all()
-                msg = f"node {nid}: heartbeat missing for more than {self.heartbeat_timeout:g} s"
-                log.error(msg)
-                raise LinkError(msg)
-        states = []
-        for node in self.nodes:
-            sw = values[(node.id, 0x6041)]
-            state = next((s for s, (mask, bits) in canopen.profiles.p402.State402.SW_MASK.items()
-                          if sw & mask == bits), "UNKNOWN")
-            states.append(state)
-            if state != "OPERATION ENABLED":
-                self._stop_all()
-                msg = f"node {node.id}: left OPERATION ENABLED (statusword 0x{sw:04X}, {state})"
-                log.error(msg)
-                raise LinkError(msg)
-        counts = np.array([values[(nid, 0x6064)] for nid in self.ids], dtype=np.int64)
-        codes = np.array([values[(nid, 0x2100)] for nid in self.ids], dtype=float)
-        return Feedback(counts, codes * self.N_per_code, tuple(states))
+
+    def _fail(self, msg: str, logged: bool = False) -> LinkError:
+        """The defined stop: quick stop on every drive, the reason logged, the error to raise."""
+        self._stop_all()
+        if not logged:
+            log.error(msg)
+        return LinkError(msg)
+
+    def _bus_failed(self, exc: BaseException) -> LinkError:
+        # python-can puts a traceback into some messages; the underlying error says it in a line
+        cause = exc.__cause__ or exc
+        text = str(cause).splitlines()[0] if str(cause) else ""
+        err = self._fail(f"CAN bus failed: {type(cause).__name__}: {text}")
+        self._bus_ok = False
+        return err
 
     def _stop_all(self) -> None:
         """Quick stop on every drive (RPDO with the quick-stop controlword and a SYNC)."""
+        if not self._bus_ok or not self._rpdo_cob:
+            return
         try:
             for cob in self._rpdo_cob:
                 self.network.send_message(cob, RPDO1.pack(CW_QUICK_STOP, 0))
             self.network.sync.transmit()
-        except can.CanError as exc:  # the bus itself may be what failed
-            log.error("quick stop not sent: %s", exc)
+        except (can.CanError, OSError) as exc:  # the bus itself may be what failed
+            self._bus_ok = False
+            log.error("quick stop not sent (the drives stop on their own after %d ms without RPDOs): %s",
+                      self.rpdo_timeout_ms, str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
 
     def close(self) -> None:
         if self.opened:
             self._stop_all()
             self.opened = False
-            self.network.notifier = can.Notifier(self.network.bus, self.network.listeners, 1.0)
-        try:
-            self.network.nmt.state = "PRE-OPERATIONAL"
-        except can.CanError:
-            pass
+            if self._bus_ok:
+                self.network.notifier = can.Notifier(self.network.bus, self.network.listeners, 1.0)
+        if self._bus_ok:
+            try:
+                self.network.nmt.state = "PRE-OPERATIONAL"
+            except (can.CanError, OSError, RuntimeError):  # RuntimeError: never connected
+                pass
         self.network.disconnect()
