@@ -109,3 +109,16 @@ def test_feedback_that_arrived_while_the_host_was_held_up_is_not_called_missing(
     with pytest.raises(FeedbackTimeout, match=f"frame {link.seq}"):
         link.read(0.0)
     port.close()
+
+
+def test_a_port_that_fails_mid_run_is_a_link_error_and_closes_quietly():
+    from caic.drivers import LinkError
+    from caic.drivers.serial_link import SerialLink
+    port = serial.serial_for_url("loop://", timeout=0.05)
+    link = SerialLink(port, n=3, m_per_count=1e-6, N_per_code=1.0)
+    port.close()                 # as an unplugged adapter
+    with pytest.raises(LinkError, match="serial board: the port failed"):
+        link.write(np.zeros(3))
+    with pytest.raises(LinkError, match="serial board: the port failed"):
+        link.read(0.01)
+    link.close()

@@ -11,6 +11,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import serial
 
 from caic.drivers import Feedback, FeedbackTimeout, Link, LinkError
 from caic.frame import STATUS_ENABLED, STATUS_FAULT, STATUS_WATCHDOG, Receiver, encode_command
@@ -39,9 +40,18 @@ class SerialLink(Link):
 
     def write(self, cmd) -> None:
         self.seq = (self.seq + 1) & 0xFF
-        self.port.write(encode_command(self.seq, np.asarray(cmd, dtype=float)))
+        try:
+            self.port.write(encode_command(self.seq, np.asarray(cmd, dtype=float)))
+        except (serial.SerialException, OSError) as exc:
+            raise LinkError(f"serial board: the port failed: {exc}") from exc
 
     def read(self, timeout: float) -> Feedback:
+        try:
+            return self._read(timeout)
+        except (serial.SerialException, OSError) as exc:  # e.g. the adapter was unplugged
+            raise LinkError(f"serial board: the port failed: {exc}") from exc
+
+    def _read(self, timeout: float) -> Feedback:
         if self._last is not None and self._last[0] == self.seq:
             return self._last[1]
         deadline = time.monotonic() + timeout
@@ -76,8 +86,11 @@ class SerialLink(Link):
                 self._pending = self.rx.feed(data)
 
     def close(self) -> None:
+        """Commands zero (the board's watchdog stops it anyway if that frame never arrives)."""
         try:
             self.port.write(encode_command((self.seq + 1) & 0xFF, np.zeros(self.n)))
             self.port.flush()
+        except (serial.SerialException, OSError):
+            pass
         finally:
             self.port.close()
