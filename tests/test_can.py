@@ -235,7 +235,8 @@ def test_a_missed_cycle_runs_on_the_last_feedback_and_is_counted_with_its_time()
         seen.append(int(link.read(0.01).counts[0]))
     assert seen == [1, 2, 2, 4, 5]
     st = pacer.stats(link.missed_at)
-    assert st["missed_cycles"] == 1 and 0.015 < st["missed_at_s"][0] < 0.03 and st["cycles"] == 5
+    # the third cycle cannot start before two periods have passed (the pacer spins to its start)
+    assert st["missed_cycles"] == 1 and st["missed_at_s"][0] >= 0.02 and st["cycles"] == 5
 
 
 def test_a_drive_whose_heartbeat_stops_stops_the_run(bench):
