@@ -12,6 +12,8 @@ import time
 import can
 import canopen
 
+from caic.drivers import LinkError, describe
+from caic.drivers.can402 import open_bus
 from firmware_sim.boards import EmulatedBoards
 from firmware_sim.config import RigFileError, load_toml, table
 from firmware_sim.rig import Rig, RigParams
@@ -30,10 +32,9 @@ def run(run_file, stop: threading.Event | None = None) -> int:
         print(f"caic boards: error: {exc}", file=sys.stderr)
         return 2
     try:
-        net = canopen.Network(can.Bus(**bus_kwargs))
-    except (can.CanError, OSError, ValueError, ImportError) as exc:
-        print(f"caic boards: error: cannot open the CAN bus {bus_kwargs or '(can.conf)'}: "
-              f"{type(exc).__name__}: {exc}", file=sys.stderr)
+        net = canopen.Network(open_bus(bus_kwargs))
+    except LinkError as exc:
+        print(f"caic boards: error: {exc}", file=sys.stderr)
         return 3
     net.connect()
     boards = EmulatedBoards(Rig(params), net, node_ids=ids)
@@ -54,9 +55,7 @@ def run(run_file, stop: threading.Event | None = None) -> int:
                 until = time.monotonic() + 1.0
                 while "OPERATION ENABLED" in boards.states() and time.monotonic() < until:
                     time.sleep(0.01)
-                cause = exc.__cause__ or exc
-                print(f"caic boards: the CAN bus failed: {type(cause).__name__}: {str(cause).splitlines()[0]}",
-                      file=sys.stderr)
+                print(f"caic boards: the CAN bus failed: {describe(exc)}", file=sys.stderr)
                 status = 3
                 break
     finally:

@@ -132,14 +132,6 @@ def build(run_file):
     return load(rig_path), run["mode"], link, bus
 
 
-def open_bus(bus_kwargs: dict) -> can.BusABC:
-    """A python-can bus from the run file's [link.bus], or the user's can.conf without one."""
-    try:
-        return can.Bus(**bus_kwargs)
-    except (can.CanError, OSError, ValueError, ImportError) as exc:
-        raise LinkError(f"cannot open the CAN bus {bus_kwargs or '(can.conf)'}: {type(exc).__name__}: {exc}") from exc
-
-
 def main(args) -> int:
     try:
         setup, mode, cfg, bus_kwargs = build(args.config or DEFAULT_RUN)
@@ -169,7 +161,7 @@ def main(args) -> int:
                               m_per_count=cfg["m_per_count"], N_per_code=cfg["N_per_code"])
             where = f"serial {port_name}"
         else:
-            from caic.drivers.can402 import CanLink
+            from caic.drivers.can402 import CanLink, open_bus
             if cfg["emulate"]:
                 import canopen
 

@@ -16,6 +16,14 @@ class Feedback(NamedTuple):
     status: tuple          # per actuator: the drive's state, e.g. 'OPERATION ENABLED'
 
 
+def describe(exc: BaseException) -> str:
+    """'Type: message' of what went wrong, in one line: the underlying error where a library
+    wrapped it (python-can puts a traceback into some of its messages)."""
+    cause = exc.__cause__ or exc
+    text = str(cause).splitlines()[0] if str(cause) else ""
+    return f"{type(cause).__name__}: {text}" if text else type(cause).__name__
+
+
 class LinkError(RuntimeError):
     """The link or a drive failed; the message names the node (or port) and the code."""
 

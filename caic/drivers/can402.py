@@ -21,7 +21,7 @@ import canopen
 import numpy as np
 from canopen.profiles.p402 import BaseNode402
 
-from caic.drivers import Feedback, FeedbackTimeout, Link, LinkError
+from caic.drivers import Feedback, FeedbackTimeout, Link, LinkError, describe
 
 EDS = pathlib.Path(__file__).resolve().parent / "devices" / "caic_drive.eds"  # the drive, CiA 306
 log = logging.getLogger("caic.can")
@@ -33,6 +33,15 @@ TPDO2 = struct.Struct("<ih")   # 1A01: velocity actual [counts/s], torque actual
 CST = 10  # modes of operation: cyclic synchronous torque
 
 
+def open_bus(bus_kwargs: dict) -> can.BusABC:
+    """A python-can bus from keyword arguments (interface=, channel=, bitrate=, ...), or the
+    user's can.conf with none; LinkError naming them when it cannot be opened."""
+    try:
+        return can.Bus(**bus_kwargs)
+    except (can.CanError, OSError, ValueError, ImportError) as exc:
+        raise LinkError(f"cannot open the CAN bus {bus_kwargs or '(can.conf)'}: {describe(exc)}") from exc
+
+
 class CanLink(Link):
     def __init__(self, bus: can.BusABC | None = None, node_ids=(1, 2, 3), eds=EDS,
                  heartbeat_timeout: float = 0.5, rpdo_timeout_ms: int = 100,
@@ -40,7 +49,7 @@ class CanLink(Link):
         """bus: an injected python-can bus; without one, a bus is built from python-can keyword
         arguments (interface=, channel=, bitrate=, ...) or, with none given, the user's can.conf."""
         if bus is None:
-            bus = can.Bus(**bus_kwargs)
+            bus = open_bus(bus_kwargs)
         self.ids = tuple(node_ids)
         self.n = len(self.ids)
         logging.getLogger("canopen.profiles.p402").setLevel(logging.ERROR)  # op mode is set by SDO
@@ -99,7 +108,7 @@ class CanLink(Link):
         except (canopen.nmt.NmtError, canopen.SdoAbortedError, canopen.SdoCommunicationError, RuntimeError,
                 ValueError, can.CanError, OSError) as exc:
             # drives already enabled are stopped too: a failed bring-up leaves nothing pulling
-            raise self._fail(f"bring-up failed {self._step}: {type(exc).__name__}: {exc}") from exc
+            raise self._fail(f"bring-up failed {self._step}: {describe(exc)}") from exc
 
     def _bring_up(self) -> None:
         for node in self.nodes:
@@ -231,10 +240,7 @@ class CanLink(Link):
         return LinkError(msg)
 
     def _bus_failed(self, exc: BaseException) -> LinkError:
-        # python-can puts a traceback into some messages; the underlying error says it in a line
-        cause = exc.__cause__ or exc
-        text = str(cause).splitlines()[0] if str(cause) else ""
-        err = self._fail(f"CAN bus failed: {type(cause).__name__}: {text}")
+        err = self._fail(f"CAN bus failed: {describe(exc)}")
         self._bus_ok = False
         return err
 
@@ -249,7 +255,7 @@ class CanLink(Link):
         except (can.CanError, OSError) as exc:  # the bus itself may be what failed
             self._bus_ok = False
             log.error("quick stop not sent (the drives stop on their own after %d ms without RPDOs): %s",
-                      self.rpdo_timeout_ms, str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+                      self.rpdo_timeout_ms, describe(exc))
 
     def close(self) -> None:
         if self.opened:
