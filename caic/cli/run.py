@@ -87,7 +87,6 @@ class Pacer:
         self.t0 = None
         self.t0_unix = None  # the same instant on the system clock: to line up with other processes
         self.jitter = []
-        self.late = 0
         self.late_at = []   # [s from the first cycle] starts more than a period late
 
     def __call__(self, k: int) -> None:
@@ -101,7 +100,6 @@ class Pacer:
             while (now := time.perf_counter()) < start:
                 pass
         elif now > start + self.period:
-            self.late += 1
             self.late_at.append(k * self.period)
         self.jitter.append(now - start)
 
@@ -109,7 +107,7 @@ class Pacer:
         """Jitter figures; late and missed cycles with their times [s from the first cycle start]
         (missed_at: time.perf_counter instants, as PacedLink records them)."""
         j = np.array(self.jitter[1:]) * 1e3 if len(self.jitter) > 1 else np.zeros(1)
-        return {"cycles": len(self.jitter), "late_cycles": self.late,
+        return {"cycles": len(self.jitter), "late_cycles": len(self.late_at),
                 "jitter_ms": {"median": float(np.median(j)), "p99": float(np.percentile(j, 99)),
                               "max": float(j.max())},
                 "start_unix_s": self.t0_unix, "late_at_s": [round(t, 3) for t in self.late_at],
