@@ -106,11 +106,11 @@ class EmulatedBoards:
         self._sat_cycles = [0] * len(self.ids)
         self._over_current_cycles = int(round(over_current_s / p.plant_control_period_s))
         self._travel = travel_m
-        self._fmax = p.screw_efficiency * p.screw_ratio_rad_per_m * p.motor_torque_constant_Nm_per_A \
-            * p.motor_current_limit_A
+        nut_N_per_Nm = p.screw_efficiency * p.screw_ratio_rad_per_m   # nut force per motor torque
+        self._fmax = nut_N_per_Nm * p.motor_torque_constant_Nm_per_A * p.motor_current_limit_A
+        self._N_per_rated_torque = nut_N_per_Nm * RATED_TORQUE_NM
         self._counts_prev = rig.read()[0].tolist()
         self._period = p.plant_control_period_s
-        self._N_per_rated_torque = p.screw_efficiency * p.screw_ratio_rad_per_m * RATED_TORQUE_NM  # nut force
         self.cycles = 0
         self.support_until = p.plant_pretension_s   # the calibration cylinder, removed on time
         self._lock = threading.Lock()
