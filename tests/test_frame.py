@@ -122,3 +122,18 @@ def test_a_port_that_fails_mid_run_is_a_link_error_and_closes_quietly():
     with pytest.raises(LinkError, match="serial board: the port failed"):
         link.read(0.01)
     link.close()
+
+
+def test_a_serial_port_that_cannot_be_opened_is_a_clear_error(tmp_path, capsys):
+    import pathlib
+
+    import firmware_sim
+    from caic.cli import main
+    text = (pathlib.Path(firmware_sim.__file__).parent / "rigs" / "run_serial.toml").read_text()
+    rigs = pathlib.Path(firmware_sim.__file__).parent / "rigs"
+    run_file = tmp_path / "serial.toml"
+    run_file.write_text(text.replace('rig = "caic2dof.toml"', f'rig = "{rigs / "caic2dof.toml"}"')
+                        .replace("emulate = true", "emulate = false")
+                        .replace('"/dev/ttyUSB0"', f'"{tmp_path / "no-such-tty"}"'))
+    assert main(["run", "--config", str(run_file), "--lockstep", "--duration", "1", "--out", str(tmp_path / "o")]) == 3
+    assert "cannot open the serial port" in capsys.readouterr().err

@@ -19,7 +19,7 @@ import numpy as np
 
 import firmware_sim
 from caic.cli.rig import Scenario, experiment, load, metrics, plot, summary, write_csv
-from caic.drivers import Feedback, FeedbackTimeout, Link, LinkError
+from caic.drivers import Feedback, FeedbackTimeout, Link, LinkError, describe
 from firmware_sim.config import RigFileError, load_toml, nonneg, positive, table
 
 DEFAULT_RUN = pathlib.Path(firmware_sim.__file__).resolve().parent / "rigs" / "run_virtual.toml"
@@ -155,8 +155,11 @@ def main(args) -> int:
                 port_name = board.path
             else:
                 port_name = cfg["port"]
-            link = SerialLink(serial.Serial(port_name, baudrate=cfg["baudrate"], timeout=0.05), n=3,
-                              m_per_count=cfg["m_per_count"], N_per_code=cfg["N_per_code"])
+            try:
+                port = serial.Serial(port_name, baudrate=cfg["baudrate"], timeout=0.05)
+            except (serial.SerialException, OSError, ValueError) as exc:
+                raise LinkError(f"cannot open the serial port {port_name}: {describe(exc)}") from exc
+            link = SerialLink(port, n=3, m_per_count=cfg["m_per_count"], N_per_code=cfg["N_per_code"])
             where = f"serial {port_name}"
         else:
             from caic.drivers.can402 import CanLink, open_bus
