@@ -18,7 +18,7 @@ ARM_FLAGS := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard -DCAIC_R
 QEMU := qemu-system-arm
 QEMU_TIMEOUT ?= 120
 
-.PHONY: all law-eval test test-double test-float test-sanitize cross bench clean
+.PHONY: all law-eval test test-double test-float test-sanitize test-fast-math cross bench clean
 all: test
 
 $(BUILD)/double/tests: $(SRC) $(TESTS) $(HDRS)
@@ -47,7 +47,12 @@ test-float: $(BUILD)/float/tests
 	@echo "== C tests, float build"; ./$<
 test-sanitize: $(BUILD)/sanitize/tests
 	@echo "== C tests, sanitizer build"; ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=halt_on_error=1 ./$<
-test: test-double test-float test-sanitize
+# the core refuses -ffast-math (its NaN checks would be optimised away): the build must fail
+test-fast-math:
+	@echo "== -ffast-math is refused"; \
+	if $(CC) -std=c99 -ffast-math $(CPPFLAGS) -fsyntax-only src/caic_aic.c 2>&1 | grep -q "needs IEEE"; \
+	    then echo "ok   refused with its reason"; else echo "FAIL: not refused as designed"; exit 1; fi
+test: test-double test-float test-sanitize test-fast-math
 
 # --- Cortex-M4F: the core objects (sizes, stack) and the same tests under qemu -------------------
 ARM_OBJ := $(patsubst src/%.c,$(BUILD)/arm/%.o,$(SRC))

@@ -67,14 +67,13 @@ static inline caic_real aic_eval(const aic_at_x *X, const caic_real *w, caic_rea
     return -(w[3] + beta2) * s;
 }
 
-/* 0 when every one of v[0..n) is finite, NaN otherwise: (v - v) is NaN exactly for NaN and inf,
- * so a sum of such terms checks many values without a branch per value. */
+/* 0 when every one of v[0..n) is finite, NaN otherwise (caic_nonfinite summed). */
 static inline caic_real nonfinite_mark(const caic_real *v, size_t n)
 {
     caic_real z = CAIC_R(0.0);
     size_t i;
     for (i = 0; i < n; ++i) {
-        z += v[i] - v[i];
+        z += caic_nonfinite(v[i]);
     }
     return z;
 }
@@ -85,8 +84,7 @@ static inline caic_real nonfinite_mark(const caic_real *v, size_t n)
  * force or estimate, which is then reported as an overflow too. */
 static inline caic_real nonfinite_mark9(caic_real u, const caic_real *w, const caic_real *wd)
 {
-    const caic_real sum = ((u + w[0]) + (w[1] + w[2])) + ((w[3] + wd[0]) + (wd[1] + wd[2])) + wd[3];
-    return sum - sum;
+    return caic_nonfinite(((u + w[0]) + (w[1] + w[2])) + ((w[3] + wd[0]) + (wd[1] + wd[2])) + wd[3]);
 }
 
 static int all_finite(const caic_real *v, size_t n) { return nonfinite_mark(v, n) == CAIC_R(0.0); }
@@ -131,6 +129,7 @@ static void aic_load(caic_aic *s, const caic_real *w0)
         }
     }
     s->primed = 0u;
+    s->staged = 0u;
 }
 
 caic_status caic_aic_init(caic_aic *s, const caic_aic_cfg *cfg, size_t n, caic_aic_slot *buf,
@@ -171,37 +170,42 @@ caic_status caic_aic_reset(caic_aic *s, const caic_real *w0)
     return CAIC_OK;
 }
 
-static caic_status check_inputs(const caic_aic *s, const caic_real *x1, const caic_real *x2,
+static caic_status check_inputs(size_t n, const caic_real *x1, const caic_real *x2,
                                 const caic_real *u)
 {
-    if (s == NULL || x1 == NULL || x2 == NULL || u == NULL) {
+    if (x1 == NULL || x2 == NULL || u == NULL) {
         return CAIC_ERR_NULL;
     }
-    if (nonfinite_mark(x1, s->n) + nonfinite_mark(x2, s->n) != CAIC_R(0.0)) {
+    if (nonfinite_mark(x1, n) + nonfinite_mark(x2, n) != CAIC_R(0.0)) {
         return CAIC_ERR_NONFINITE;
     }
     return CAIC_OK;
 }
 
-caic_status caic_aic_law(const caic_aic *s, const caic_real *x1, const caic_real *x2, caic_real *u,
-                         caic_real *wdot)
+/* The law for n actuators whose estimates start at w and lie `stride` reals apart. Two passes, so
+ * that an overflow writes nothing: the first only checks, the second writes. */
+static caic_status law_strided(const caic_aic_cfg *cfg, size_t n, const caic_real *w, size_t stride,
+                               const caic_real *x1, const caic_real *x2, caic_real *u,
+                               caic_real *wdot)
 {
-    const caic_aic_slot *cur;
     aic_at_x X;
     size_t i;
     caic_real z = CAIC_R(0.0);
-    caic_status st = check_inputs(s, x1, x2, u);
+    caic_real wd[4];
+    caic_status st = check_inputs(n, x1, x2, u);
     if (st != CAIC_OK) {
         return st;
     }
-    cur = s->buf + (size_t)s->cur * s->n;
-    for (i = 0; i < s->n; ++i) {
-        caic_real wd[4];
-        caic_real ui;
-        aic_prepare(&s->cfg, x1[i], x2[i], &X);
-        ui = aic_eval(&X, cur[i].w, wd);
-        z += nonfinite_mark9(ui, cur[i].w, wd);
-        u[i] = ui;
+    for (i = 0; i < n; ++i) {
+        aic_prepare(cfg, x1[i], x2[i], &X);
+        z += nonfinite_mark9(aic_eval(&X, w + i * stride, wd), w + i * stride, wd);
+    }
+    if (z != CAIC_R(0.0)) {
+        return CAIC_ERR_OVERFLOW;
+    }
+    for (i = 0; i < n; ++i) {
+        aic_prepare(cfg, x1[i], x2[i], &X);
+        u[i] = aic_eval(&X, w + i * stride, wd);
         if (wdot != NULL) {
             wdot[4 * i + 0] = wd[0];
             wdot[4 * i + 1] = wd[1];
@@ -209,10 +213,41 @@ caic_status caic_aic_law(const caic_aic *s, const caic_real *x1, const caic_real
             wdot[4 * i + 3] = wd[3];
         }
     }
-    return z == CAIC_R(0.0) ? CAIC_OK : CAIC_ERR_OVERFLOW;
+    return CAIC_OK;
 }
 
-caic_status caic_aic_step(caic_aic *s, const caic_real *x1, const caic_real *x2, caic_real *u)
+caic_status caic_aic_law_at(const caic_aic_cfg *cfg, size_t n, const caic_real *w,
+                            const caic_real *x1, const caic_real *x2, caic_real *u,
+                            caic_real *wdot)
+{
+    caic_status st;
+    if (w == NULL) {
+        return CAIC_ERR_NULL;
+    }
+    st = caic_aic_check(cfg);
+    if (st != CAIC_OK) {
+        return st;
+    }
+    if (n == 0u) {
+        return CAIC_ERR_COUNT;
+    }
+    if (!all_finite(w, 4u * n)) {
+        return CAIC_ERR_NONFINITE;
+    }
+    return law_strided(cfg, n, w, 4u, x1, x2, u, wdot);
+}
+
+caic_status caic_aic_law(const caic_aic *s, const caic_real *x1, const caic_real *x2, caic_real *u,
+                         caic_real *wdot)
+{
+    if (s == NULL) {
+        return CAIC_ERR_NULL;
+    }
+    return law_strided(&s->cfg, s->n, s->buf[(size_t)s->cur * s->n].w,
+                       sizeof(caic_aic_slot) / sizeof(caic_real), x1, x2, u, wdot);
+}
+
+caic_status caic_aic_stage(caic_aic *s, const caic_real *x1, const caic_real *x2, caic_real *u)
 {
     const caic_aic_slot *a;
     caic_aic_slot *b;
@@ -220,7 +255,11 @@ caic_status caic_aic_step(caic_aic *s, const caic_real *x1, const caic_real *x2,
     caic_real h, dt;
     size_t i, n;
     caic_real z = CAIC_R(0.0);
-    caic_status st = check_inputs(s, x1, x2, u);
+    caic_status st;
+    if (s == NULL) {
+        return CAIC_ERR_NULL;
+    }
+    st = check_inputs(s->n, x1, x2, u);
     if (st != CAIC_OK) {
         return st;
     }
@@ -233,7 +272,6 @@ caic_status caic_aic_step(caic_aic *s, const caic_real *x1, const caic_real *x2,
     for (i = 0; i < n; ++i) {
         aic_at_x X;
         caic_real w[4];
-        caic_real ui;
         aic_prepare(c, x1[i], x2[i], &X);
         if (s->primed) {
             /* Heun over [t_{k-1}, t_k]: k1 = wdot at the last sample (stored), predictor
@@ -252,20 +290,44 @@ caic_status caic_aic_step(caic_aic *s, const caic_real *x1, const caic_real *x2,
             w[2] = a[i].w[2];
             w[3] = a[i].w[3];
         }
-        ui = aic_eval(&X, w, b[i].wdot);
+        b[i].u = aic_eval(&X, w, b[i].wdot);
         b[i].w[0] = w[0];
         b[i].w[1] = w[1];
         b[i].w[2] = w[2];
         b[i].w[3] = w[3];
-        z += nonfinite_mark9(ui, w, b[i].wdot);
-        u[i] = ui;
+        z += nonfinite_mark9(b[i].u, w, b[i].wdot);
     }
     if (z != CAIC_R(0.0)) {
         return CAIC_ERR_OVERFLOW;
     }
+    for (i = 0; i < n; ++i) {
+        u[i] = b[i].u;
+    }
+    s->staged = 1u;
+    return CAIC_OK;
+}
+
+caic_status caic_aic_commit(caic_aic *s)
+{
+    if (s == NULL) {
+        return CAIC_ERR_NULL;
+    }
+    if (!s->staged) {
+        return CAIC_ERR_STATE;
+    }
     s->cur ^= 1u;
     s->primed = 1u;
+    s->staged = 0u;
     return CAIC_OK;
+}
+
+caic_status caic_aic_step(caic_aic *s, const caic_real *x1, const caic_real *x2, caic_real *u)
+{
+    const caic_status st = caic_aic_stage(s, x1, x2, u);
+    if (st != CAIC_OK) {
+        return st;
+    }
+    return caic_aic_commit(s);
 }
 
 const caic_real *caic_aic_estimate(const caic_aic *s, size_t i)
@@ -274,4 +336,21 @@ const caic_real *caic_aic_estimate(const caic_aic *s, size_t i)
         return NULL;
     }
     return s->buf[(size_t)s->cur * s->n + i].w;
+}
+
+caic_status caic_aic_estimates(const caic_aic *s, caic_real *w)
+{
+    const caic_aic_slot *cur;
+    size_t i;
+    int j;
+    if (s == NULL || w == NULL) {
+        return CAIC_ERR_NULL;
+    }
+    cur = s->buf + (size_t)s->cur * s->n;
+    for (i = 0; i < s->n; ++i) {
+        for (j = 0; j < 4; ++j) {
+            w[4 * i + (size_t)j] = cur[i].w[j];
+        }
+    }
+    return CAIC_OK;
 }

@@ -79,7 +79,6 @@ caic_status caic_coord_step(caic_coord *s, const caic_coord_in *in, caic_coord_o
     const caic_coord_rate *ra;
     caic_coord_rate *rb;
     caic_real z = CAIC_R(0.0), dt;
-    unsigned aic_cur, aic_primed;
     caic_status st;
     size_t i, m;
     if (s == NULL || in == NULL || out == NULL || out->cmd == NULL || in->l_m == NULL ||
@@ -88,8 +87,8 @@ caic_status caic_coord_step(caic_coord *s, const caic_coord_in *in, caic_coord_o
     }
     m = s->m;
     for (i = 0; i < m; ++i) {
-        z += (in->l_m[i] - in->l_m[i]) + (in->T_N[i] - in->T_N[i]) + (in->ld_m[i] - in->ld_m[i]) +
-             (in->ld_dot_mps[i] - in->ld_dot_mps[i]);
+        z += caic_nonfinite(in->l_m[i]) + caic_nonfinite(in->T_N[i]) + caic_nonfinite(in->ld_m[i]) +
+             caic_nonfinite(in->ld_dot_mps[i]);
     }
     if (z != CAIC_R(0.0)) return CAIC_ERR_NONFINITE;
     dt = s->cfg.aic.dt_s;
@@ -104,22 +103,17 @@ caic_status caic_coord_step(caic_coord *s, const caic_coord_in *in, caic_coord_o
         rb[i].v = v;
         x1[i] = l - in->ld_m[i];
         x2[i] = s->cfg.aic.k * x1[i] + (v - in->ld_dot_mps[i]);
-        z += v - v;
+        z += caic_nonfinite(v);
     }
     if (z != CAIC_R(0.0)) return CAIC_ERR_OVERFLOW;
-    /* law */
-    aic_cur = s->aic.cur;
-    aic_primed = s->aic.primed;
-    st = caic_aic_step(&s->aic, x1, x2, u);
+    /* law: staged, committed only once the force loop has succeeded too */
+    st = caic_aic_stage(&s->aic, x1, x2, u);
     if (st != CAIC_OK) return st;
     /* nominal tension, then the force loop */
     for (i = 0; i < m; ++i) tnom[i] = s->preload_N[i] - u[i];
     st = caic_pid_step(&s->pid, tnom, in->T_N, in->saturated, out->cmd);
-    if (st != CAIC_OK) {
-        s->aic.cur = aic_cur; /* the old half is untouched: flipping back undoes the law's step */
-        s->aic.primed = aic_primed;
-        return st;
-    }
+    if (st != CAIC_OK) return st; /* the staged law step is dropped: the state is as it was */
+    (void)caic_aic_commit(&s->aic);
     s->cur ^= 1u;
     s->primed = 1u;
     for (i = 0; i < m; ++i) {
@@ -151,4 +145,10 @@ caic_status caic_coord_monitor(const caic_coord_cfg *cfg, size_t m, const caic_r
         flags[i] = f;
     }
     return CAIC_OK;
+}
+
+caic_status caic_coord_estimates(const caic_coord *s, caic_real *w)
+{
+    if (s == NULL) return CAIC_ERR_NULL;
+    return caic_aic_estimates(&s->aic, w);
 }

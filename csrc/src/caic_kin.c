@@ -90,7 +90,7 @@ static caic_status check_chain(const caic_kin_chain *c, const caic_real *v, size
     if (c == NULL || v == NULL) {
         return CAIC_ERR_NULL;
     }
-    for (i = 0; i < n; ++i) z += v[i] - v[i];
+    for (i = 0; i < n; ++i) z += caic_nonfinite(v[i]);
     return z == CAIC_R(0.0) ? CAIC_OK : CAIC_ERR_NONFINITE;
 }
 

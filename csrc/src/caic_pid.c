@@ -141,3 +141,17 @@ caic_status caic_pid_step(caic_pid *s, const caic_real *setpoint, const caic_rea
     s->primed = 1u;
     return CAIC_OK;
 }
+
+caic_status caic_pid_integrators(const caic_pid *s, caic_real *i_term)
+{
+    const caic_pid_slot *cur;
+    size_t i;
+    if (s == NULL || i_term == NULL) {
+        return CAIC_ERR_NULL;
+    }
+    cur = s->buf + (size_t)s->cur * s->n;
+    for (i = 0; i < s->n; ++i) {
+        i_term[i] = cur[i].i_term;
+    }
+    return CAIC_OK;
+}

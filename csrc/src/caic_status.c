@@ -9,6 +9,7 @@ const char *caic_status_str(caic_status st)
     case CAIC_ERR_NONFINITE: return "an input is NaN or infinite";
     case CAIC_ERR_OVERFLOW: return "finite inputs gave a non-finite result";
     case CAIC_ERR_DT: return "dt: the period must be finite and > 0";
+    case CAIC_ERR_STATE: return "out of order: nothing staged to commit";
     case CAIC_ERR_AIC_K: return "k: must be finite and >= 0";
     case CAIC_ERR_AIC_KBAR: return "Kbar: must be finite and > 0";
     case CAIC_ERR_AIC_DBAR: return "Dbar: must be finite and > 0";
@@ -33,4 +34,9 @@ const char *caic_status_str(caic_status st)
     case CAIC_ERR_COORD_PRELOAD: return "preload: every preload must be finite";
     }
     return "unknown status";
+}
+
+int caic_status_is_config(caic_status st)
+{
+    return st == CAIC_ERR_COUNT || st == CAIC_ERR_DT || st >= CAIC_ERR_AIC_K;
 }

@@ -224,9 +224,66 @@ static void overflowing_result_is_rejected_with_state_untouched(ctest *t)
     CHECK(t, caic_aic_init(&s, &c, 2u, buf, w0) == CAIC_OK);
     memcpy(&before, &s, sizeof s);
     memcpy(buf_before, buf, sizeof buf);
+    u[0] = u[1] = CAIC_R(7.0);
     CHECK(t, caic_aic_step(&s, x1, x2, u) == CAIC_ERR_OVERFLOW);
     CHECK(t, memcmp(&s, &before, sizeof s) == 0);
     CHECK(t, caic_aic_estimate(&s, 1u)[3] == CAIC_R(0.0));
+    CHECK(t, u[0] == CAIC_R(7.0) && u[1] == CAIC_R(7.0)); /* the last outputs hold */
+    CHECK(t, caic_aic_law(&s, x1, x2, u, NULL) == CAIC_ERR_OVERFLOW);
+    CHECK(t, u[0] == CAIC_R(7.0) && u[1] == CAIC_R(7.0));
+}
+
+static void a_staged_step_changes_nothing_until_it_is_committed(ctest *t)
+{
+    caic_aic_slot buf[4], ref_buf[4];
+    caic_aic s, ref;
+    caic_real w0[8], x1[2] = {CAIC_R(0.01), CAIC_R(-0.02)}, x2[2] = {CAIC_R(0.1), CAIC_R(0.05)};
+    caic_real u[2], ur[2], w[8], wr[8];
+    caic_aic_cfg c = golden_cfg();
+    int i;
+    for (i = 0; i < 8; ++i) w0[i] = golden_step_w0[i % 4];
+    CHECK(t, caic_aic_init(&s, &c, 2u, buf, w0) == CAIC_OK);
+    CHECK(t, caic_aic_init(&ref, &c, 2u, ref_buf, w0) == CAIC_OK);
+    CHECK(t, caic_aic_commit(&s) == CAIC_ERR_STATE);          /* nothing staged yet */
+    CHECK(t, caic_aic_step(&s, x1, x2, u) == CAIC_OK);
+    CHECK(t, caic_aic_step(&ref, x1, x2, ur) == CAIC_OK);
+    x1[0] = CAIC_R(0.03);
+    CHECK(t, caic_aic_stage(&s, x1, x2, u) == CAIC_OK);        /* staged, then dropped */
+    CHECK(t, caic_aic_estimates(&s, w) == CAIC_OK && caic_aic_estimates(&ref, wr) == CAIC_OK);
+    CHECK(t, memcmp(w, wr, sizeof w) == 0);
+    x1[0] = CAIC_R(0.01);
+    CHECK(t, caic_aic_stage(&s, x1, x2, u) == CAIC_OK);        /* staged again over it, committed */
+    CHECK(t, caic_aic_commit(&s) == CAIC_OK);
+    CHECK(t, caic_aic_commit(&s) == CAIC_ERR_STATE);           /* once */
+    CHECK(t, caic_aic_step(&ref, x1, x2, ur) == CAIC_OK);
+    CHECK(t, u[0] == ur[0] && u[1] == ur[1]);
+    CHECK(t, caic_aic_estimates(&s, w) == CAIC_OK && caic_aic_estimates(&ref, wr) == CAIC_OK);
+    CHECK(t, memcmp(w, wr, sizeof w) == 0);
+}
+
+static void law_at_equals_the_law_at_the_current_estimate(ctest *t)
+{
+    caic_aic_slot buf[6];
+    caic_aic s;
+    caic_real w0[12], w[12], u[3], ua[3], wd[12], wda[12], bad[12];
+    caic_aic_cfg c = golden_cfg();
+    int i;
+    for (i = 0; i < 12; ++i) w0[i] = golden_step_w0[i % 4] + CAIC_R(0.1) * (caic_real)i;
+    CHECK(t, caic_aic_init(&s, &c, 3u, buf, w0) == CAIC_OK);
+    CHECK(t, caic_aic_step(&s, golden_step_x1, golden_step_x2, u) == CAIC_OK);
+    CHECK(t, caic_aic_step(&s, golden_step_x1 + 3, golden_step_x2 + 3, u) == CAIC_OK);
+    CHECK(t, caic_aic_estimates(&s, w) == CAIC_OK);
+    CHECK(t, caic_aic_law(&s, golden_step_x1, golden_step_x2, u, wd) == CAIC_OK);
+    CHECK(t, caic_aic_law_at(&c, 3u, w, golden_step_x1, golden_step_x2, ua, wda) == CAIC_OK);
+    CHECK(t, memcmp(u, ua, sizeof u) == 0 && memcmp(wd, wda, sizeof wd) == 0);
+    memcpy(bad, w, sizeof w);
+    bad[5] = (caic_real)NAN;
+    ua[0] = CAIC_R(7.0);
+    CHECK(t, caic_aic_law_at(&c, 3u, bad, golden_step_x1, golden_step_x2, ua, NULL) == CAIC_ERR_NONFINITE);
+    CHECK(t, caic_aic_law_at(&c, 0u, w, golden_step_x1, golden_step_x2, ua, NULL) == CAIC_ERR_COUNT);
+    c.Kbar = CAIC_R(0.0);
+    CHECK(t, caic_aic_law_at(&c, 3u, w, golden_step_x1, golden_step_x2, ua, NULL) == CAIC_ERR_AIC_KBAR);
+    CHECK(t, ua[0] == CAIC_R(7.0));
 }
 
 static void bank_of_three_equals_three_single_actuators(ctest *t)
@@ -262,5 +319,7 @@ const ctest_case aic_cases[] = {
     {"nonfinite_input_is_rejected_with_state_untouched", nonfinite_input_is_rejected_with_state_untouched},
     {"overflowing_result_is_rejected_with_state_untouched", overflowing_result_is_rejected_with_state_untouched},
     {"bank_of_three_equals_three_single_actuators", bank_of_three_equals_three_single_actuators},
+    {"a_staged_step_changes_nothing_until_it_is_committed", a_staged_step_changes_nothing_until_it_is_committed},
+    {"law_at_equals_the_law_at_the_current_estimate", law_at_equals_the_law_at_the_current_estimate},
 };
 const int aic_case_count = (int)(sizeof aic_cases / sizeof aic_cases[0]);

@@ -114,7 +114,7 @@ static void integrator_stops_growing_when_saturated_and_recovers(ctest *t)
     caic_pid_cfg c = cfg_of(CAIC_R(1.0), CAIC_R(100.0), CAIC_R(0.0), CAIC_R(0.0));
     caic_real sp[1] = {CAIC_R(500.0)};
     const caic_real y[1] = {CAIC_R(0.0)};
-    caic_real out[1], i_sat;
+    caic_real out[1], i_sat, i_now;
     int k;
     c.out_max = CAIC_R(600.0);
     c.out_min = CAIC_R(-600.0);
@@ -123,14 +123,15 @@ static void integrator_stops_growing_when_saturated_and_recovers(ctest *t)
         CHECK(t, caic_pid_step(&s, sp, y, NULL, out) == CAIC_OK);
     }
     CHECK(t, out[0] == c.out_max);
-    i_sat = s.buf[(size_t)s.cur].i_term;
+    CHECK(t, caic_pid_integrators(&s, &i_sat) == CAIC_OK);
     CHECK(t, i_sat <= c.out_max); /* it stopped once the output reached the limit */
     CHECK(t, i_sat > CAIC_R(0.0));
     /* reverse the error: the output leaves saturation on the next sample, no unwinding delay */
     sp[0] = CAIC_R(-5.0);
     CHECK(t, caic_pid_step(&s, sp, y, NULL, out) == CAIC_OK);
     CHECK(t, out[0] < c.out_max);
-    CHECK(t, s.buf[(size_t)s.cur].i_term < i_sat); /* and the integrator shrinks */
+    CHECK(t, caic_pid_integrators(&s, &i_now) == CAIC_OK);
+    CHECK(t, i_now < i_sat); /* and the integrator shrinks */
 }
 
 static void external_saturation_flag_blocks_growth_but_allows_shrinking(ctest *t)

@@ -16,9 +16,12 @@
  * the law at one x. The first step after init or reset has no previous sample and leaves the
  * estimate where it is.
  *
- * The estimates are double-buffered in caller-owned memory: a step writes the next state into the
- * back half and makes it current only when every result is finite, so an error leaves the state
- * exactly as it was. Every operation loops over all n actuators in one call.
+ * The estimates are double-buffered in caller-owned memory: a step stages the next state (and u)
+ * in the back half and commits it, making it current and writing u, only when every result is
+ * finite, so an error leaves the state and the caller's u exactly as they were (the last outputs
+ * hold, as in the PID). A caller that must undo a step because a later stage of its cycle failed
+ * (caic_coord) calls caic_aic_stage and commits only once the whole cycle has succeeded. Every
+ * operation loops over all n actuators in one call.
  */
 #ifndef CAIC_AIC_H
 #define CAIC_AIC_H
@@ -43,6 +46,7 @@ typedef struct {
 typedef struct {
     caic_real w[4];     /**< (w11, w12, w13, w2) */
     caic_real wdot[4];  /**< dw/dt at the last sampled x, valid once primed */
+    caic_real u;        /**< [N] u for the period from that sample */
 } caic_aic_slot;
 
 /** A bank of n actuators sharing one config; buf is caller-owned, 2*n slots. */
@@ -52,6 +56,7 @@ typedef struct {
     caic_aic_slot *buf;  /**< 2*n slots: [cur*n, cur*n + n) is the current state */
     unsigned cur;        /**< 0 or 1: which half of buf is current */
     unsigned primed;     /**< 1 once a step has stored a sample's wdot */
+    unsigned staged;     /**< 1 while the back half holds a staged step */
     caic_real half_dt;   /**< [s] derived: dt_s / 2 */
 } caic_aic;
 
@@ -69,21 +74,42 @@ caic_status caic_aic_init(caic_aic *s, const caic_aic_cfg *cfg, size_t n, caic_a
 caic_status caic_aic_reset(caic_aic *s, const caic_real *w0);
 
 /**
- * Evaluate eqs. (12)-(13) at the current estimates, no state change: u[n] and, if wdot is not
- * NULL, wdot[n*4]. On error the outputs are not written.
+ * Eqs. (12)-(13) at the given estimates w[n*4] (actuator-major), a pure function of its arguments:
+ * u[n] and, if wdot is not NULL, wdot[n*4]. For integrators and tests that evaluate the law at an
+ * estimate of their own. On any error (a bad cfg, non-finite w or x, an overflow) nothing is written.
  */
+caic_status caic_aic_law_at(const caic_aic_cfg *cfg, size_t n, const caic_real *w,
+                            const caic_real *x1, const caic_real *x2, caic_real *u,
+                            caic_real *wdot);
+
+/** caic_aic_law_at at the bank's current estimates; no state change. */
 caic_status caic_aic_law(const caic_aic *s, const caic_real *x1, const caic_real *x2, caic_real *u,
                          caic_real *wdot);
 
 /**
- * One control period: advance the estimates to this sample (see the discretisation above) and
- * write u[n] for this period. On CAIC_ERR_NONFINITE nothing is written; on CAIC_ERR_OVERFLOW the
- * state is untouched and u is not meaningful.
+ * The first half of a step: the estimates advanced to this sample and u for the coming period,
+ * into the back half; the current state is untouched whatever happens. Only when every result is
+ * finite is u[n] written and CAIC_OK returned (else CAIC_ERR_NONFINITE for bad inputs,
+ * CAIC_ERR_OVERFLOW, and u holds its last values). Not committing drops the staged step.
+ */
+caic_status caic_aic_stage(caic_aic *s, const caic_real *x1, const caic_real *x2, caic_real *u);
+
+/** The second half: the staged state becomes current. CAIC_ERR_STATE without a successful stage
+ * since the last commit, init or reset. */
+caic_status caic_aic_commit(caic_aic *s);
+
+/**
+ * One control period, stage then commit: advance the estimates to this sample (see the
+ * discretisation above) and write u[n] for this period. On any error neither the state nor u is
+ * written.
  */
 caic_status caic_aic_step(caic_aic *s, const caic_real *x1, const caic_real *x2, caic_real *u);
 
 /** The current estimate of actuator i (4 values), or NULL if i >= n. */
 const caic_real *caic_aic_estimate(const caic_aic *s, size_t i);
+
+/** A copy of every current estimate into w[n*4] (actuator-major). */
+caic_status caic_aic_estimates(const caic_aic *s, caic_real *w);
 
 #ifdef __cplusplus
 }

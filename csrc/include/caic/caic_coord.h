@@ -107,6 +107,9 @@ caic_status caic_coord_monitor(const caic_coord_cfg *cfg, size_t m, const caic_r
 /** One control cycle for all m actuators (see the file comment). */
 caic_status caic_coord_step(caic_coord *s, const caic_coord_in *in, caic_coord_out *out);
 
+/** A copy of the m current AIC estimates into w[m*4] (actuator-major). */
+caic_status caic_coord_estimates(const caic_coord *s, caic_real *w);
+
 #ifdef __cplusplus
 }
 #endif

@@ -75,6 +75,9 @@ void caic_pid_reset(caic_pid *s);
 caic_status caic_pid_step(caic_pid *s, const caic_real *setpoint, const caic_real *measured,
                           const uint8_t *saturated, caic_real *out);
 
+/** A copy of the n integrator terms [out] into i_term[n]. */
+caic_status caic_pid_integrators(const caic_pid *s, caic_real *i_term);
+
 #ifdef __cplusplus
 }
 #endif

@@ -12,6 +12,13 @@
 #include <math.h>
 #include <stddef.h>
 
+/* Every non-finite check below relies on IEEE semantics (NaN != NaN, inf - inf is NaN), which
+ * -ffast-math (-ffinite-math-only) lets the compiler assume away: such a build would pass NaN
+ * straight into the integrators. Build the core without it (per-file flags if need be). */
+#if defined(__FAST_MATH__) || defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__
+#error "caic: the core needs IEEE NaN and infinity; build it without -ffast-math / -ffinite-math-only"
+#endif
+
 #ifdef __cplusplus
 extern "C" {
 #endif
@@ -38,6 +45,7 @@ typedef enum {
     CAIC_ERR_NONFINITE = 3,     /**< an input is NaN or infinite; state and outputs untouched */
     CAIC_ERR_OVERFLOW = 4,      /**< finite inputs gave a non-finite result; state untouched */
     CAIC_ERR_DT = 5,            /**< dt_s must be finite and > 0 */
+    CAIC_ERR_STATE = 6,         /**< the call is out of order (a commit with nothing staged) */
     CAIC_ERR_AIC_K = 10,        /**< k must be finite and >= 0 */
     CAIC_ERR_AIC_KBAR = 11,     /**< Kbar must be finite and > 0 */
     CAIC_ERR_AIC_DBAR = 12,     /**< Dbar must be finite and > 0 */
@@ -65,8 +73,19 @@ typedef enum {
 /** A short English description of a status (static storage, never NULL). */
 const char *caic_status_str(caic_status st);
 
+/** Non-zero for the statuses that reject a configuration (CAIC_ERR_COUNT, CAIC_ERR_DT and every
+ * field error, 10 upwards); zero for CAIC_OK and the run-time errors. */
+int caic_status_is_config(caic_status st);
+
+/**
+ * The one non-finite test of the core: 0 for a finite x, NaN for NaN or +-inf (x - x). Summed over
+ * many values it checks them all without a branch per value: the sum is 0 exactly when every term
+ * is finite. Results are compared with `!= CAIC_R(0.0)`, never with isfinite().
+ */
+static inline caic_real caic_nonfinite(caic_real x) { return x - x; }
+
 /** True when x is neither NaN nor infinite. */
-#define CAIC_FINITE(x) (isfinite(x))
+#define CAIC_FINITE(x) (caic_nonfinite(x) == CAIC_R(0.0))
 
 #ifdef __cplusplus
 }
