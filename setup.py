@@ -1,3 +1,3 @@
 from setuptools import setup
 
-setup(cffi_modules=["caic/_build.py:ffibuilder"])
+setup(cffi_modules=["caic/_build.py:ffibuilder", "caic/_build.py:frame_builder"])

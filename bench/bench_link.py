@@ -40,7 +40,7 @@ REPEATS = 3      # hub lock-step measurements
 STALL_S = 0.005  # a probe wake-up this late is a stall of the machine
 BUSY_S = 0.0005  # what the probe works per cycle: about what the drives' process does in one
 
-from caic.cli.rig import DEFAULT_RIG  # noqa: E402
+from caic.experiments.section6 import DEFAULT_RIG  # noqa: E402
 from caic.drivers.can402 import CanLink  # noqa: E402
 from firmware_sim.boards import EmulatedBoards  # noqa: E402
 from firmware_sim.rig import Rig, RigParams  # noqa: E402
@@ -173,7 +173,6 @@ def main() -> int:
     out = {}
     print("latency on the virtual bus ...", file=sys.stderr)
     net = canopen.Network(can.Bus(interface="virtual", channel="bench"))
-    net.connect()
     boards = EmulatedBoards(Rig(params), net)
     boards.start()
     link = CanLink(can.Bus(interface="virtual", channel="bench"))
@@ -215,7 +214,7 @@ def main() -> int:
             bp.stderr.readline()
             print("60 s wall-clock run through the hub ...", file=sys.stderr)
             run_dir = pathlib.Path(d) / "wall"
-            duration = 60.0 - params.plant_pretension_s
+            duration = 60.0 - params.plant.pretension_s
             probe_file = pathlib.Path(d) / "probe.json"
             tap_file = pathlib.Path(d) / "tap.json"
             prober = subprocess.Popen([sys.executable, __file__, "--probe", str(duration + 5.0), str(probe_file)])

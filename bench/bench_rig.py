@@ -16,11 +16,12 @@ import mujoco  # noqa: E402
 import results_file  # noqa: E402
 
 import firmware_sim.rig as plant  # noqa: E402
-from caic.cli.rig import DEFAULT_RIG, Scenario, load, metrics, simulate  # noqa: E402
+from caic.experiments.section6 import DEFAULT_RIG, Scenario, load, metrics, simulate  # noqa: E402
 
 
 def main() -> int:
     setup = load(DEFAULT_RIG)
+    plant_params = setup.plant()
     spent = [0.0]
     original = mujoco.mj_step
 
@@ -37,8 +38,8 @@ def main() -> int:
             spent[0] = 0.0
             run = simulate(setup, Scenario(mode, 50.0))
             m = metrics(run)
-            cycles = int(round(run.simulated_s / setup.plant.plant_control_period_s))
-            steps = cycles * int(round(setup.plant.plant_control_period_s / setup.plant.plant_step_s))
+            cycles = int(round(run.simulated_s / setup.config.controller.period_s))
+            steps = cycles * int(round(setup.config.controller.period_s / plant_params.plant.step_s))
             rows.append({"mode": mode, "simulated_s": run.simulated_s, "wall_s": run.wall_s,
                          "realtime_factor": m["realtime_factor"], "mujoco_s": spent[0],
                          "mujoco_us_per_step": spent[0] / steps * 1e6,
@@ -52,7 +53,7 @@ def main() -> int:
         print(f"{r['mode']:>9} {r['simulated_s']:>6.0f} {r['wall_s']:>7.2f} {r['realtime_factor']:>6.1f} "
               f"{r['mujoco_s']:>9.2f} {r['mujoco_us_per_step']:>8.2f} {r['python_us_per_cycle']:>9.1f}")
     met = all(r["realtime_factor"] >= 40.0 for r in rows)
-    path = results_file.write("rig", {"plant_step_s": setup.plant.plant_step_s, "rows": rows,
+    path = results_file.write("rig", {"plant_step_s": plant_params.plant.step_s, "rows": rows,
                                       "target": {"realtime_factor_min": 40.0, "met": met}},
                               mujoco=mujoco.__version__)
     print(f"target met: {met}; wrote {path}")

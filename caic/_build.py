@@ -1,6 +1,7 @@
 """cffi out-of-line API build of the C core (csrc/) as caic._caic; run by setup.py's cffi_modules.
 
-The cdef below is the one hand-kept copy of the public C surface that Python sees; caic_real is
+The cdefs below are the one hand-kept copy of the public C surface that Python sees (the status
+names are listed, their values come from caic_types.h); caic_real is
 double here (the Python build never defines CAIC_REAL_FLOAT). cffi checks every declaration against
 the real headers when it compiles the module.
 """
@@ -10,44 +11,43 @@ CDEF = r"""
 typedef double caic_real;
 
 typedef enum {
-    CAIC_OK = 0, CAIC_ERR_NULL = 1, CAIC_ERR_COUNT = 2, CAIC_ERR_NONFINITE = 3,
-    CAIC_ERR_OVERFLOW = 4, CAIC_ERR_DT = 5,
-    CAIC_ERR_AIC_K = 10, CAIC_ERR_AIC_KBAR = 11, CAIC_ERR_AIC_DBAR = 12, CAIC_ERR_AIC_GAMMA1 = 13,
-    CAIC_ERR_AIC_GAMMA2 = 14, CAIC_ERR_AIC_W0 = 15,
-    CAIC_ERR_PID_KP = 20, CAIC_ERR_PID_KI = 21, CAIC_ERR_PID_KD = 22, CAIC_ERR_PID_TAU_D = 23,
-    CAIC_ERR_PID_OUT_MIN = 24, CAIC_ERR_PID_OUT_MAX = 25,
-    CAIC_ERR_KIN_R = 30, CAIC_ERR_KIN_L = 31, CAIC_ERR_KIN_PHI = 32,
-    CAIC_ERR_COORD_DT = 40, CAIC_ERR_COORD_TAU_V = 41, CAIC_ERR_COORD_TENSION_MIN = 42,
-    CAIC_ERR_COORD_LOAD_SUM_MAX = 43, CAIC_ERR_COORD_TORQUE_ARM = 44,
-    CAIC_ERR_COORD_TORQUE_TOL = 45, CAIC_ERR_COORD_PRELOAD = 46
+    CAIC_OK, CAIC_ERR_NULL, CAIC_ERR_COUNT, CAIC_ERR_NONFINITE, CAIC_ERR_OVERFLOW, CAIC_ERR_DT,
+    CAIC_ERR_STATE,
+    CAIC_ERR_AIC_K, CAIC_ERR_AIC_KBAR, CAIC_ERR_AIC_DBAR, CAIC_ERR_AIC_GAMMA1, CAIC_ERR_AIC_GAMMA2,
+    CAIC_ERR_AIC_W0, CAIC_ERR_PID_KP, CAIC_ERR_PID_KI, CAIC_ERR_PID_KD, CAIC_ERR_PID_TAU_D,
+    CAIC_ERR_PID_OUT_MIN, CAIC_ERR_PID_OUT_MAX, CAIC_ERR_KIN_R, CAIC_ERR_KIN_L, CAIC_ERR_KIN_PHI,
+    CAIC_ERR_COORD_DT, CAIC_ERR_COORD_TAU_V, CAIC_ERR_COORD_TENSION_MIN,
+    CAIC_ERR_COORD_LOAD_SUM_MAX, CAIC_ERR_COORD_TORQUE_ARM, CAIC_ERR_COORD_TORQUE_TOL,
+    CAIC_ERR_COORD_PRELOAD, ...
 } caic_status;
 
 const char *caic_status_str(caic_status st);
+int caic_status_is_config(caic_status st);
 
 typedef struct { caic_real k, Kbar, Dbar, gamma1, gamma2, dt_s; } caic_aic_cfg;
-typedef struct { caic_real w[4]; caic_real wdot[4]; } caic_aic_slot;
-typedef struct {
-    caic_aic_cfg cfg; size_t n; caic_aic_slot *buf; unsigned cur; unsigned primed; caic_real half_dt;
-} caic_aic;
+typedef struct { caic_real w[4]; caic_real wdot[4]; caic_real u; } caic_aic_slot;
+typedef struct { caic_aic_cfg cfg; size_t n; ...; } caic_aic;
 caic_status caic_aic_check(const caic_aic_cfg *cfg);
 caic_status caic_aic_init(caic_aic *s, const caic_aic_cfg *cfg, size_t n, caic_aic_slot *buf,
                           const caic_real *w0);
 caic_status caic_aic_reset(caic_aic *s, const caic_real *w0);
+caic_status caic_aic_law_at(const caic_aic_cfg *cfg, size_t n, const caic_real *w,
+                            const caic_real *x1, const caic_real *x2, caic_real *u,
+                            caic_real *wdot);
 caic_status caic_aic_law(const caic_aic *s, const caic_real *x1, const caic_real *x2, caic_real *u,
                          caic_real *wdot);
 caic_status caic_aic_step(caic_aic *s, const caic_real *x1, const caic_real *x2, caic_real *u);
+caic_status caic_aic_estimates(const caic_aic *s, caic_real *w);
 
 typedef struct { caic_real kp, ki, kd, tau_d_s, out_min, out_max, dt_s; } caic_pid_cfg;
 typedef struct { caic_real i_term, d_term, y_prev, out; } caic_pid_slot;
-typedef struct {
-    caic_pid_cfg cfg; size_t n; caic_pid_slot *buf; unsigned cur; unsigned primed;
-    caic_real ki_dt, d_a, d_b;
-} caic_pid;
+typedef struct { caic_pid_cfg cfg; size_t n; ...; } caic_pid;
 caic_status caic_pid_check(const caic_pid_cfg *cfg);
 caic_status caic_pid_init(caic_pid *s, const caic_pid_cfg *cfg, size_t n, caic_pid_slot *buf);
 void caic_pid_reset(caic_pid *s);
 caic_status caic_pid_step(caic_pid *s, const caic_real *setpoint, const caic_real *measured,
                           const uint8_t *saturated, caic_real *out);
+caic_status caic_pid_integrators(const caic_pid *s, caic_real *i_term);
 
 #define CAIC_KIN_MAX_SEG 12
 typedef struct { caic_real R_m, L_m, phi_rad; } caic_kin_segment;
@@ -76,15 +76,23 @@ typedef struct {
     caic_real *cmd; caic_real *u_N; caic_real *T_nom_N; caic_real *e_m; caic_real *edot_mps;
     uint16_t *flags;
 } caic_coord_out;
-typedef struct { caic_aic aic; caic_pid pid; ...; } caic_coord;
+typedef struct { ...; } caic_coord;
 caic_status caic_coord_check(const caic_coord_cfg *cfg);
 caic_status caic_coord_init(caic_coord *s, const caic_coord_cfg *cfg, size_t m,
                             const caic_real *preload_N, const caic_real *w0);
 caic_status caic_coord_reset(caic_coord *s, const caic_real *w0);
 caic_status caic_coord_step(caic_coord *s, const caic_coord_in *in, caic_coord_out *out);
+caic_status caic_coord_estimates(const caic_coord *s, caic_real *w);
 caic_status caic_coord_monitor(const caic_coord_cfg *cfg, size_t m, const caic_real *preload_N,
                                const caic_real *T_N, const caic_real *cmd, uint16_t *flags);
 
+"""
+
+SOURCES = ["csrc/src/caic_aic.c", "csrc/src/caic_pid.c", "csrc/src/caic_kin.c",
+           "csrc/src/caic_coord.c", "csrc/src/caic_status.c"]
+
+# the serial frame codec, its own extension: the protocol package loads it without the laws
+FRAME_CDEF = r"""
 #define CAIC_FRAME_MAX_ACT 16
 #define CAIC_FRAME_CMD 1
 #define CAIC_FRAME_FB 2
@@ -109,18 +117,27 @@ size_t caic_frame_rx_feed(caic_frame_rx *rx, const uint8_t *in, size_t n, caic_f
                           caic_frame_fb *fb, int *got);
 """
 
-SOURCES = ["csrc/src/caic_aic.c", "csrc/src/caic_pid.c", "csrc/src/caic_kin.c",
-           "csrc/src/caic_coord.c", "csrc/src/caic_frame.c", "csrc/src/caic_status.c"]
-
 ffibuilder = FFI()
 ffibuilder.cdef(CDEF)
 ffibuilder.set_source(
     "caic._caic",
-    '#include "caic/caic.h"',
+    '#include "caic/caic_aic.h"\n#include "caic/caic_pid.h"\n#include "caic/caic_kin.h"\n'
+    '#include "caic/caic_coord.h"',
     sources=SOURCES,
+    include_dirs=["csrc/include"],
+    extra_compile_args=["-std=c99"],
+)
+
+frame_builder = FFI()
+frame_builder.cdef(FRAME_CDEF)
+frame_builder.set_source(
+    "caic.protocol._frame",
+    '#include "caic/caic_frame.h"',
+    sources=["csrc/src/caic_frame.c"],
     include_dirs=["csrc/include"],
     extra_compile_args=["-std=c99"],
 )
 
 if __name__ == "__main__":
     ffibuilder.compile(verbose=True)
+    frame_builder.compile(verbose=True)

@@ -8,19 +8,6 @@ from caic.errors import CaicError, ConfigError, NonFiniteError
 
 __all__ = ["ffi", "lib", "check", "dptr", "Vector"]
 
-_CONFIG = {
-    lib.CAIC_ERR_COUNT, lib.CAIC_ERR_DT,
-    lib.CAIC_ERR_AIC_K, lib.CAIC_ERR_AIC_KBAR, lib.CAIC_ERR_AIC_DBAR, lib.CAIC_ERR_AIC_GAMMA1,
-    lib.CAIC_ERR_AIC_GAMMA2, lib.CAIC_ERR_AIC_W0,
-    lib.CAIC_ERR_PID_KP, lib.CAIC_ERR_PID_KI, lib.CAIC_ERR_PID_KD, lib.CAIC_ERR_PID_TAU_D,
-    lib.CAIC_ERR_PID_OUT_MIN, lib.CAIC_ERR_PID_OUT_MAX,
-    lib.CAIC_ERR_KIN_R, lib.CAIC_ERR_KIN_L, lib.CAIC_ERR_KIN_PHI,
-    lib.CAIC_ERR_COORD_DT, lib.CAIC_ERR_COORD_TAU_V, lib.CAIC_ERR_COORD_TENSION_MIN,
-    lib.CAIC_ERR_COORD_LOAD_SUM_MAX, lib.CAIC_ERR_COORD_TORQUE_ARM, lib.CAIC_ERR_COORD_TORQUE_TOL,
-    lib.CAIC_ERR_COORD_PRELOAD,
-}
-
-
 def check(status: int, inputs: dict | None = None) -> None:
     """Raise the exception for a C status (nothing for CAIC_OK).
 
@@ -29,7 +16,7 @@ def check(status: int, inputs: dict | None = None) -> None:
     if status == lib.CAIC_OK:
         return
     text = ffi.string(lib.caic_status_str(status)).decode()
-    if status in _CONFIG:
+    if lib.caic_status_is_config(status):
         raise ConfigError(text)
     if status == lib.CAIC_ERR_NONFINITE:
         for name, arr in (inputs or {}).items():

@@ -38,6 +38,16 @@ def numbers(params) -> dict:
     return {f.name: number(f.name, getattr(params, f.name)) for f in fields(params)}
 
 
+def estimates(w0, n: int) -> np.ndarray:
+    """w0 of shape (4,) or (n, 4) as a fresh (n, 4) float64 array, else ConfigError naming w0."""
+    w = np.empty((n, 4))
+    try:
+        w[...] = np.asarray(w0, dtype=np.float64)
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"w0: expected shape (4,) or ({n}, 4), got {np.shape(w0)}") from exc
+    return w
+
+
 def count(n) -> int:
     """The actuator count as an int >= 1, else ConfigError."""
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
@@ -59,11 +69,9 @@ class AIC:
         p = numbers(params)
         self.dt = dt = number("dt", dt)
         self._cfg = ffi.new("caic_aic_cfg *", {**p, "dt_s": dt})
-        self._slots = np.zeros((2 * self.n, 8))  # caic_aic_slot: w[4], wdot[4]; two halves
+        self._slots = ffi.new("caic_aic_slot[]", 2 * self.n)  # caller-owned, two halves
         self._s = ffi.new("caic_aic *")
-        self._cslots = ffi.cast("caic_aic_slot *", ffi.from_buffer(self._slots))
-        w0 = self._estimate(w0)
-        check(lib.caic_aic_init(self._s, self._cfg, self.n, self._cslots, dptr(w0)))
+        check(lib.caic_aic_init(self._s, self._cfg, self.n, self._slots, dptr(estimates(w0, self.n))))
         self._x1 = Vector("x1", self.n)
         self._x2 = Vector("x2", self.n)
         self._u = np.zeros(self.n)
@@ -71,24 +79,28 @@ class AIC:
         self._pu = dptr(self._u)
         self._pwdot = dptr(self._wdot)
 
-    def _estimate(self, w0) -> np.ndarray:
-        w = np.empty((self.n, 4))
-        try:
-            w[...] = np.asarray(w0, dtype=np.float64)
-        except (ValueError, TypeError) as exc:
-            raise ConfigError(f"w0: expected shape (4,) or ({self.n}, 4), got "
-                              f"{np.shape(w0)}") from exc
-        return w
-
     @property
     def w(self) -> np.ndarray:
         """(n, 4) copy of the current estimates (w11, w12, w13, w2)."""
-        half = self._s.cur * self.n
-        return self._slots[half:half + self.n, :4].copy()
+        w = np.empty((self.n, 4))
+        check(lib.caic_aic_estimates(self._s, dptr(w)))
+        return w
 
     def reset(self, w0) -> None:
         """Back to the estimates w0, shape (4,) or (n, 4); the next step is a first one again."""
-        check(lib.caic_aic_reset(self._s, dptr(self._estimate(w0))))
+        check(lib.caic_aic_reset(self._s, dptr(estimates(w0, self.n))))
+
+    def law_at(self, w, x1, x2):
+        """u (n,) and dw/dt (n, 4) of eqs. (12)-(13) at the estimates w (shape (4,) or (n, 4)),
+        a pure function of its arguments and the gains: no state is read or changed (for
+        integrators of the continuous-time law and for tests)."""
+        wa = estimates(w, self.n)
+        a1, p1 = self._x1.pointer(x1)
+        a2, p2 = self._x2.pointer(x2)
+        st = lib.caic_aic_law_at(self._cfg, self.n, dptr(wa), p1, p2, self._pu, self._pwdot)
+        if st:
+            check(st, {"w": wa, "x1": a1, "x2": a2})
+        return self._u.copy(), self._wdot.copy()
 
     def law(self, x1, x2):
         """u (n,) and dw/dt (n, 4) of eqs. (12)-(13) at the current estimate; no state change."""

@@ -6,9 +6,9 @@ from typing import NamedTuple
 import numpy as np
 
 from caic._native import Vector, check, dptr, ffi, lib
-from caic.aic import AICParams, count, number, numbers
+from caic.aic import AICParams, count, estimates, number, numbers
 from caic.errors import ConfigError
-from caic.pid import PIDParams
+from caic.pid import PIDParams, pid_cfg
 
 TENSION_LOW = lib.CAIC_COORD_TENSION_LOW
 LOAD_SUM = lib.CAIC_COORD_LOAD_SUM
@@ -39,15 +39,14 @@ class CAIC:
         self.n = count(n)
         if self.n > lib.CAIC_COORD_MAX:
             raise ConfigError(f"n: at most {lib.CAIC_COORD_MAX} actuators, got {n}")
-        a, p = numbers(aic), numbers(pid)
+        a = numbers(aic)
         extra = {name: number(name, v) for name, v in (
             ("dt", dt), ("tau_v", tau_v), ("tension_min", tension_min), ("load_sum_max", load_sum_max),
             ("torque_arm", torque_arm), ("torque_tol", torque_tol))}
         self.dt = extra["dt"]
         self._cfg = ffi.new("caic_coord_cfg *", {
             "aic": {**a, "dt_s": self.dt},
-            "pid": {"kp": p["kp"], "ki": p["ki"], "kd": p["kd"], "tau_d_s": p["tau_d"],
-                    "out_min": p["out_min"], "out_max": p["out_max"], "dt_s": self.dt},
+            "pid": pid_cfg(pid, self.dt),
             "tau_v_s": extra["tau_v"], "tension_min_N": extra["tension_min"],
             "load_sum_max_N": extra["load_sum_max"], "torque_arm_m": extra["torque_arm"],
             "torque_tol_Nm": extra["torque_tol"]})
@@ -58,7 +57,7 @@ class CAIC:
             raise ConfigError(f"preload: expected a number or shape ({self.n},)") from None
         self.preload = pre
         self._s = ffi.new("caic_coord *")
-        check(lib.caic_coord_init(self._s, self._cfg, self.n, dptr(pre), dptr(self._w0(w0))))
+        check(lib.caic_coord_init(self._s, self._cfg, self.n, dptr(pre), dptr(estimates(w0, self.n))))
         self._in = {k: Vector(k, self.n) for k in ("l", "T", "ld", "ld_dot")}
         self._mon_T, self._mon_cmd = Vector("T", self.n), Vector("cmd", self.n)
         self._ppre = dptr(self.preload)
@@ -74,24 +73,16 @@ class CAIC:
             "flags": ffi.from_buffer("uint16_t[]", self._flags)})
         self._pflags = self._cout.flags
 
-    def _w0(self, w0) -> np.ndarray:
-        w = np.empty((self.n, 4))
-        try:
-            w[...] = np.asarray(w0, dtype=np.float64)
-        except (ValueError, TypeError) as exc:
-            raise ConfigError(f"w0: expected shape (4,) or ({self.n}, 4)") from exc
-        return w
-
     @property
     def w(self) -> np.ndarray:
         """(n, 4) copy of the AIC estimates."""
-        aic = self._s.aic
-        half = aic.cur * self.n
-        return np.array([[aic.buf[half + i].w[j] for j in range(4)] for i in range(self.n)])
+        w = np.empty((self.n, 4))
+        check(lib.caic_coord_estimates(self._s, dptr(w)))
+        return w
 
     def reset(self, w0) -> None:
         """Estimates back to w0; force loops and rate filters cleared."""
-        check(lib.caic_coord_reset(self._s, dptr(self._w0(w0))))
+        check(lib.caic_coord_reset(self._s, dptr(estimates(w0, self.n))))
 
     def monitor(self, T, cmd=None) -> np.ndarray:
         """The eq. (31)/(36) flags for tensions T [N] (and commands cmd), without a cycle: the same

@@ -1,4 +1,5 @@
-"""The inner force loop for n actuators: a thin class over caic_pid."""
+"""PID banks over caic_pid: the inner force loop (ForcePID) and the length loop of pure position
+control (LengthPID)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -26,6 +27,13 @@ class PIDParams:
     out_max: float = 1.0
 
 
+def pid_cfg(params: PIDParams, dt_s: float) -> dict:
+    """The caic_pid_cfg fields of params at period dt_s (the one mapping of PIDParams to C)."""
+    p = numbers(params)
+    return {"kp": p["kp"], "ki": p["ki"], "kd": p["kd"], "tau_d_s": p["tau_d"],
+            "out_min": p["out_min"], "out_max": p["out_max"], "dt_s": number("dt", dt_s)}
+
+
 class ForcePID:
     """A bank of n force PIDs with one set of gains and period dt [s]; see caic_pid.h for the
     discrete form, the derivative filter and the anti-windup rule."""
@@ -33,15 +41,12 @@ class ForcePID:
     def __init__(self, params: PIDParams, n: int, dt: float):
         self.params = params
         self.n = count(n)
-        p = numbers(params)
-        self.dt = dt = number("dt", dt)
-        cfg = {"kp": p["kp"], "ki": p["ki"], "kd": p["kd"], "tau_d_s": p["tau_d"],
-               "out_min": p["out_min"], "out_max": p["out_max"], "dt_s": dt}
+        cfg = pid_cfg(params, dt)
+        self.dt = cfg["dt_s"]
         self._cfg = ffi.new("caic_pid_cfg *", cfg)
-        self._slots = np.zeros((2 * self.n, 4))  # caic_pid_slot: i_term, d_term, y_prev, out
+        self._slots = ffi.new("caic_pid_slot[]", 2 * self.n)  # caller-owned, two halves
         self._s = ffi.new("caic_pid *")
-        self._cslots = ffi.cast("caic_pid_slot *", ffi.from_buffer(self._slots))
-        check(lib.caic_pid_init(self._s, self._cfg, self.n, self._cslots))
+        check(lib.caic_pid_init(self._s, self._cfg, self.n, self._slots))
         self._sp = Vector("setpoint", self.n)
         self._y = Vector("measured", self.n)
         self._sat = np.zeros(self.n, dtype=np.uint8)
@@ -56,8 +61,9 @@ class ForcePID:
     @property
     def integrator(self) -> np.ndarray:
         """(n,) copy of the integrator terms."""
-        half = self._s.cur * self.n
-        return self._slots[half:half + self.n, 0].copy()
+        out = np.empty(self.n)
+        check(lib.caic_pid_integrators(self._s, dptr(out)))
+        return out
 
     def step(self, setpoint, measured, saturated=None) -> np.ndarray:
         """One sample: the command (n,). `saturated` (bool, scalar or (n,)) flags actuators that
@@ -77,3 +83,15 @@ class ForcePID:
         if st:
             check(st, {"setpoint": a_sp, "measured": a_y})
         return self._out.copy()
+
+
+class LengthPID(ForcePID):
+    """The length loop of pure position control (Section VI-B) for n cables: a reverse-acting PID
+    on the length error e = l - l_d [m] (a cable longer than wanted is wound in: positive command),
+    the derivative on the measured length. Gains in command units per m (kp), per m s (ki), s per m
+    (kd). The C loop computes setpoint - measured, so it is given -l_d and -l: the same arithmetic,
+    the sign stated here once."""
+
+    def step(self, l, ld) -> np.ndarray:  # noqa: E741 (l is the paper's cable length)
+        """One sample: the commands (n,) for measured lengths l and desired lengths ld [m]."""
+        return super().step(np.negative(ld), np.negative(l))

@@ -1,70 +1,36 @@
-"""TOML rig files: one reader that checks every key against a schema and names the bad one.
+"""TOML configuration files as nested frozen dataclasses: one loader, the schema from the fields.
 
-A schema maps a table name to {key: type}; floats accept ints; `list` values are lists of numbers.
-Unknown keys and missing keys are errors, so a typo never silently falls back to a default.
+A dataclass is a table; each field is a key (float, int, str, bool, a tuple of numbers, a free
+table as `dict`) or a sub-table (a nested dataclass, or a tuple of them for an array of tables
+`[[name]]`). A field with a default may be left out; `X | None = None` is an optional table. A
+field's range check sits in its metadata (`field(metadata=check(positive))`). Unknown and missing
+keys are errors naming file, table and key, so a typo never silently falls back to a default. At
+the top level only the tables of this dataclass are read: one file may hold the tables of two
+readers (the plant's and the controller's of a rig file), each checking its own.
+
+Nothing here knows the controller or the plant.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import pathlib
 import tomllib
+import types
+import typing
 
 
-class RigFileError(ValueError):
-    """A rig file is unreadable or a key is missing, unknown or out of range; names file and key."""
+class ConfigFileError(ValueError):
+    """A configuration file is unreadable, or a key is missing, unknown or out of range; the message
+    names the file, the table and the key."""
 
 
-def load_toml(path) -> dict:
-    path = pathlib.Path(path)
-    try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise RigFileError(f"{path}: no such rig file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise RigFileError(f"{path}: not valid TOML: {exc}") from None
+RigFileError = ConfigFileError  # the name the rig-file loaders used before
 
 
-def table(doc: dict, name: str, schema: dict, source: str) -> dict:
-    """The table `name` (dotted) of doc, checked against schema {key: (type, check or None)}."""
-    node = doc
-    for part in name.split("."):
-        if not isinstance(node, dict) or part not in node:
-            raise RigFileError(f"{source}: missing table [{name}]")
-        node = node[part]
-    out = {}
-    for key, (kind, rule) in schema.items():
-        where = f"{source}: [{name}] {key}"
-        if key not in node:
-            raise RigFileError(f"{where}: missing")
-        v = node[key]
-        if kind is float:
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise RigFileError(f"{where}: expected a finite number, got {v!r}")
-            v = float(v)
-        elif kind is int:
-            if isinstance(v, bool) or not isinstance(v, int):
-                raise RigFileError(f"{where}: expected an integer, got {v!r}")
-        elif kind is list:
-            if not isinstance(v, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                                                  and math.isfinite(x) for x in v):
-                raise RigFileError(f"{where}: expected a list of finite numbers, got {v!r}")
-            v = [float(x) for x in v]
-        elif kind is str:
-            if not isinstance(v, str):
-                raise RigFileError(f"{where}: expected a string, got {v!r}")
-        elif kind is bool:
-            if not isinstance(v, bool):
-                raise RigFileError(f"{where}: expected true or false, got {v!r}")
-        if rule is not None:
-            problem = rule(v)
-            if problem:
-                raise RigFileError(f"{where}: {problem}, got {v!r}")
-        out[key] = v
-    extra = sorted(k for k, v in node.items() if k not in schema and not isinstance(v, dict))
-    if extra:
-        raise RigFileError(f"{source}: [{name}] unknown key {extra[0]!r}")
-    return out
+def check(rule) -> dict:
+    """Field metadata for a range check: rule(value) -> None or what is wrong."""
+    return {"check": rule}
 
 
 def positive(v):
@@ -77,3 +43,137 @@ def nonneg(v):
 
 def fraction(v):
     return None if 0 < v <= 1 else "must be in (0, 1]"
+
+
+def one_of(*choices):
+    def rule(v):
+        return None if v in choices else f"must be {', '.join(map(str, choices[:-1]))} or {choices[-1]}"
+    return rule
+
+
+def length(n: int):
+    def rule(v):
+        return None if len(v) == n else f"needs {n} values"
+    return rule
+
+
+def load_toml(path) -> dict:
+    path = pathlib.Path(path)
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigFileError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise ConfigFileError(f"{path}: is a directory, not a TOML file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigFileError(f"{path}: not valid TOML: {exc}") from None
+
+
+def load(cls, path):
+    """An instance of the dataclass cls from the TOML file at path."""
+    return from_doc(cls, load_toml(path), str(path))
+
+
+def from_doc(cls, doc: dict, source: str):
+    """An instance of the dataclass cls from a parsed TOML document (its top-level tables)."""
+    return table(cls, doc, source, "", top=True)
+
+
+def _kind(hint):
+    """(base type, optional) of a field's type hint."""
+    args = typing.get_args(hint)
+    if typing.get_origin(hint) in (typing.Union, types.UnionType) and type(None) in args:
+        rest = [a for a in args if a is not type(None)]
+        return rest[0], True
+    return hint, False
+
+
+def _number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _value(hint, v, where: str, source: str, name: str):
+    origin = typing.get_origin(hint)
+    if dataclasses.is_dataclass(hint):
+        if not isinstance(v, dict):
+            raise ConfigFileError(f"{source}: [{name}] must be a table, got {v!r}")
+        return table(hint, v, source, name)
+    if origin is tuple:
+        item = typing.get_args(hint)[0]
+        if dataclasses.is_dataclass(item):
+            if not isinstance(v, list) or not v or not all(isinstance(x, dict) for x in v):
+                raise ConfigFileError(f"{source}: [[{name}]] must be one or more tables")
+            return tuple(table(item, x, source, f"{name}[{i}]") for i, x in enumerate(v))
+        if not isinstance(v, list) or not all(_number(x) and (item is float or isinstance(x, int))
+                                              for x in v):
+            what = "integers" if item is int else "finite numbers"
+            raise ConfigFileError(f"{where}: expected a list of {what}, got {v!r}")
+        return tuple(item(x) for x in v)
+    if hint is float:
+        if not _number(v):
+            raise ConfigFileError(f"{where}: expected a finite number, got {v!r}")
+        return float(v)
+    if hint is int:
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise ConfigFileError(f"{where}: expected an integer, got {v!r}")
+        return v
+    if hint is bool:
+        if not isinstance(v, bool):
+            raise ConfigFileError(f"{where}: expected true or false, got {v!r}")
+        return v
+    if hint is str:
+        if not isinstance(v, str):
+            raise ConfigFileError(f"{where}: expected a string, got {v!r}")
+        return v
+    if hint is dict:
+        if not isinstance(v, dict):
+            raise ConfigFileError(f"{source}: [{name}] must be a table, got {v!r}")
+        return dict(v)
+    raise TypeError(f"schema: unsupported field type {hint!r}")
+
+
+def table(cls, node: dict, source: str, name: str, top: bool = False):
+    """An instance of cls from the table `name` (its dotted name, for messages) of a document."""
+    hints = typing.get_type_hints(cls)
+    values = {}
+    for f in dataclasses.fields(cls):
+        if not f.init:
+            continue
+        hint, optional = _kind(hints[f.name])
+        sub = f"{name}.{f.name}" if name else f.name
+        is_table = dataclasses.is_dataclass(hint) or hint is dict or (
+            typing.get_origin(hint) is tuple and dataclasses.is_dataclass(typing.get_args(hint)[0]))
+        where = f"{source}: [{name}] {f.name}" if name else f"{source}: {f.name}"
+        if f.name not in node:
+            if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING:
+                continue
+            if optional:
+                values[f.name] = None
+                continue
+            raise ConfigFileError(f"{source}: missing table [{sub}]" if is_table else f"{where}: missing")
+        v = _value(hint, node[f.name], where, source, sub)
+        rule = f.metadata.get("check")
+        if rule is not None:
+            problem = rule(v)
+            if problem:
+                raise ConfigFileError(f"{where}: {problem}, got {node[f.name]!r}")
+        values[f.name] = v
+    if not top:
+        known = {f.name for f in dataclasses.fields(cls)}
+        extra = sorted(k for k in node if k not in known)
+        if extra:
+            kind = "table" if isinstance(node[extra[0]], dict) else "key"
+            raise ConfigFileError(f"{source}: [{name}] unknown {kind} {extra[0]!r}")
+    return cls(**values)
+
+
+def replace(obj, **changes):
+    """A copy of a nested config with changes given as `table_key=value` (the first '_' splits the
+    table from its key: friction_coulomb_N=0.0 sets [friction] coulomb_N)."""
+    tables = {}
+    for flat, v in changes.items():
+        table, _, key = flat.partition("_")
+        tables.setdefault(table, {})[key] = v
+    return dataclasses.replace(obj, **{t: dataclasses.replace(getattr(obj, t), **kv)
+                                       for t, kv in tables.items()})

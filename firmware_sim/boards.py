@@ -17,17 +17,13 @@ import struct
 import threading
 import time
 
+import can
 import canopen
 import numpy as np
 
-# the published device description the drive implements, and its PDO byte layouts
-from caic.drivers.can402 import EDS, RPDO1, TPDO1, TPDO2
+# the published device description the drive implements, its PDO layouts and 402 states
+from caic.protocol.cia402 import EDS, RPDO1, SW_MASK, SYNC_COB, TPDO1, TPDO2, Feed, dispatch_pending
 from firmware_sim.rig import Rig
-SYNC_COB = 0x80
-
-# statusword values of the 402 states (bits 0-6), as canopen.profiles.p402.State402.SW_MASK
-SW = {"SWITCH ON DISABLED": 0x40, "READY TO SWITCH ON": 0x21, "SWITCHED ON": 0x23,
-      "OPERATION ENABLED": 0x27, "QUICK STOP ACTIVE": 0x07, "FAULT": 0x08}
 EMCY_OVER_CURRENT = 0x2310
 EMCY_FOLLOWING_ERROR = 0x8611
 RATED_TORQUE_NM = 0.0856   # RE30 nominal torque (data sheet), the unit of 0x6071/0x6077 per mille
@@ -71,7 +67,7 @@ class Drive402:
 
     @property
     def statusword(self) -> int:
-        return SW[self.state] | (0x10 if self.state in ("SWITCHED ON", "OPERATION ENABLED",
+        return SW_MASK[self.state][1] | (0x10 if self.state in ("SWITCHED ON", "OPERATION ENABLED",
                                                         "QUICK STOP ACTIVE") else 0)
 
     @property
@@ -80,7 +76,11 @@ class Drive402:
 
 
 class EmulatedBoards:
-    """The drives of one rig on a canopen network (node ids 1..3 by default)."""
+    """The drives of one rig on a canopen network (node ids 1..3 by default). The network is not
+    connected by the caller: the boards read its bus themselves (a notifier thread feeding
+    `Network.notify`, or `pump` in the caller's thread after `detach`). `on_sample(rig)`, if set,
+    is called at every SYNC once the plant has advanced and the sensors were sampled (the truth
+    recorder of `caic boards`)."""
 
     WATCH_S = 0.05   # [s] the RPDO watchdog's longest sleep (a drive enabled meanwhile waits this long)
 
@@ -104,15 +104,16 @@ class EmulatedBoards:
         self._last_rpdo = [time.monotonic()] * len(self.ids)
         self.quick_stop_delay = [None] * len(self.ids)  # [s] last RPDO to watchdog quick stop
         self._sat_cycles = [0] * len(self.ids)
-        self._over_current_cycles = int(round(over_current_s / p.plant_control_period_s))
+        self._over_current_cycles = int(round(over_current_s / p.plant.control_period_s))
         self._travel = travel_m
-        nut_N_per_Nm = p.screw_efficiency * p.screw_ratio_rad_per_m   # nut force per motor torque
-        self._fmax = nut_N_per_Nm * p.motor_torque_constant_Nm_per_A * p.motor_current_limit_A
+        nut_N_per_Nm = p.screw.efficiency * p.screw_ratio_rad_per_m   # nut force per motor torque
+        self._fmax = nut_N_per_Nm * p.motor.torque_constant_Nm_per_A * p.motor.current_limit_A
         self._N_per_rated_torque = nut_N_per_Nm * RATED_TORQUE_NM
         self._counts_prev = rig.read()[0].tolist()
-        self._period = p.plant_control_period_s
+        self._period = p.plant.control_period_s
         self.cycles = 0
-        self.support_until = p.plant_pretension_s   # the calibration cylinder, removed on time
+        self.on_sample = None
+        self._reader = None
         self._lock = threading.Lock()
         self._tpdo_cob = [(node.tpdo[1].cob_id, node.tpdo[2].cob_id) for node in self.nodes]
         self._tpdo2_every = self.nodes[0].tpdo[2].trans_type
@@ -125,33 +126,37 @@ class EmulatedBoards:
         self._watchdog = threading.Thread(target=self._watch, name="rpdo-watchdog", daemon=True)
 
     def start(self) -> None:
-        """Boot the drives into PRE-OPERATIONAL (their heartbeat starts at 0x1017 ms) and start the
-        RPDO watchdog."""
+        """Boot the drives into PRE-OPERATIONAL (their heartbeat starts at 0x1017 ms), start reading
+        the bus and the RPDO watchdog."""
+        self.attach()
         for node in self.nodes:
             node.nmt.state = "PRE-OPERATIONAL"
         self._watchdog.start()
 
     def detach(self) -> None:
-        """Stop the network's notifier thread: from now on `pump` delivers the frames, in the
-        caller's thread (lock-step in one thread: no hand-off between threads per cycle)."""
-        if self.network.notifier is not None:
-            self.network.notifier.stop(self.network.NOTIFIER_SHUTDOWN_TIMEOUT)
-            self.network.notifier = None
+        """Stop the reader thread: from now on `pump` delivers the frames, in the caller's thread
+        (lock-step in one thread: no hand-off between threads per cycle)."""
+        if self._reader is not None:
+            self._reader.stop(1.0)
+            self._reader = None
 
     def attach(self) -> None:
-        """Back to a notifier thread (undoes `detach`)."""
-        if self.network.notifier is None:
-            import can
-            self.network.notifier = can.Notifier(self.network.bus, self.network.listeners, 1.0)
+        """Back to a reader thread (undoes `detach`)."""
+        if self._reader is None:
+            self._reader = can.Notifier(self.network.bus, [Feed(self.network)], 1.0)
+
+    @property
+    def bus_error(self) -> BaseException | None:
+        """What stopped the reader thread (the bus failed under the drives), if anything."""
+        return None if self._reader is None else self._reader.exception
 
     def pump(self) -> None:
         """Handle every frame queued for the drives (after `detach`)."""
-        bus, listener = self.network.bus, self.network.listeners[0]
-        while (msg := bus.recv(0)) is not None:
-            listener.on_message_received(msg)
+        dispatch_pending(self.network.bus, self.network)
 
     def stop(self) -> None:
         self._stop.set()
+        self.detach()
         for node in self.nodes:
             node.nmt.stop_heartbeat()
 
@@ -174,10 +179,12 @@ class EmulatedBoards:
             for i, d in enumerate(self.drives):
                 d.command(self._cw[i])
             duty = np.array([self._target[i] if d.enabled else 0.0 for i, d in enumerate(self.drives)])
-            self.rig.support(self.rig.time < self.support_until)
+            self.rig.release_support_on_time()
             self.rig.advance(duty)
             self.cycles += 1
             counts, codes = self.rig.read()
+            if self.on_sample is not None:
+                self.on_sample(self.rig)
             counts, codes = counts.tolist(), codes.tolist()   # Python ints: cheaper per drive
             force = self.rig.data.actuator_force[:len(self.ids)].tolist()
             tpdo2 = self.cycles % self._tpdo2_every == 0

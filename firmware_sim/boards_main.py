@@ -1,9 +1,18 @@
 """`caic boards`: the emulated CiA 402 drives and the rig plant as their own process, on the bus
 a run file names (e.g. through `caic hub`). Runs until SIGINT or SIGTERM (exit 0), or until the
-bus fails under it (exit 3, once the drives' RPDO watchdogs have quick-stopped them)."""
+bus fails under it (exit 3, once the drives' RPDO watchdogs have quick-stopped them).
+
+What no sensor sees (joint angles, true lengths and tensions, the antagonistic force) is only
+here, in the plant's process: it is written as it happens to OUT/timeseries.csv in the layout of
+the controller's own file (t, theta1, theta2, lt_i, Tt_i, antag; t from the support's release,
+the end of the pretension, on the plant's clock; `sync` counts the SYNCs), so the two can be lined
+up.
+"""
 from __future__ import annotations
 
+import csv
 import gc
+import pathlib
 import signal
 import sys
 import threading
@@ -12,45 +21,95 @@ import time
 import can
 import canopen
 
+from caic.config import CanLinkConfig, load_run
 from caic.drivers import LinkError, describe
 from caic.drivers.can402 import open_bus
+from caic.schema import ConfigFileError
 from firmware_sim.boards import EmulatedBoards
-from firmware_sim.config import RigFileError, load_toml, table
-from firmware_sim.rig import Rig, RigParams
+import numpy as np
+
+from firmware_sim.rig import Rig, RigParams, antagonistic_force
 
 
-def run(run_file, stop: threading.Event | None = None) -> int:
-    import pathlib
-    path = pathlib.Path(run_file)
+class TruthLog:
+    """The plant's truth, one row per SYNC, written a second of plant time at a time (the
+    antagonistic force computed for the batch; a process that is killed loses at most that)."""
+
+    def __init__(self, path: pathlib.Path, n_cables: int, pretension_s: float, period_s: float):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.path = path
+        self._fh = path.open("w", newline="")
+        self._w = csv.writer(self._fh)
+        self._w.writerow(["sync", "t", "theta1", "theta2"]
+                         + [f"lt_{i + 1}" for i in range(n_cables)]
+                         + [f"Tt_{i + 1}" for i in range(n_cables)] + ["antag"])
+        self._t0 = pretension_s
+        self._every = max(1, int(round(1.0 / period_s)))
+        self._m = n_cables
+        self._pending = []
+        self.rows = 0
+
+    def __call__(self, rig: Rig) -> None:
+        self._pending.append((rig.time - self._t0, rig.truth()))
+        if len(self._pending) >= self._every:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self._pending:
+            return
+        tr = [x for _, x in self._pending]
+        J = np.array([x["J"] for x in tr]).reshape(len(tr), self._m, -1)
+        antag = antagonistic_force(J, np.array([x["Tt"] for x in tr]))
+        for (t, x), a in zip(self._pending, antag):
+            self._w.writerow([self.rows, f"{t:.3f}"]
+                             + [f"{v:.9g}" for v in (*x["theta"], *x["lt"], *x["Tt"], a)])
+            self.rows += 1
+        self._pending = []
+        self._fh.flush()
+
+    def close(self) -> None:
+        self.flush()
+        self._fh.close()
+
+
+def run(run_file, out="out/boards", stop: threading.Event | None = None) -> int:
     try:
-        doc = load_toml(path)
-        r = table(doc, "run", {"rig": (str, None), "mode": (str, None)}, str(path))
-        ids = [int(x) for x in doc.get("link", {}).get("node_ids", [1, 2, 3])]
-        bus_kwargs = dict(doc.get("link", {}).get("bus", {}))
-        params = RigParams.from_file((path.parent / r["rig"]).resolve())
-    except (RigFileError, TypeError, ValueError) as exc:
+        rf = load_run(run_file)
+        if not isinstance(rf.link, CanLinkConfig):
+            raise ConfigFileError(f"{run_file}: [link] type: caic boards emulates CAN drives, "
+                                  f"got {rf.link.type!r}")
+        params = RigParams.from_file(rf.rig_path)
+    except ConfigFileError as exc:
         print(f"caic boards: error: {exc}", file=sys.stderr)
         return 2
+    ids = list(rf.link.node_ids)
+    if len(ids) != params.n_cables:
+        print(f"caic boards: error: {run_file}: [link] node_ids: the rig has {params.n_cables} "
+              f"cables, got {len(ids)} node ids", file=sys.stderr)
+        return 2
     try:
-        net = canopen.Network(open_bus(bus_kwargs))
+        net = canopen.Network(open_bus(rf.link.bus))
     except LinkError as exc:
         print(f"caic boards: error: {exc}", file=sys.stderr)
         return 3
-    net.connect()
-    boards = EmulatedBoards(Rig(params), net, node_ids=ids)
+    rig = Rig(params)
+    log = TruthLog(pathlib.Path(out) / "timeseries.csv", params.n_cables, params.plant.pretension_s,
+                   params.plant.control_period_s)
+    boards = EmulatedBoards(rig, net, node_ids=ids)
+    boards.on_sample = log
     boards.start()
     gc.collect()
     gc.freeze()  # what is set up now is never traversed by a full collection mid-run
-    print(f"boards: drives {ids} on {bus_kwargs or 'can.conf'}, waiting for the master", file=sys.stderr,
-          flush=True)
+    print(f"boards: drives {ids} on {rf.link.bus or 'can.conf'}, waiting for the master; the plant's "
+          f"truth goes to {log.path}", file=sys.stderr, flush=True)
     stop = stop or threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     status = 0
     try:
         while not stop.wait(0.5):
-            if net.notifier.exception is not None:   # the bus failed under the drives
-                exc = net.notifier.exception
+            if boards.bus_error is not None:   # the bus failed under the drives
+                exc = boards.bus_error
                 # no RPDO reaches the drives any more: their watchdogs quick-stop them
                 until = time.monotonic() + 1.0
                 while "OPERATION ENABLED" in boards.states() and time.monotonic() < until:
@@ -59,8 +118,10 @@ def run(run_file, stop: threading.Event | None = None) -> int:
                 status = 3
                 break
     finally:
-        print(f"boards: {boards.cycles} cycles, drive states {boards.states()}", file=sys.stderr, flush=True)
         boards.stop()
+        log.close()
+        print(f"boards: {boards.cycles} cycles, drive states {boards.states()}; wrote {log.path} "
+              f"({log.rows} rows)", file=sys.stderr, flush=True)
         try:
             net.disconnect()
         except (can.CanError, OSError):

@@ -24,128 +24,167 @@ sees (for metrics and plots).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
-from firmware_sim.config import fraction, load_toml, nonneg, positive, table
+from caic import schema
+from caic.schema import check, fraction, nonneg, positive
 
-SCHEMA = {
-    "mechanism": {"disc_radius_m": (float, positive), "half_hinge_m": (float, positive),
-                  "cable_offset_rad": (float, None), "disc_mass_kg": (float, positive),
-                  "disc_thickness_m": (float, positive), "cross_mass_kg": (float, positive),
-                  "support_stiffness_Nm_per_rad": (float, nonneg),
-                  "support_damping_Nms_per_rad": (float, nonneg), "gravity_mps2": (float, nonneg)},
-    "cable": {"diameter_m": (float, positive), "youngs_modulus_Pa": (float, positive),
-              "length_m": (float, positive)},
-    "motor": {"torque_constant_Nm_per_A": (float, positive),
-              "terminal_resistance_ohm": (float, positive), "rotor_inertia_kgm2": (float, positive),
-              "supply_voltage_V": (float, positive), "current_limit_A": (float, positive)},
-    "screw": {"lead_m": (float, positive), "efficiency": (float, fraction),
-              "nut_mass_kg": (float, positive)},
-    "friction": {"coulomb_N": (float, nonneg), "viscous_Ns_per_m": (float, nonneg),
-                 "solimp": (float, lambda v: None if 0 < v < 1 else "must be in (0, 1)")},
-    "sensors": {"encoder_counts_per_rev": (int, positive), "tension_range_N": (float, positive),
-                "tension_adc_bits": (int, lambda v: None if 1 <= v <= 24 else "must be 1..24"),
-                "tension_noise_N": (float, nonneg), "seed": (int, None)},
-    "plant": {"step_s": (float, positive), "control_period_s": (float, positive),
-              "preload_N": (float, positive), "pretension_s": (float, nonneg)},
-}
+
+@dataclass(frozen=True)
+class Mechanism:
+    disc_radius_m: float = field(metadata=check(positive))
+    half_hinge_m: float = field(metadata=check(positive))
+    cable_offset_rad: float
+    disc_mass_kg: float = field(metadata=check(positive))
+    disc_thickness_m: float = field(metadata=check(positive))
+    cross_mass_kg: float = field(metadata=check(positive))
+    support_stiffness_Nm_per_rad: float = field(metadata=check(nonneg))
+    support_damping_Nms_per_rad: float = field(metadata=check(nonneg))
+    gravity_mps2: float = field(metadata=check(nonneg))
+
+
+@dataclass(frozen=True)
+class Cable:
+    diameter_m: float = field(metadata=check(positive))
+    youngs_modulus_Pa: float = field(metadata=check(positive))
+    length_m: float = field(metadata=check(positive))
+
+
+@dataclass(frozen=True)
+class Motor:
+    torque_constant_Nm_per_A: float = field(metadata=check(positive))
+    terminal_resistance_ohm: float = field(metadata=check(positive))
+    rotor_inertia_kgm2: float = field(metadata=check(positive))
+    supply_voltage_V: float = field(metadata=check(positive))
+    current_limit_A: float = field(metadata=check(positive))
+
+
+@dataclass(frozen=True)
+class Screw:
+    lead_m: float = field(metadata=check(positive))
+    efficiency: float = field(metadata=check(fraction))
+    nut_mass_kg: float = field(metadata=check(positive))
+
+
+@dataclass(frozen=True)
+class Friction:
+    coulomb_N: float = field(metadata=check(nonneg))
+    viscous_Ns_per_m: float = field(metadata=check(nonneg))
+    solimp: float = field(metadata=check(lambda v: None if 0 < v < 1 else "must be in (0, 1)"))
+
+
+@dataclass(frozen=True)
+class Sensors:
+    encoder_counts_per_rev: int = field(metadata=check(positive))
+    tension_range_N: float = field(metadata=check(positive))
+    tension_adc_bits: int = field(metadata=check(lambda v: None if 1 <= v <= 24 else "must be 1..24"))
+    tension_noise_N: float = field(metadata=check(nonneg))
+    seed: int
+
+
+@dataclass(frozen=True)
+class Plant:
+    step_s: float = field(metadata=check(positive))
+    control_period_s: float = field(metadata=check(positive))  # one `advance`: the SYNC period
+    pretension_s: float = field(metadata=check(nonneg))        # the support holds until then
 
 
 @dataclass(frozen=True)
 class RigParams:
-    """Every plant parameter, flattened as table_key (e.g. mechanism_disc_radius_m)."""
+    """Every plant parameter of a rig file, table by table ([mechanism] .. [plant]): the true
+    rig. The controller's own view (its period, preloads, kinematic model) is another reader's."""
 
-    mechanism_disc_radius_m: float
-    mechanism_half_hinge_m: float
-    mechanism_cable_offset_rad: float
-    mechanism_disc_mass_kg: float
-    mechanism_disc_thickness_m: float
-    mechanism_cross_mass_kg: float
-    mechanism_support_stiffness_Nm_per_rad: float
-    mechanism_support_damping_Nms_per_rad: float
-    mechanism_gravity_mps2: float
-    cable_diameter_m: float
-    cable_youngs_modulus_Pa: float
-    cable_length_m: float
-    motor_torque_constant_Nm_per_A: float
-    motor_terminal_resistance_ohm: float
-    motor_rotor_inertia_kgm2: float
-    motor_supply_voltage_V: float
-    motor_current_limit_A: float
-    screw_lead_m: float
-    screw_efficiency: float
-    screw_nut_mass_kg: float
-    friction_coulomb_N: float
-    friction_viscous_Ns_per_m: float
-    friction_solimp: float
-    sensors_encoder_counts_per_rev: int
-    sensors_tension_range_N: float
-    sensors_tension_adc_bits: int
-    sensors_tension_noise_N: float
-    sensors_seed: int
-    plant_step_s: float
-    plant_control_period_s: float
-    plant_preload_N: float
-    plant_pretension_s: float
+    mechanism: Mechanism
+    cable: Cable
+    motor: Motor
+    screw: Screw
+    friction: Friction
+    sensors: Sensors
+    plant: Plant
+
+    def __post_init__(self):
+        sub = self.plant.control_period_s / self.plant.step_s
+        if abs(sub - round(sub)) > 1e-9:
+            raise schema.ConfigFileError("[plant] step_s: must divide control_period_s")
 
     @classmethod
     def from_doc(cls, doc: dict, source: str = "rig file") -> "RigParams":
-        values = {}
-        for name, schema in SCHEMA.items():
-            for key, v in table(doc, name, schema, source).items():
-                values[f"{name}_{key}"] = v
-        p = cls(**values)
-        sub = p.plant_control_period_s / p.plant_step_s
-        if abs(sub - round(sub)) > 1e-9:
-            from firmware_sim.config import RigFileError
-            raise RigFileError(f"{source}: [plant] step_s: must divide control_period_s")
-        return p
+        try:
+            return schema.from_doc(cls, doc, source)
+        except schema.ConfigFileError as exc:
+            text = str(exc)
+            raise schema.ConfigFileError(text if text.startswith(source) else f"{source}: {text}") from None
 
     @classmethod
     def from_file(cls, path) -> "RigParams":
-        return cls.from_doc(load_toml(path), str(path))
+        return cls.from_doc(schema.load_toml(path), str(path))
 
     def replace(self, **changes) -> "RigParams":
-        d = {f.name: getattr(self, f.name) for f in fields(self)}
-        d.update(changes)
-        return RigParams(**d)
+        """A copy with changes as table_key=value (e.g. friction_coulomb_N=0.0)."""
+        return schema.replace(self, **changes)
 
     # derived quantities, in one place
     @property
+    def n_cables(self) -> int:
+        return 3   # this plant is one 2-DOF segment on three cables
+
+    @property
     def cable_stiffness_N_per_m(self) -> float:
-        return self.cable_youngs_modulus_Pa * math.pi * self.cable_diameter_m ** 2 / 4 / self.cable_length_m
+        return self.cable.youngs_modulus_Pa * math.pi * self.cable.diameter_m ** 2 / 4 / self.cable.length_m
 
     @property
     def screw_ratio_rad_per_m(self) -> float:
-        return 2 * math.pi / self.screw_lead_m
+        return 2 * math.pi / self.screw.lead_m
 
     @property
     def encoder_m_per_count(self) -> float:
-        return self.screw_lead_m / self.sensors_encoder_counts_per_rev
+        return self.screw.lead_m / self.sensors.encoder_counts_per_rev
 
     @property
     def tension_N_per_code(self) -> float:
-        return self.sensors_tension_range_N / (2 ** self.sensors_tension_adc_bits - 1)
+        return self.sensors.tension_range_N / (2 ** self.sensors.tension_adc_bits - 1)
+
+
+def antagonistic_force(J: np.ndarray, tension: np.ndarray) -> np.ndarray:
+    """The part of tension vectors [N] that produces no joint torque: their projection onto the
+    null space of J^T (J = dl/dtheta, cables x joints; from an SVD, so any number of cables and
+    joints), signed so that all cables pulling is positive. Batched: J (..., m, n), tension
+    (..., m) -> (...). With three cables on two joints the null space is a line and this is n . T
+    for the unit null vector n (at the straight pose (1,1,1)/sqrt(3): 100 N on each cable is 173 N)."""
+    J = np.asarray(J, dtype=float)
+    T = np.asarray(tension, dtype=float)
+    if J.shape[:-2] == () and not np.isfinite(J).all():
+        return np.float64(np.nan)
+    U, sv, _ = np.linalg.svd(J)
+    rank = (sv > sv.max(axis=-1, keepdims=True) * 1e-9).sum(axis=-1)
+    out = np.empty(J.shape[:-2])
+    for r in np.unique(rank):   # one batch per rank (all full rank but at a singular pose)
+        sel = rank == r
+        N = U[sel][..., :, r:]
+        proj = np.einsum("kij,kj->ki", N, np.einsum("kji,kj->ki", N, T[sel]))
+        size = np.linalg.norm(proj, axis=-1)
+        out[sel] = np.where(proj.sum(axis=-1) >= 0, size, -size)
+    return out if out.shape else out[()]
 
 
 def mjcf(p: RigParams) -> str:
     """The MJCF of the rig: base at z = 0, the joint at z = L, the moving disc's plane L above it."""
-    R, L, phi = p.mechanism_disc_radius_m, p.mechanism_half_hinge_m, p.mechanism_cable_offset_rad
-    drop = p.cable_length_m - 2 * L  # nut to base hole: the rest of the wire
+    R, L, phi = p.mechanism.disc_radius_m, p.mechanism.half_hinge_m, p.mechanism.cable_offset_rad
+    drop = p.cable.length_m - 2 * L  # nut to base hole: the rest of the wire
     ratio = p.screw_ratio_rad_per_m
-    eta, kt, res = p.screw_efficiency, p.motor_torque_constant_Nm_per_A, p.motor_terminal_resistance_ohm
+    eta, kt, res = p.screw.efficiency, p.motor.torque_constant_Nm_per_A, p.motor.terminal_resistance_ohm
     gain = eta * ratio * kt / res                    # [N/V]
     back_emf = eta * ratio * ratio * kt * kt / res   # [N s/m]  (Ke = Kt in SI units)
-    fmax = eta * ratio * kt * p.motor_current_limit_A
-    armature = p.motor_rotor_inertia_kgm2 * ratio * ratio
-    ks, ds = p.mechanism_support_stiffness_Nm_per_rad, p.mechanism_support_damping_Nms_per_rad
-    V = p.motor_supply_voltage_V
+    fmax = eta * ratio * kt * p.motor.current_limit_A
+    armature = p.motor.rotor_inertia_kgm2 * ratio * ratio
+    ks, ds = p.mechanism.support_stiffness_Nm_per_rad, p.mechanism.support_damping_Nms_per_rad
+    V = p.motor.supply_voltage_V
     angles = [phi + 2 * math.pi * i / 3 for i in range(3)]
     out = ['<mujoco model="caic-rig">',
-           f'  <option timestep="{p.plant_step_s!r}" gravity="0 0 {-p.mechanism_gravity_mps2!r}" '
+           f'  <option timestep="{p.plant.step_s!r}" gravity="0 0 {-p.mechanism.gravity_mps2!r}" '
            f'integrator="implicitfast" jacobian="dense">',
            '    <flag contact="disable" island="disable" energy="disable"/>',
            '  </option>',
@@ -157,29 +196,29 @@ def mjcf(p: RigParams) -> str:
         out.append(f'    <site name="hole{i}" pos="{x!r} {y!r} 0"/>')
         out.append(f'    <body name="nut{i}" pos="{x!r} {y!r} {-drop!r}">'
                    f'<joint name="nut{i}" type="slide" axis="0 0 -1" armature="{armature!r}" '
-                   f'frictionloss="{p.friction_coulomb_N!r}" damping="{p.friction_viscous_Ns_per_m!r}" '
-                   f'solreffriction="{2 * p.plant_step_s!r} 1" '
-                   f'solimpfriction="{p.friction_solimp!r} {p.friction_solimp!r} 0.001"/>'
-                   f'<geom type="box" size="0.004 0.004 0.004" mass="{p.screw_nut_mass_kg!r}" '
+                   f'frictionloss="{p.friction.coulomb_N!r}" damping="{p.friction.viscous_Ns_per_m!r}" '
+                   f'solreffriction="{2 * p.plant.step_s!r} 1" '
+                   f'solimpfriction="{p.friction.solimp!r} {p.friction.solimp!r} 0.001"/>'
+                   f'<geom type="box" size="0.004 0.004 0.004" mass="{p.screw.nut_mass_kg!r}" '
                    f'contype="0" conaffinity="0"/><site name="nut{i}" pos="0 0 0"/></body>')
     out.append(f'    <body name="cross" pos="0 0 {L!r}">')
     out.append(f'      <joint name="theta1" type="hinge" axis="0 -1 0" stiffness="{ks!r}" damping="{ds!r}"/>')
-    out.append(f'      <geom type="sphere" size="0.003" mass="{p.mechanism_cross_mass_kg!r}" contype="0" conaffinity="0"/>')
+    out.append(f'      <geom type="sphere" size="0.003" mass="{p.mechanism.cross_mass_kg!r}" contype="0" conaffinity="0"/>')
     out.append('      <body name="disc">')
     out.append(f'        <joint name="theta2" type="hinge" axis="1 0 0" stiffness="{ks!r}" damping="{ds!r}"/>')
-    out.append(f'        <geom name="disc" type="cylinder" size="{R + 0.004!r} {p.mechanism_disc_thickness_m / 2!r}" '
-               f'pos="0 0 {L + p.mechanism_disc_thickness_m / 2!r}" mass="{p.mechanism_disc_mass_kg!r}" '
+    out.append(f'        <geom name="disc" type="cylinder" size="{R + 0.004!r} {p.mechanism.disc_thickness_m / 2!r}" '
+               f'pos="0 0 {L + p.mechanism.disc_thickness_m / 2!r}" mass="{p.mechanism.disc_mass_kg!r}" '
                'contype="0" conaffinity="0" rgba=".8 .6 .3 1"/>')
     for i, a in enumerate(angles):
         out.append(f'        <site name="att{i}" pos="{R * math.cos(a)!r} {R * math.sin(a)!r} {L!r}"/>')
     out += ['      </body>', '    </body>', '  </worldbody>', '  <tendon>']
     for i in range(3):
         out.append(f'    <spatial name="cable{i}" stiffness="{p.cable_stiffness_N_per_m!r}" '
-                   f'springlength="0 {p.cable_length_m!r}">'
+                   f'springlength="0 {p.cable.length_m!r}">'
                    f'<site site="nut{i}"/><site site="hole{i}"/><site site="att{i}"/></spatial>')
     out += ['  </tendon>', '  <equality>',
-            f'    <joint name="support1" joint1="theta1" solref="{4 * p.plant_step_s!r} 1"/>',
-            f'    <joint name="support2" joint1="theta2" solref="{4 * p.plant_step_s!r} 1"/>',
+            f'    <joint name="support1" joint1="theta1" solref="{4 * p.plant.step_s!r} 1"/>',
+            f'    <joint name="support2" joint1="theta2" solref="{4 * p.plant.step_s!r} 1"/>',
             '  </equality>', '  <actuator>']
     for i in range(3):
         out.append(f'    <general name="motor{i}" joint="nut{i}" gainprm="{gain!r}" biastype="affine" '
@@ -196,20 +235,23 @@ class Rig:
         self.p = p
         self.model = mujoco.MjModel.from_xml_string(mjcf(p))
         self.data = mujoco.MjData(self.model)
-        self.substeps = int(round(p.plant_control_period_s / p.plant_step_s))
+        self.substeps = int(round(p.plant.control_period_s / p.plant.step_s))
         m = self.model
         self._nut_q = np.array([m.jnt_qposadr[m.joint(f"nut{i}").id] for i in range(3)])
         self._theta_q = np.array([m.jnt_qposadr[m.joint(n).id] for n in ("theta1", "theta2")])
         self._disc = m.body("disc").id
         self._hole = np.array([m.site(f"hole{i}").id for i in range(3)])
         self._att = np.array([m.site(f"att{i}").id for i in range(3)])
-        self._rng = np.random.default_rng(p.sensors_seed)
+        self._rng = np.random.default_rng(p.sensors.seed)
         self._k = p.cable_stiffness_N_per_m
-        self._volts = p.motor_supply_voltage_V
+        self._volts = p.motor.supply_voltage_V
         self._m_per_count = p.encoder_m_per_count
         self._n_per_code = p.tension_N_per_code
-        self._top = float(2 ** p.sensors_tension_adc_bits - 1)
+        self._top = float(2 ** p.sensors.tension_adc_bits - 1)
+        self._theta_dof = np.array([m.jnt_dofadr[m.joint(n).id] for n in ("theta1", "theta2")])
+        self._ten_J = np.zeros((m.ntendon, m.nv))
         self.time = 0.0
+        self.support_until = p.plant.pretension_s
         self.support(True)
         mujoco.mj_forward(self.model, self.data)
 
@@ -219,19 +261,24 @@ class Rig:
         d = np.asarray(duty, dtype=float)
         self.data.ctrl[:] = np.minimum(np.maximum(d, -1.0), 1.0) * self._volts
         mujoco.mj_step(self.model, self.data, nstep=self.substeps)
-        self.time += self.p.plant_control_period_s
+        self.time += self.p.plant.control_period_s
 
     def read(self):
         """(encoder counts, tension ADC codes): integer arrays of 3, as the board reads them."""
         q = self.data.qpos[self._nut_q]
         counts = np.floor(q / self._m_per_count).astype(np.int64)
-        t = self.tension() + self._rng.normal(0.0, self.p.sensors_tension_noise_N, 3)
+        t = self.tension() + self._rng.normal(0.0, self.p.sensors.tension_noise_N, 3)
         codes = np.minimum(np.maximum(np.rint(t / self._n_per_code), 0.0), self._top).astype(np.int64)
         return counts, codes
 
     def support(self, on: bool) -> None:
         """Hold (True) or release (False) the straight pose, the calibration cylinder."""
         self.data.eq_active[:] = 1 if on else 0
+
+    def release_support_on_time(self) -> None:
+        """The calibration cylinder of the rig's procedure: in until [plant] pretension_s, then out
+        (every board that drives this plant calls it before each period)."""
+        self.support(self.time < self.support_until)
 
     def push(self, torque_xy) -> None:
         """External torque [N m] about the base x and y axes, applied to the moving disc."""
@@ -241,7 +288,7 @@ class Rig:
     # --- what no sensor sees ----------------------------------------------------------------
     def tension(self) -> np.ndarray:
         """True cable tensions [N] (zero when slack)."""
-        stretch = self.data.ten_length[:3] - self.p.cable_length_m
+        stretch = self.data.ten_length[:3] - self.p.cable.length_m
         return self._k * np.maximum(stretch, 0.0)
 
     def joint_angles(self) -> np.ndarray:
@@ -252,3 +299,18 @@ class Rig:
         """True cable lengths between the discs [m] (base hole to disc attachment)."""
         d = self.data
         return np.sqrt(np.sum((d.site_xpos[self._att] - d.site_xpos[self._hole]) ** 2, axis=1))
+
+    def jacobian(self) -> np.ndarray:
+        """The true cable-length Jacobian over the joints dl/dtheta (cables x joints) [m/rad], from
+        MuJoCo's tendon Jacobian (the nut's run does not depend on the joints)."""
+        m = self.model
+        mujoco.mju_sparse2dense(self._ten_J, self.data.ten_J, m.ten_J_rownnz, m.ten_J_rowadr,
+                                m.ten_J_colind)   # MuJoCo keeps the tendon Jacobian sparse
+        return self._ten_J[:, self._theta_dof]
+
+    def truth(self) -> dict:
+        """What no sensor sees, for recording: joint angles, true lengths and tensions, and the
+        Jacobian J from which antagonistic_force(J, Tt) gives the antagonistic force (computed in
+        batches: an SVD per cycle would cost more than the plant's step)."""
+        return {"theta": self.joint_angles().copy(), "lt": self.cable_lengths(),
+                "Tt": self.tension(), "J": self.jacobian().ravel()}

@@ -1,6 +1,6 @@
 """A custom motor board on a pseudo-terminal, backed by the rig plant.
 
-The board reads command frames from the pty (the C codec through caic.frame, as the board's own
+The board reads command frames from the pty (the C codec through caic.protocol.frame, as the board's own
 firmware would run it), applies the duties, advances the plant exactly one control period per
 command (so a host that paces itself sets the time: lock-step by construction), and answers with
 a feedback frame of the same sequence number. It holds the calibration support for the rig's
@@ -17,7 +17,7 @@ import tty
 
 import numpy as np
 
-from caic.frame import STATUS_ENABLED, STATUS_WATCHDOG, Receiver, encode_feedback
+from caic.protocol.frame import STATUS_ENABLED, STATUS_WATCHDOG, Receiver, encode_feedback
 from firmware_sim.rig import Rig
 
 
@@ -27,6 +27,8 @@ class SerialBoard:
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)
         self.path = os.ttyname(self.slave)
+        self.m_per_count = rig.p.encoder_m_per_count   # the board's scales, as its data sheet says
+        self.N_per_code = rig.p.tension_N_per_code
         self.rx = Receiver("command")
         self.watchdog_s = watchdog_s
         self.status = STATUS_ENABLED
@@ -58,7 +60,7 @@ class SerialBoard:
             for cmd in self.rx.feed(data):
                 last = time.monotonic()
                 duty = cmd.duty if self.status & STATUS_ENABLED else np.zeros(len(cmd.duty))
-                self.rig.support(self.rig.time < self.rig.p.plant_pretension_s)
+                self.rig.release_support_on_time()
                 self.rig.advance(duty)
                 self.cycles += 1
                 counts, codes = self.rig.read()

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from caic.cli import main
-from caic.cli.rig import DEFAULT_RIG, Scenario, experiment, load, metrics, simulate
+from caic.experiments.section6 import DEFAULT_RIG, Scenario, experiment, load, metrics, simulate
 from caic.drivers import Feedback, FeedbackTimeout, Link, LinkError
 from caic.drivers.can402 import CanLink
 from caic.drivers.can402 import EDS
@@ -17,6 +17,7 @@ from firmware_sim.boards import EMCY_OVER_CURRENT, EmulatedBoards
 from firmware_sim.rig import Rig
 
 SETUP = load(DEFAULT_RIG)
+PLANT = SETUP.plant()
 DBC = EDS.with_suffix(".dbc")
 _channels = itertools.count()
 
@@ -25,9 +26,8 @@ _channels = itertools.count()
 def bench():
     """Emulated drives and the plant on one virtual bus, a master CanLink on another."""
     channel = f"caic-test-{next(_channels)}"
-    rig = Rig(SETUP.plant)
+    rig = Rig(PLANT)
     net = canopen.Network(can.Bus(interface="virtual", channel=channel))
-    net.connect()
     boards = EmulatedBoards(rig, net)
     boards.start()
     link = CanLink(can.Bus(interface="virtual", channel=channel), rpdo_timeout_ms=100)
@@ -44,14 +44,14 @@ def test_drives_reach_operation_enabled_and_report_their_scales(bench):
     rig, boards, link, _ = bench
     link.open()
     assert boards.states() == ["OPERATION ENABLED"] * 3
-    assert link.m_per_count == pytest.approx(SETUP.plant.encoder_m_per_count, rel=1e-6)
-    assert link.N_per_code == pytest.approx(SETUP.plant.tension_N_per_code, rel=1e-6)
+    assert link.m_per_count == pytest.approx(PLANT.encoder_m_per_count, rel=1e-6)
+    assert link.N_per_code == pytest.approx(PLANT.tension_N_per_code, rel=1e-6)
     fb = link.read(0.5)
     assert fb.status == ("OPERATION ENABLED",) * 3 and fb.counts.dtype.kind == "i"
 
 
 def test_pdo_layouts_match_the_eds_mapping():
-    from caic.drivers.can402 import RPDO1, TPDO1, TPDO2
+    from caic.protocol.cia402 import RPDO1, TPDO1, TPDO2
     od = canopen.import_od(str(EDS), 1)
     fmt = {canopen.objectdictionary.UNSIGNED16: "H", canopen.objectdictionary.INTEGER16: "h",
            canopen.objectdictionary.INTEGER32: "i"}
@@ -131,7 +131,7 @@ def test_recorded_can_log_decodes_with_the_shipped_dbc(tmp_path):
         if m.signals:
             db.decode_message(msg.arbitration_id, msg.data)
             decoded += 1
-    cycles = int(round((SETUP.plant.plant_pretension_s + 2.0) / SETUP.plant.plant_control_period_s))
+    cycles = int(round((PLANT.plant.pretension_s + 2.0) / PLANT.plant.control_period_s))
     assert cycles <= counts["SYNC"] <= cycles + 100  # one per cycle, plus those of the bring-up
     for n in (1, 2, 3):
         assert counts[f"RPDO1_{n}"] >= cycles and counts[f"TPDO1_{n}"] >= cycles
@@ -196,16 +196,49 @@ tcp_tune = true''')
     assert boards.returncode == 0
 
 
-def test_wall_clock_run_keeps_its_deadlines_and_reports_jitter(tmp_path):
+def test_wall_clock_run_accounts_for_every_cycle_and_reports_jitter(tmp_path):
     import json
     out = tmp_path / "wall"
     assert main(["run", "--mode", "position", "--duration", "1", "--out", str(out)]) == 0
     link = json.loads((out / "metrics.json").read_text())["link"]
-    expected = int(round((SETUP.plant.plant_pretension_s + 1.0) / SETUP.plant.plant_control_period_s))
+    c = SETUP.config.controller
+    expected = int(round((c.pretension.duration_s + 1.0) / c.period_s))
     assert link["lockstep"] is False and link["cycles"] == expected
     assert {"late_cycles", "missed_cycles", "jitter_ms", "late_at_s", "missed_at_s", "start_unix_s"} <= set(link)
-    assert link["jitter_ms"]["median"] >= 0.0
+    j = link["jitter_ms"]
+    assert 0.0 <= j["median"] <= j["p99"] <= j["max"]
     assert len(link["late_at_s"]) == link["late_cycles"] and len(link["missed_at_s"]) == link["missed_cycles"]
+    assert all(0.0 <= t <= expected * c.period_s + 1.0 for t in link["late_at_s"] + link["missed_at_s"])
+
+
+class _FakeClock:
+    """A clock that only moves when the pacer sleeps or a test says so."""
+
+    def __init__(self):
+        self.now = 100.0
+
+    def __call__(self):
+        self.now += 1e-6   # every look at the clock costs a microsecond
+        return self.now
+
+    def sleep(self, s):
+        self.now += s
+
+
+def test_the_pacer_starts_each_cycle_on_its_deadline_and_counts_a_late_one():
+    from caic.runtime import Pacer
+    clock = _FakeClock()
+    pacer = Pacer(0.01, clock=clock, sleep=clock.sleep)
+    starts = []
+    for k in range(6):
+        if k == 3:
+            clock.now += 0.025      # the host is held up for 25 ms before cycle 3
+        pacer(k)
+        starts.append(clock.now - pacer.t0)
+    for k in (1, 2, 5):             # on time: within a few clock reads of k * 10 ms
+        assert 0.0 <= starts[k] - 0.01 * k < 1e-4
+    assert pacer.late_at == [0.03]  # cycle 3 started more than a period late, and is counted
+    assert pacer.stats()["late_cycles"] == 1
 
 
 class _ScriptedLink(Link):
@@ -218,6 +251,7 @@ class _ScriptedLink(Link):
     def open(self): pass
     def write(self, cmd): pass
     def close(self): pass
+    def _receive(self, wait_s): raise AssertionError("read is scripted")
 
     def read(self, timeout):
         self.calls += 1
@@ -227,14 +261,14 @@ class _ScriptedLink(Link):
 
 
 def test_a_missed_cycle_runs_on_the_last_feedback_and_is_counted_with_its_time():
-    from caic.cli.run import PacedLink, Pacer
-    pacer, link = Pacer(0.01), PacedLink(_ScriptedLink(lambda k: k == 3))
+    from caic.runtime import Pacer, Runtime
+    rt = Runtime(_ScriptedLink(lambda k: k == 3), 0.01, pacer=Pacer(0.01))
     seen = []
     for k in range(5):
-        pacer(k)
-        seen.append(int(link.read(0.01).counts[0]))
+        rt.pacer(k)
+        seen.append(int(rt.read().counts[0]))
     assert seen == [1, 2, 2, 4, 5]
-    st = pacer.stats(link.missed_at)
+    st = rt.stats()
     # the third cycle cannot start before two periods have passed (the pacer spins to its start)
     assert st["missed_cycles"] == 1 and st["missed_at_s"][0] >= 0.02 and st["cycles"] == 5
 
@@ -254,7 +288,8 @@ def test_a_drive_whose_heartbeat_stops_stops_the_run(bench):
 def test_a_link_builds_its_bus_from_python_can_keywords():
     channel = f"caic-test-{next(_channels)}"
     link = CanLink(interface="virtual", channel=channel)
-    assert link.network.bus.channel_info.startswith("Virtual") or link.network.bus is not None
+    assert isinstance(link.network.bus, can.interfaces.virtual.VirtualBus)
+    assert link.network.bus.channel_info == f"Virtual bus channel {channel}"
     link.network.bus.shutdown()
 
 
@@ -381,12 +416,12 @@ def test_a_bring_up_that_fails_names_the_node_and_the_step(bench):
 
 
 def test_drives_that_fall_silent_in_a_wall_clock_run_stop_it_after_a_few_cycles():
-    from caic.cli.run import PacedLink
-    link = PacedLink(_ScriptedLink(lambda k: k > 2))
-    for _ in range(2 + PacedLink.MAX_CONSECUTIVE_MISSED):
-        link.read(0.0)      # the last good feedback, again
+    from caic.runtime import Pacer, Runtime
+    rt = Runtime(_ScriptedLink(lambda k: k > 2), 0.01, pacer=Pacer(0.01))
+    for _ in range(2 + Runtime.MAX_MISSED):
+        rt.read()      # the last good feedback, again
     with pytest.raises(LinkError, match=r"in a row without feedback"):
-        link.read(0.0)
+        rt.read()
 
 
 def test_a_bus_that_cannot_be_opened_is_a_clear_error(tmp_path, capsys):

@@ -7,7 +7,7 @@ import serial
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from caic.frame import Receiver, encode_command, encode_feedback
+from caic.protocol.frame import Receiver, encode_command, encode_feedback
 
 counts_st = st.lists(st.integers(-2**31, 2**31 - 1), min_size=1, max_size=16)
 
@@ -98,7 +98,7 @@ def test_receiver_rejects_an_unknown_kind():
 def test_feedback_that_arrived_while_the_host_was_held_up_is_not_called_missing():
     from caic.drivers import FeedbackTimeout
     from caic.drivers.serial_link import SerialLink
-    from caic.frame import STATUS_ENABLED
+    from caic.protocol.frame import STATUS_ENABLED
     port = serial.serial_for_url("loop://", timeout=0.05)
     link = SerialLink(port, n=3, m_per_count=1e-6, N_per_code=1.0)
     link.write(np.zeros(3))      # (its command frame comes back on the loop: dropped, counted)
@@ -134,6 +134,8 @@ def test_a_serial_port_that_cannot_be_opened_is_a_clear_error(tmp_path, capsys):
     run_file = tmp_path / "serial.toml"
     run_file.write_text(text.replace('rig = "caic2dof.toml"', f'rig = "{rigs / "caic2dof.toml"}"')
                         .replace("emulate = true", "emulate = false")
+                        .replace("# m_per_count = 1.0e-6", "m_per_count = 1.0e-6")
+                        .replace("# N_per_code = 1.2", "N_per_code = 1.2")
                         .replace('"/dev/ttyUSB0"', f'"{tmp_path / "no-such-tty"}"'))
     assert main(["run", "--config", str(run_file), "--lockstep", "--duration", "1", "--out", str(tmp_path / "o")]) == 3
     assert "cannot open the serial port" in capsys.readouterr().err

@@ -8,8 +8,13 @@ import pytest
 
 from caic import Chain, Segment
 from caic.cli import main
-from caic.cli.rig import (DEFAULT_RIG, ModelError, Scenario, antagonistic, load, metrics,
-                          model_error_share, push_response, simulate)
+from caic.experiments.section6 import (DEFAULT_RIG, ModelError, Scenario, load, metrics,
+                                       model_error_share, push_response, simulate)
+from firmware_sim.rig import antagonistic_force
+
+
+def antagonistic(chain, theta, tension):
+    return antagonistic_force(np.array([chain.jacobian(th) for th in theta]), tension)
 
 SETUP = load(DEFAULT_RIG)
 THREE = ModelError.parse("R=+3%,L=-3%,phi=+2deg")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from caic.cli import main
-from caic.cli.rig import DEFAULT_RIG, Scenario, load, metrics, simulate, vertex_jumps
+from caic.experiments.section6 import DEFAULT_RIG, Scenario, load, metrics, simulate, vertex_jumps
 
 SETUP = load(DEFAULT_RIG)
 

@@ -5,17 +5,19 @@ import mujoco
 import numpy as np
 import pytest
 
-from caic.cli.rig import DEFAULT_RIG
-from firmware_sim.config import RigFileError, load_toml
+from caic.schema import RigFileError, load_toml
+from firmware_sim.rig import antagonistic_force  # noqa: F401 (the plant's own truth)
+from caic.experiments.section6 import DEFAULT_RIG
 from firmware_sim.rig import Rig, RigParams, mjcf
 
 P = RigParams.from_file(DEFAULT_RIG)
+PRELOAD_N = 100.0   # the rig file's [controller] preload_N: the plant itself has no preload
 
 
 def hold_tension(rig, target, seconds, kp=3e-4, ki=3e-3):
     """A plain PI on the true tension (no controller from caic: the plant alone)."""
     integ = np.zeros(3)
-    dt = rig.p.plant_control_period_s
+    dt = rig.p.plant.control_period_s
     for _ in range(int(round(seconds / dt))):
         e = target - rig.tension()
         integ += ki * e * dt
@@ -24,11 +26,11 @@ def hold_tension(rig, target, seconds, kp=3e-4, ki=3e-3):
 
 def test_static_equilibrium_under_preload_on_the_support_and_off_it():
     rig = Rig(P)
-    hold_tension(rig, P.plant_preload_N, 3.0)
-    np.testing.assert_allclose(rig.tension(), P.plant_preload_N, atol=1.0)
+    hold_tension(rig, PRELOAD_N, 3.0)
+    np.testing.assert_allclose(rig.tension(), PRELOAD_N, atol=1.0)
     assert np.abs(rig.joint_angles()).max() < 1e-4
     rig.support(False)
-    hold_tension(rig, P.plant_preload_N, 3.0)
+    hold_tension(rig, PRELOAD_N, 3.0)
     # equal tensions on a symmetric disc: the straight pose is an equilibrium, and a stable one
     assert np.abs(rig.joint_angles()).max() < 5e-3
     assert np.abs(rig.data.qvel).max() < 1e-3
@@ -44,7 +46,7 @@ def test_slack_cables_carry_no_load():
     # the only passive torque on the joints is the support's own spring
     dof = [rig.model.jnt_dofadr[rig.model.joint(n).id] for n in ("theta1", "theta2")]
     np.testing.assert_allclose(rig.data.qfrc_passive[dof],
-                               -P.mechanism_support_stiffness_Nm_per_rad * np.array([0.05, -0.03]),
+                               -P.mechanism.support_stiffness_Nm_per_rad * np.array([0.05, -0.03]),
                                rtol=1e-9)
     # and a taut one does pull: the straight pose with the nuts 0.5 mm down
     rig.data.qpos[rig._nut_q] = 0.0005
@@ -69,15 +71,15 @@ def test_motor_reaches_the_data_sheet_no_load_speed_and_stall_force():
     assert np.all(rig.tension() == 0.0)
     v = rig.data.qvel[rig.model.jnt_dofadr[rig.model.joint("nut0").id]]
     ratio = P.screw_ratio_rad_per_m
-    back_emf = P.screw_efficiency * ratio ** 2 * P.motor_torque_constant_Nm_per_A ** 2 / P.motor_terminal_resistance_ohm
+    back_emf = P.screw.efficiency * ratio ** 2 * P.motor.torque_constant_Nm_per_A ** 2 / P.motor.terminal_resistance_ohm
     # no-load speed V/(Ke*ratio), plus the nut's weight (the slide points down) over the back-EMF
-    no_load = duty * P.motor_supply_voltage_V / (P.motor_torque_constant_Nm_per_A * ratio)
-    assert v == pytest.approx(no_load + P.screw_nut_mass_kg * 9.81 / back_emf, rel=1e-3)
+    no_load = duty * P.motor.supply_voltage_V / (P.motor.torque_constant_Nm_per_A * ratio)
+    assert v == pytest.approx(no_load + P.screw.nut_mass_kg * 9.81 / back_emf, rel=1e-3)
     # stall: full duty against a held nut is the current limit, not V/R (39 A)
     rig.data.qvel[:] = 0.0
-    rig.data.ctrl[:] = P.motor_supply_voltage_V
+    rig.data.ctrl[:] = P.motor.supply_voltage_V
     mujoco.mj_forward(rig.model, rig.data)
-    stall = P.screw_efficiency * ratio * P.motor_torque_constant_Nm_per_A * P.motor_current_limit_A
+    stall = P.screw.efficiency * ratio * P.motor.torque_constant_Nm_per_A * P.motor.current_limit_A
     np.testing.assert_allclose(rig.data.actuator_force[:3], stall, rtol=1e-9)
 
 
@@ -86,11 +88,11 @@ def test_friction_dissipates_energy_and_sticks():
     rig.data.ctrl[:] = 0.0
     dof = rig.model.jnt_dofadr[rig.model.joint("nut0").id]
     rig.data.qvel[dof] = 0.05
-    m_eff = P.motor_rotor_inertia_kgm2 * P.screw_ratio_rad_per_m ** 2 + P.screw_nut_mass_kg
+    m_eff = P.motor.rotor_inertia_kgm2 * P.screw_ratio_rad_per_m ** 2 + P.screw.nut_mass_kg
     energy = []
     for _ in range(400):   # 0.2 s of 0.5 ms steps
         mujoco.mj_step(rig.model, rig.data)
-        energy.append(0.5 * m_eff * rig.data.qvel[dof] ** 2 + P.screw_nut_mass_kg * 9.81 * -rig.data.qpos[rig._nut_q[0]])
+        energy.append(0.5 * m_eff * rig.data.qvel[dof] ** 2 + P.screw.nut_mass_kg * 9.81 * -rig.data.qpos[rig._nut_q[0]])
     assert np.all(np.diff(energy) <= 1e-9)
     assert abs(rig.data.qvel[dof]) < 1e-6
     # stuck: the nut's weight (0.5 N, below the 5 N Coulomb level) does not make it creep
@@ -102,8 +104,8 @@ def test_friction_dissipates_energy_and_sticks():
 def test_mujoco_default_friction_softness_would_creep():
     """PAPER_NOTES: MuJoCo's default solimpfriction turns Coulomb friction into creep. The rig's
     0.99999 is what makes the stick above real."""
-    soft = mjcf(P).replace(f'solimpfriction="{P.friction_solimp!r} {P.friction_solimp!r} 0.001"', "") \
-        .replace(f'solreffriction="{2 * P.plant_step_s!r} 1" ', "")
+    soft = mjcf(P).replace(f'solimpfriction="{P.friction.solimp!r} {P.friction.solimp!r} 0.001"', "") \
+        .replace(f'solreffriction="{2 * P.plant.step_s!r} 1" ', "")
     model = mujoco.MjModel.from_xml_string(soft)
     data = mujoco.MjData(model)
     data.eq_active[:] = 0
@@ -116,13 +118,13 @@ def test_mujoco_default_friction_softness_would_creep():
 
 def test_encoder_and_adc_quantise_as_stated():
     rig = Rig(P)
-    hold_tension(rig, P.plant_preload_N, 2.0)
+    hold_tension(rig, PRELOAD_N, 2.0)
     counts, codes = rig.read()
     assert counts.dtype.kind == "i" and codes.dtype.kind == "i"
     q = rig.data.qpos[rig._nut_q]
     np.testing.assert_array_equal(counts, np.floor(q / P.encoder_m_per_count))
     assert P.tension_N_per_code == pytest.approx(5000.0 / 4095)
-    assert np.all(np.abs(codes * P.tension_N_per_code - rig.tension()) < 5 * P.sensors_tension_noise_N + P.tension_N_per_code)
+    assert np.all(np.abs(codes * P.tension_N_per_code - rig.tension()) < 5 * P.sensors.tension_noise_N + P.tension_N_per_code)
 
 
 def test_rig_file_errors_name_the_key(tmp_path):
@@ -140,7 +142,7 @@ def test_rig_file_errors_name_the_key(tmp_path):
     bad.write_text(text.replace("step_s = 0.0005", "step_s = 0.0003"))
     with pytest.raises(RigFileError, match="step_s: must divide"):
         RigParams.from_file(bad)
-    with pytest.raises(RigFileError, match="no such rig file"):
+    with pytest.raises(RigFileError, match="no such file"):
         load_toml(tmp_path / "missing.toml")
 
 
@@ -152,5 +154,5 @@ def test_every_rig_parameter_has_a_source_comment():
 
 
 def test_cable_stiffness_is_EA_over_length():
-    EA = P.cable_youngs_modulus_Pa * math.pi * P.cable_diameter_m ** 2 / 4
-    assert P.cable_stiffness_N_per_m == pytest.approx(EA / P.cable_length_m)
+    EA = P.cable.youngs_modulus_Pa * math.pi * P.cable.diameter_m ** 2 / 4
+    assert P.cable_stiffness_N_per_m == pytest.approx(EA / P.cable.length_m)

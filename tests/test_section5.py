@@ -5,7 +5,7 @@ import json
 import pytest
 
 from caic.cli import main
-from caic.cli.section5 import REFERENCE, metrics, simulate
+from caic.experiments.section5 import REFERENCE, metrics, simulate
 
 
 @pytest.fixture(scope="module")

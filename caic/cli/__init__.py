@@ -1,4 +1,7 @@
-"""The `caic` command: the only place that composes controllers, drivers and plants."""
+"""The `caic` command: argument parsing, messages and exit codes over the library (caic.experiments,
+caic.runtime, firmware_sim). Exit statuses: 0 completed, 2 bad input (a flag or a file), 3 a link
+fault (drives, bus, port), 5 a controller error, 130 interrupted (SIGINT), 143 terminated (SIGTERM).
+"""
 from __future__ import annotations
 
 import argparse
@@ -100,6 +103,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run the emulated drives and the MuJoCo rig on the bus a run file names "
                     "(its [link.bus]), until interrupted.")
     boards.add_argument("--config", required=True, metavar="FILE", help="run file (TOML)")
+    boards.add_argument("--out", default="out/boards", metavar="DIR",
+                        help="where the plant's truth goes, as it happens: DIR/timeseries.csv "
+                             "(default out/boards)")
     sweep = sub.add_parser("sweep", help="grids of rig runs over all cores, one table and figure",
                            description="Run grids of Section VI experiments in parallel.")
     swsub = sweep.add_subparsers(dest="grid", required=True, metavar="GRID")
@@ -131,27 +137,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    if args.command == "sim" and args.scenario == "section5":
-        from caic.cli import section5
-        return section5.main(args)
-    if args.command == "sim" and args.scenario == "rig":
-        from caic.cli import rig
-        return rig.main(args)
-    if args.command == "run":
+    if args.command == "sim":
+        from caic.cli import sim
+        return sim.section5(args) if args.scenario == "section5" else sim.rig(args)
+    if args.command in ("run", "hub", "boards"):
         from caic.cli import run
-        return run.main(args)
-    if args.command == "hub":
-        from firmware_sim.hub import serve
-        try:
-            serve(args.host, args.port, ready=lambda hub: print(
-                f"hub: socketcand protocol on {hub.address[0]}:{hub.address[1]}", file=sys.stderr, flush=True))
-        except OSError as exc:  # e.g. the port is taken
-            print(f"caic hub: error: cannot serve on {args.host}:{args.port}: {exc}", file=sys.stderr)
-            return 3
-        return 0
-    if args.command == "boards":
-        from firmware_sim.boards_main import run as run_boards
-        return run_boards(args.config)
+        return getattr(run, args.command)(args)
     if args.command == "sweep":
         from caic.cli import sweep
         return sweep.main(args)

@@ -1,9 +1,11 @@
 """Links to motor boards: one small interface per control cycle, read the feedback, write the
 commands. Implementations: caic.drivers.can402 (CiA 402 drives through canopen on python-can) and
-caic.drivers.serial_link (the COBS board protocol over pyserial). The drivers know the wire, not
-the plant."""
+caic.drivers.serial_link (the COBS board protocol over pyserial); firmware_sim.direct.DirectLink
+drives the plant in-process the same way. The drivers know the wire (caic.protocol), not the
+plant and not the controller."""
 from __future__ import annotations
 
+import time
 from abc import ABC, abstractmethod
 from typing import NamedTuple
 
@@ -34,16 +36,41 @@ class FeedbackTimeout(LinkError):
 
 class Link(ABC):
     """The controller's view of the boards: `open` brings them up, then per cycle `read` the
-    feedback of the last cycle and `write` this cycle's commands; `close` stops them safely."""
+    feedback of the last cycle and `write` this cycle's commands; `close` stops them safely.
 
-    n: int
+    `read` owns the deadline, as python-can's `recv` does over `_recv_internal`: it calls the
+    link's `_receive(wait_s)` until the feedback is complete or the deadline passes, and then
+    looks once more without waiting (feedback that arrived while this process was held up is not
+    missing) before raising what `_timed_out` gives.
+    """
+
+    n: int              # actuators
     m_per_count: float  # [m] cable travel per encoder count: a float, or (n,) when drives differ
 
     @abstractmethod
     def open(self) -> None: ...
 
     @abstractmethod
-    def read(self, timeout: float) -> Feedback: ...
+    def _receive(self, wait_s: float) -> Feedback | None:
+        """This cycle's feedback once it is complete, waiting at most wait_s (0: only what has
+        arrived); None when it is not complete yet. Raises LinkError for a failed link."""
+
+    def _timed_out(self, timeout_s: float) -> LinkError:
+        """The error for a cycle whose feedback did not arrive in timeout_s (a link may first
+        check whether a fault explains it, and raise that instead)."""
+        return FeedbackTimeout(f"no feedback within {timeout_s * 1e3:.0f} ms")
+
+    def read(self, timeout: float) -> Feedback:
+        """This cycle's feedback, waiting up to timeout [s]; FeedbackTimeout past it."""
+        deadline = time.monotonic() + timeout
+        while (left := deadline - time.monotonic()) > 0:
+            fb = self._receive(left)
+            if fb is not None:
+                return fb
+        fb = self._receive(0.0)   # past the deadline: one look at what has arrived meanwhile
+        if fb is not None:
+            return fb
+        raise self._timed_out(timeout)
 
     @abstractmethod
     def write(self, cmd) -> None: ...

@@ -11,8 +11,6 @@ code, after every drive has been commanded to quick stop.
 from __future__ import annotations
 
 import logging
-import pathlib
-import struct
 import threading
 import time
 
@@ -22,15 +20,10 @@ import numpy as np
 from canopen.profiles.p402 import BaseNode402
 
 from caic.drivers import Feedback, FeedbackTimeout, Link, LinkError, describe
+from caic.protocol.cia402 import (CST, CW_ENABLE, CW_QUICK_STOP, EDS, RPDO1, Feed,
+                                  dispatch_pending, state_of)
 
-EDS = pathlib.Path(__file__).resolve().parent / "devices" / "caic_drive.eds"  # the drive, CiA 306
 log = logging.getLogger("caic.can")
-CW_ENABLE, CW_QUICK_STOP = 0x0F, 0x02
-# the byte layouts of the EDS's PDO mappings, for both ends of the wire (struct formats)
-RPDO1 = struct.Struct("<Hh")   # 1600: controlword, target torque [per mille]
-TPDO1 = struct.Struct("<HiH")  # 1A00: statusword, position actual [counts], cable tension [code]
-TPDO2 = struct.Struct("<ih")   # 1A01: velocity actual [counts/s], torque actual [per mille]
-CST = 10  # modes of operation: cyclic synchronous torque
 
 
 def open_bus(bus_kwargs: dict) -> can.BusABC:
@@ -53,7 +46,10 @@ class CanLink(Link):
         self.ids = tuple(node_ids)
         self.n = len(self.ids)
         logging.getLogger("canopen.profiles.p402").setLevel(logging.ERROR)  # op mode is set by SDO
+        # no Network.connect(): this link owns the reading. During bring-up and close a notifier
+        # thread feeds canopen (Feed -> Network.notify); per cycle the cycle's own thread does.
         self.network = canopen.Network(bus)
+        self._reader = None
         self.nodes = [BaseNode402(nid, canopen.import_od(str(eds), nid)) for nid in self.ids]
         for node in self.nodes:
             self.network.add_node(node)
@@ -72,20 +68,12 @@ class CanLink(Link):
         self._rpdo_cob = []  # the drives' RPDO1 COB-IDs, once read from the EDS
         self.pump = None  # lock-step with the drives in this thread: read() runs them first
 
-    # --- callbacks (the network's notifier thread) ----------------------------------------------
-    def _on_tpdo(self, nid, which, pdo_map):
-        # the layouts of the EDS: 1A00 (statusword, position, tension) every SYNC, 1A01 (velocity,
-        # torque) every 10th; a cycle waits for TPDO1 of every drive
-        if which == 1:
-            sw, pos, tension = TPDO1.unpack_from(pdo_map.data)
-            vals = {0x6041: sw, 0x6064: pos, 0x2100: tension}
-        else:
-            vel, torque = TPDO2.unpack_from(pdo_map.data)
-            vals = {0x606C: vel, 0x6077: torque}
+    # --- callbacks (the bring-up reader's thread, then the cycle's) ------------------------------
+    def _on_tpdo1(self, nid, pdo_map):
+        # canopen's BaseNode402 has already cached the mapped values (node.tpdo_values); a cycle
+        # waits for TPDO1 of every drive
         with self._lock:
-            self._values.update({(nid, index): v for index, v in vals.items()})
-            if which == 1:
-                self._got.add(nid)
+            self._got.add(nid)
 
     def _on_emcy(self, nid, err):
         with self._lock:
@@ -101,7 +89,7 @@ class CanLink(Link):
         """Brings the drives up; a drive that does not answer raises LinkError naming it and the step."""
         self._step = "connecting to the bus"
         try:
-            self.network.connect()
+            self._start_reader()
             self._bring_up()
         except LinkError:
             raise
@@ -116,8 +104,7 @@ class CanLink(Link):
             node.tpdo.read(from_od=True)
             node.rpdo.read(from_od=True)
             node.setup_402_state_machine(read_pdos=False)
-            node.tpdo[1].add_callback(lambda m, nid=nid: self._on_tpdo(nid, 1, m))
-            node.tpdo[2].add_callback(lambda m, nid=nid: self._on_tpdo(nid, 2, m))
+            node.tpdo[1].add_callback(lambda m, nid=nid: self._on_tpdo1(nid, m))
             node.emcy.add_callback(lambda e, nid=nid: self._on_emcy(nid, e))
             node.nmt.add_heartbeat_callback(lambda s, nid=nid: self._on_heartbeat(nid, s))
         for node in self.nodes:
@@ -149,14 +136,8 @@ class CanLink(Link):
             self.network.sync.stop()
             for node in self.nodes:
                 node.rpdo[1].stop()
-        for node in self.nodes:  # from here on the cycle decodes the TPDOs itself (_on_tpdo)
-            for m in (node.tpdo[1], node.tpdo[2]):
-                if node.on_TPDOs_update_callback in m.callbacks:
-                    m.callbacks.remove(node.on_TPDOs_update_callback)
         # from here on the cycle's own thread reads the bus: one thread hand-off less per cycle
-        self.network.notifier.stop(self.network.NOTIFIER_SHUTDOWN_TIMEOUT)
-        self.network.notifier = None
-        self._listener = self.network.listeners[0]
+        self._stop_reader()
         self.opened = True
         self._step = "the first exchange"
         self.write(np.zeros(self.n))  # one exchange, so the first read has feedback
@@ -172,65 +153,66 @@ class CanLink(Link):
         except (can.CanError, OSError) as exc:
             raise self._bus_failed(exc) from exc
 
-    def read(self, timeout: float) -> Feedback:
-        try:
-            self._receive(timeout)
-        except FeedbackTimeout:
-            self._check_faults()  # drives that fell silent: a fault or a lost heartbeat says why
-            raise
-        except (can.CanError, OSError) as exc:
-            raise self._bus_failed(exc) from exc
-        values = self._check_faults()
+    def _start_reader(self) -> None:
+        if self._reader is None:
+            self._reader = can.Notifier(self.network.bus, [Feed(self.network)], 1.0)
+
+    def _stop_reader(self) -> None:
+        if self._reader is not None:
+            self._reader.stop(1.0)
+            self._reader = None
+
+    def _feedback(self) -> Feedback:
+        """Every drive's TPDO1 is in: the state check, then the values canopen has cached."""
+        self._check_faults()
         states = []
         for node in self.nodes:
-            sw = values[(node.id, 0x6041)]
-            state = next((s for s, (mask, bits) in canopen.profiles.p402.State402.SW_MASK.items()
-                          if sw & mask == bits), "UNKNOWN")
+            sw = node.tpdo_values[0x6041]
+            state = state_of(sw)
             states.append(state)
             if state != "OPERATION ENABLED":
                 raise self._fail(f"node {node.id}: left OPERATION ENABLED (statusword 0x{sw:04X}, {state})")
-        counts = np.array([values[(nid, 0x6064)] for nid in self.ids], dtype=np.int64)
-        codes = np.array([values[(nid, 0x2100)] for nid in self.ids], dtype=float)
+        counts = np.array([node.tpdo_values[0x6064] for node in self.nodes], dtype=np.int64)
+        codes = np.array([node.tpdo_values[0x2100] for node in self.nodes], dtype=float)
         return Feedback(counts, codes * self.N_per_code, tuple(states))
 
-    def _check_faults(self) -> dict:
+    def _check_faults(self) -> None:
         """Raises LinkError (after the quick stop) for an EMCY or a heartbeat older than the
-        timeout; returns the latest TPDO values."""
+        timeout."""
         with self._lock:
             fault = self._fault
-            values = dict(self._values)
         if fault is not None:
             raise self._fail(fault, logged=True)
         now = time.monotonic()
         for nid in self.ids:
             if now - self._last_hb.get(nid, now) > self.heartbeat_timeout:
                 raise self._fail(f"node {nid}: heartbeat missing for more than {self.heartbeat_timeout:g} s")
-        return values
 
-    def _receive(self, timeout: float) -> None:
-        """Dispatches frames until TPDO1 of every drive is in (or a fault), then whatever else is
-        queued; FeedbackTimeout past the deadline."""
+    def _receive(self, wait_s: float) -> Feedback | None:
+        """Feeds canopen the frames that arrive within wait_s until TPDO1 of every drive is in (or
+        a fault), then whatever else is queued (EMCY, heartbeats); the feedback once complete."""
         need = set(self.ids)
-        deadline = time.monotonic() + timeout
-        bus = self.network.bus
-        while not need <= self._got and self._fault is None:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                # the deadline passed: take what has arrived meanwhile (this process may have been
-                # the one held up) before calling the feedback missing
-                while not need <= self._got and (msg := bus.recv(0)) is not None:
-                    self._listener.on_message_received(msg)
-                if need <= self._got:
+        deadline = time.monotonic() + wait_s
+        bus, net = self.network.bus, self.network
+        try:
+            while not need <= self._got and self._fault is None:
+                if self.pump is not None:
+                    self.pump()
+                msg = bus.recv(max(deadline - time.monotonic(), 0.0))
+                if msg is None:
                     break
-                missing = sorted(need - self._got)
-                raise FeedbackTimeout(f"no feedback from node(s) {missing} within {timeout * 1e3:.0f} ms")
-            if self.pump is not None:
-                self.pump()
-            msg = bus.recv(left)
-            if msg is not None:
-                self._listener.on_message_received(msg)  # canopen's dispatch, in this thread
-        while (msg := bus.recv(0)) is not None:  # and whatever else is queued: EMCY, heartbeats
-            self._listener.on_message_received(msg)
+                net.notify(msg.arbitration_id, msg.data, msg.timestamp)
+            dispatch_pending(bus, net)
+        except (can.CanError, OSError) as exc:
+            raise self._bus_failed(exc) from exc
+        if self._fault is not None or need <= self._got:
+            return self._feedback()
+        return None
+
+    def _timed_out(self, timeout_s: float) -> LinkError:
+        self._check_faults()  # drives that fell silent: a fault or a lost heartbeat says why
+        missing = sorted(set(self.ids) - self._got)
+        return FeedbackTimeout(f"no feedback from node(s) {missing} within {timeout_s * 1e3:.0f} ms")
 
     def _fail(self, msg: str, logged: bool = False) -> LinkError:
         """The defined stop: quick stop on every drive, the reason logged, the error to raise."""
@@ -261,8 +243,7 @@ class CanLink(Link):
         if self.opened:
             self._stop_all()
             self.opened = False
-            if self._bus_ok:
-                self.network.notifier = can.Notifier(self.network.bus, self.network.listeners, 1.0)
+        self._stop_reader()
         if self._bus_ok:
             try:
                 self.network.nmt.state = "PRE-OPERATIONAL"

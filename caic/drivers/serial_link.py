@@ -1,20 +1,18 @@
-"""A custom motor board on a UART: the COBS protocol of caic.frame carried by pyserial.
+"""A custom motor board on a UART: the COBS protocol of caic.protocol.frame carried by pyserial.
 
 Per cycle the host sends one command frame (a sequence number and a duty per actuator) and the
 board answers with one feedback frame of the same sequence number (encoder counts, tension ADC
 codes, status). Bad frames are dropped and counted by the receiver, never raised; a cycle whose
 feedback does not arrive before the deadline raises FeedbackTimeout. The board has no object
-dictionary, so the scales come from the run file.
+dictionary, so the scales come from the run file (or from the emulated board).
 """
 from __future__ import annotations
-
-import time
 
 import numpy as np
 import serial
 
 from caic.drivers import Feedback, FeedbackTimeout, Link, LinkError
-from caic.frame import STATUS_ENABLED, STATUS_FAULT, STATUS_WATCHDOG, Receiver, encode_command
+from caic.protocol.frame import STATUS_ENABLED, STATUS_FAULT, STATUS_WATCHDOG, Receiver, encode_command
 
 
 def state_of(status: int) -> str:
@@ -32,7 +30,6 @@ class SerialLink(Link):
         self.m_per_count, self.N_per_code = m_per_count, N_per_code
         self.rx = Receiver("feedback")
         self.seq = 0
-        self._pending = []
         self._last = None  # (seq, Feedback): a second read in the same cycle returns it again
 
     def open(self) -> None:
@@ -45,45 +42,34 @@ class SerialLink(Link):
         except (serial.SerialException, OSError) as exc:
             raise LinkError(f"serial board: the port failed: {exc}") from exc
 
-    def read(self, timeout: float) -> Feedback:
-        try:
-            return self._read(timeout)
-        except (serial.SerialException, OSError) as exc:  # e.g. the adapter was unplugged
-            raise LinkError(f"serial board: the port failed: {exc}") from exc
-
-    def _read(self, timeout: float) -> Feedback:
+    def _receive(self, wait_s: float) -> Feedback | None:
         if self._last is not None and self._last[0] == self.seq:
             return self._last[1]
-        deadline = time.monotonic() + timeout
-        late = False
-        while True:
-            for f in self._pending:
-                if f.seq == self.seq:
-                    self._pending = []
-                    if len(f.counts) != self.n:
-                        raise LinkError(f"serial board: {len(f.counts)} actuators, expected {self.n}")
-                    states = tuple(state_of(int(s)) for s in f.status)
-                    bad = [i for i, s in enumerate(states) if s != "OPERATION ENABLED"]
-                    if bad:
-                        raise LinkError(f"serial board: actuator {bad[0] + 1} is {states[bad[0]]} "
-                                        f"(status 0x{int(f.status[bad[0]]):02X})")
-                    fb = Feedback(f.counts, f.adc * self.N_per_code, states)
-                    self._last = (self.seq, fb)
-                    return fb
-            self._pending = []
-            left = deadline - time.monotonic()
-            waiting = self.port.in_waiting
-            if left <= 0:
-                # past the deadline: one look at what has arrived meanwhile (this process may have
-                # been the one held up), then the feedback is missing
-                if late or not waiting:
-                    raise FeedbackTimeout(f"serial board: no feedback for frame {self.seq} within "
-                                          f"{timeout * 1e3:.0f} ms ({self.rx.counters})")
-                late = True
-            self.port.timeout = min(max(left, 0.0), 0.05)
-            data = self.port.read(max(1, waiting))
-            if data:
-                self._pending = self.rx.feed(data)
+        try:
+            self.port.timeout = min(wait_s, 0.05)
+            data = self.port.read(max(1, self.port.in_waiting)) if wait_s > 0 or self.port.in_waiting else b""
+        except (serial.SerialException, OSError) as exc:  # e.g. the adapter was unplugged
+            raise LinkError(f"serial board: the port failed: {exc}") from exc
+        for f in self.rx.feed(data) if data else ():
+            if f.seq == self.seq:
+                return self._accept(f)
+        return None
+
+    def _accept(self, f) -> Feedback:
+        if len(f.counts) != self.n:
+            raise LinkError(f"serial board: {len(f.counts)} actuators, expected {self.n}")
+        states = tuple(state_of(int(s)) for s in f.status)
+        bad = [i for i, s in enumerate(states) if s != "OPERATION ENABLED"]
+        if bad:
+            raise LinkError(f"serial board: actuator {bad[0] + 1} is {states[bad[0]]} "
+                            f"(status 0x{int(f.status[bad[0]]):02X})")
+        fb = Feedback(f.counts, f.adc * self.N_per_code, states)
+        self._last = (self.seq, fb)
+        return fb
+
+    def _timed_out(self, timeout_s: float) -> LinkError:
+        return FeedbackTimeout(f"serial board: no feedback for frame {self.seq} within "
+                               f"{timeout_s * 1e3:.0f} ms ({self.rx.counters})")
 
     def close(self) -> None:
         """Commands zero (the board's watchdog stops it anyway if that frame never arrives)."""

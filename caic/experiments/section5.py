@@ -1,4 +1,4 @@
-"""`caic sim section5`: the single actuator of the paper's Section V under the AIC law.
+"""The single actuator of the paper's Section V under the AIC law (`caic sim section5`).
 
 Composes the plant (firmware_sim.section5) with the controller (caic.AIC). The plant is integrated
 by fixed-step RK4 at `plant_step` (0.1 ms by default). Either the law is sampled every `period`
@@ -11,7 +11,6 @@ import csv
 import json
 import math
 import pathlib
-import sys
 import time
 from dataclasses import asdict, dataclass
 
@@ -71,15 +70,13 @@ def simulate(period: float | None = 0.01, duration: float = 4.0, plant_step: flo
 
     if period is None:
         def f(t, y):
-            aic.reset(y[2:])
-            u, wdot = aic.law(y[0], k * y[0] + y[1])
+            u, wdot = aic.law_at(y[2:], y[0], k * y[0] + y[1])
             return np.concatenate(((y[1], plant.accel(t, y[0], y[1], u[0])), wdot[0]))
 
         y = np.array([plant.e0, plant.edot0, *np.broadcast_to(w0, (4,))], dtype=float)
         for i in range(n):
             t = i * plant_step
-            aic.reset(y[2:])
-            u = aic.law(y[0], k * y[0] + y[1])[0][0]
+            u = aic.law_at(y[2:], y[0], k * y[0] + y[1])[0][0]
             t_out[i], e_out[i], ed_out[i], u_out[i] = t, y[0], y[1], u
             fe_out[i] = plant.load(t)
             w_out[i] = y[2:]
@@ -139,9 +136,12 @@ def plot(run: Run, path: pathlib.Path, title: str, G: float) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(4, 1, figsize=(8, 10), sharex=True)
-    ax[0].plot(run.t, run.e * 1e3, label="e [mm]")
-    ax[0].plot(run.t, run.edot * 1e3, label="de/dt [mm/s]", alpha=0.8)
-    ax[0].set_title("(a) state responses")
+    ax[0].plot(run.t, run.e * 1e3, color="C0", label="e")
+    ax[0].set_ylabel("e [mm]", color="C0")
+    rate = ax[0].twinx()   # e and its rate have different units: one axis each
+    rate.plot(run.t, run.edot * 1e3, color="C1", label="de/dt", alpha=0.8)
+    rate.set_ylabel("de/dt [mm/s]", color="C1")
+    ax[0].set_title("(a) state responses: e (left axis), de/dt (right axis)")
     ax[1].plot(run.t, run.u, color="C3")
     ax[1].set_ylabel("u [N]")
     ax[1].set_title("(b) driving force")
@@ -154,46 +154,35 @@ def plot(run: Run, path: pathlib.Path, title: str, G: float) -> None:
     ax[3].set_xlabel("t [s]")
     for a in ax:
         a.grid(True, alpha=0.3)
-        if a is not ax[1]:
-            a.legend(loc="upper right", fontsize=8)
+    for a in ax[2:]:
+        a.legend(loc="upper right", fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def main(args) -> int:
-    period = None if args.continuous else args.period
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    label = "continuous law" if period is None else f"law sampled every {period * 1e3:g} ms (ZOH)"
-    print(f"section5: {label}, {args.duration:g} s, plant RK4 at {args.plant_step * 1e3:g} ms",
-          file=sys.stderr)
-
-    def progress(t, total):
-        print(f"section5: {t:5.2f} / {total:g} s", file=sys.stderr)
-
+def run_and_write(period: float | None, duration: float, plant_step: float, out: pathlib.Path,
+                  progress=None) -> dict:
+    """`caic sim section5` as a library call: simulate, then write timeseries.csv (every 1 ms),
+    metrics.json and section5.png to out; returns the metrics document."""
     t0 = time.perf_counter()
-    try:
-        run = simulate(period, args.duration, args.plant_step, progress=progress)
-    except ValueError as exc:
-        print(f"caic sim section5: error: {exc}", file=sys.stderr)
-        return 2
+    run = simulate(period, duration, plant_step, progress=progress)
     wall = time.perf_counter() - t0
+    out.mkdir(parents=True, exist_ok=True)
     m = metrics(run)
     ref_key = "continuous" if period is None else {0.01: "10ms_euler", 0.001: "1ms_euler"}.get(period)
     doc = {"mode": "continuous" if period is None else "sampled", "period_s": period,
-           "duration_s": args.duration, "plant_step_s": args.plant_step, **m,
+           "duration_s": duration, "plant_step_s": plant_step, **m,
            "reference": ({"source": "PAPER_NOTES.md", "row": ref_key, **REFERENCE[ref_key]}
                          if ref_key else None),
            "controller": asdict(PARAMS), "plant": asdict(Section5Plant()),
            "wall_time_s": wall}
     (out / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")
-    write_csv(run, out / "timeseries.csv", every=max(1, int(round(1e-3 / args.plant_step))))
-    plot(run, out / "section5.png", f"Section V, {label}", Section5Plant().G)
-    print("section5: max|e| " + ", ".join(
-        f"{k} s: {v:.2e} m" for k, v in m["max_abs_e"].items() if v is not None)
-        + f"; max|u| {m['max_abs_u']:.1f} N", file=sys.stderr)
-    print(f"section5: wrote {out}/timeseries.csv, metrics.json, section5.png ({wall:.1f} s)",
-          file=sys.stderr)
-    return 0
+    write_csv(run, out / "timeseries.csv", every=max(1, int(round(1e-3 / plant_step))))
+    plot(run, out / "section5.png", f"Section V, {label(period)}", Section5Plant().G)
+    return doc
+
+
+def label(period: float | None) -> str:
+    return "continuous law" if period is None else f"law sampled every {period * 1e3:g} ms (ZOH)"

@@ -1,4 +1,5 @@
-"""`caic sweep`: grids of rig runs in parallel processes (one per core), one JSON table, one figure.
+"""Grids of Section VI runs in parallel processes (one per core), one JSON table, one figure
+(`caic sweep`). Each job is `section6.simulate`, so every cycle is the one runtime cycle.
 
 - model-error: for each mode and level L (percent), the run with R +L%, L -L%, phi +2L/3 deg
   against the same mode at level 0 (the baseline, sample by sample): model_error_share_N, the
@@ -12,14 +13,12 @@ import json
 import math
 import os
 import pathlib
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
 
-
-from caic.cli.rig import (DEFAULT_RIG, ModelError, Scenario, load, metrics, model_error_share,
-                          parse_push, push_response, simulate)
+from caic.experiments.section6 import (ModelError, Scenario, load, metrics, model_error_share,
+                                       push_response, simulate)
 
 THREE_PERCENT = ModelError(R_rel=0.03, L_rel=-0.03, phi_rad=math.radians(2.0))
 
@@ -50,7 +49,7 @@ def _stiffness_job(config: str, mode: str, kbar: float, push: tuple, duration: f
     return {"mode": mode, "Kbar": kbar, **push_response(pushed, ref)}
 
 
-def _numbers(text: str, flag: str) -> tuple:
+def numbers(text: str, flag: str) -> tuple:
     try:
         values = tuple(float(x) for x in text.split(","))
     except ValueError:
@@ -60,42 +59,32 @@ def _numbers(text: str, flag: str) -> tuple:
     return values
 
 
-def _run_pool(jobs: list, workers: int, label: str):
-    """Run (fn, args) jobs in processes with a progress bar on stderr; results in job order."""
+def _run_pool(jobs: list, workers: int, progress=None):
+    """Run (fn, args) jobs in processes; progress(done, total, elapsed_s) after each; results in
+    job order."""
     results = [None] * len(jobs)
     t0 = time.perf_counter()
-    done = 0
-
-    def bar():
-        width = 30
-        filled = int(width * done / len(jobs))
-        print(f"\r{label} [{'#' * filled}{'.' * (width - filled)}] {done}/{len(jobs)} "
-              f"{time.perf_counter() - t0:5.1f} s", end="", file=sys.stderr, flush=True)
-
-    bar()
+    if progress:
+        progress(0, len(jobs), 0.0)
     with ProcessPoolExecutor(max_workers=workers) as pool:
         futures = {pool.submit(fn, *args): i for i, (fn, args) in enumerate(jobs)}
-        for f in as_completed(futures):
+        for done, f in enumerate(as_completed(futures), 1):
             results[futures[f]] = f.result()
-            done += 1
-            bar()
-    print(file=sys.stderr)
+            if progress:
+                progress(done, len(jobs), time.perf_counter() - t0)
     return results
 
 
-def model_error(args) -> int:
-    levels = _numbers(args.levels, "--levels")
-    modes = ("pid", "position", "tension") if args.mode == "all" else (args.mode,)
-    config = str(args.config or DEFAULT_RIG)
+def model_error(config: str, modes, levels, duration: float, out: pathlib.Path, workers: int = 0,
+                progress=None) -> dict:
+    """For each mode and level (percent) the run against the same mode at level 0 (the baseline);
+    writes model-error.json and model-error.png to out and returns the table."""
     load(config)  # fail early, in this process, on a bad rig file
-    workers = args.jobs or os.cpu_count() or 1
-    out = pathlib.Path(args.out)
+    workers = workers or os.cpu_count() or 1
     out.mkdir(parents=True, exist_ok=True)
-    print(f"sweep: model error levels {levels} % for {', '.join(modes)} on {workers} processes",
-          file=sys.stderr)
     grid = [(m, lv) for m in modes for lv in sorted(set(levels) | {0.0})]  # level 0 is the baseline
-    results = _run_pool([(_model_error_job, (config, m, lv, args.duration)) for m, lv in grid],
-                        workers, "sweep model-error")
+    results = _run_pool([(_model_error_job, (config, m, lv, duration)) for m, lv in grid],
+                        workers, progress)
     runs = {(m, lv): r for (m, lv), r in zip(grid, results)}
     rows = []
     for m in modes:
@@ -104,18 +93,10 @@ def model_error(args) -> int:
             row["model_error_share_N"] = model_error_share(runs[(m, lv)]["run"], runs[(m, 0.0)]["run"])
             rows.append(row)
     doc = {"definition": "level L: R +L%, L -L%, phi +2L/3 deg; share = max |antag - antag(L=0)| "
-                         "over t >= 5 s", "duration_s": args.duration, "config": config, "rows": rows}
+                         "over t >= 5 s", "duration_s": duration, "config": config, "rows": rows}
     (out / "model-error.json").write_text(json.dumps(doc, indent=2) + "\n")
     _plot_model_error(rows, modes, out / "model-error.png")
-    print(f"{'mode':>9} {'level %':>7} {'share N':>9} {'antag mean':>10} {'joint err rad':>13} "
-          f"{'T min':>7} {'T max':>7} {'viol':>5}", file=sys.stderr)
-    for r in rows:
-        print(f"{r['mode']:>9} {r['level_percent']:>7g} {r['model_error_share_N']:>9.2f} "
-              f"{r['antagonistic_force_N']['mean']:>10.1f} {r['joint_error_max_rad']:>13.4f} "
-              f"{r['tension_min_N']:>7.1f} {r['tension_max_N']:>7.1f} {r['constraint_violations']:>5}",
-              file=sys.stderr)
-    print(f"sweep: wrote {out}/model-error.json, model-error.png", file=sys.stderr)
-    return 0
+    return doc
 
 
 def _plot_model_error(rows, modes, path):
@@ -142,24 +123,20 @@ def _plot_model_error(rows, modes, path):
     plt.close(fig)
 
 
-def stiffness(args) -> int:
-    kbars = _numbers(args.kbar, "--kbar")
+def stiffness(config: str, modes, kbars, push: tuple, duration: float, out: pathlib.Path,
+              workers: int = 0, progress=None) -> dict:
+    """For each mode's preset and Kbar, the straight pose held and pushed, against the same run
+    unpushed; writes stiffness.json and stiffness.png to out and returns the table."""
     if any(k <= 0 for k in kbars):
         raise ValueError("--kbar: every Kbar must be > 0")
-    push = parse_push(args.push)
-    modes = ("position", "tension") if args.mode == "all" else (args.mode,)
-    config = str(args.config or DEFAULT_RIG)
     load(config)
-    if push[2] + push[3] + 2.0 > args.duration:
+    if push[2] + push[3] + 2.0 > duration:
         raise ValueError("--duration: must leave at least 2 s of held push after START + RAMP")
-    workers = args.jobs or os.cpu_count() or 1
-    out = pathlib.Path(args.out)
+    workers = workers or os.cpu_count() or 1
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [(_stiffness_job, (config, m, k, push, args.duration)) for m in modes for k in kbars]
-    print(f"sweep: stiffness for Kbar {kbars} with the {', '.join(modes)} presets on {workers} "
-          f"processes", file=sys.stderr)
-    rows = _run_pool(jobs, workers, "sweep stiffness")
-    doc = {"push": dict(zip(("tx_Nm", "ty_Nm", "start_s", "ramp_s"), push)), "duration_s": args.duration,
+    jobs = [(_stiffness_job, (config, m, k, push, duration)) for m in modes for k in kbars]
+    rows = _run_pool(jobs, workers, progress)
+    doc = {"push": dict(zip(("tx_Nm", "ty_Nm", "start_s", "ramp_s"), push)), "duration_s": duration,
            "config": config, "rows": rows}
     (out / "stiffness.json").write_text(json.dumps(doc, indent=2) + "\n")
     import matplotlib
@@ -178,17 +155,4 @@ def stiffness(args) -> int:
     fig.tight_layout()
     fig.savefig(out / "stiffness.png", dpi=100)
     plt.close(fig)
-    print(f"{'mode':>9} {'Kbar':>7} {'stiffness N m/rad':>18} {'tension change N':>22}", file=sys.stderr)
-    for r in rows:
-        print(f"{r['mode']:>9} {r['Kbar']:>7g} {r['stiffness_Nm_per_rad']:>18.3g} "
-              f"{str([round(x, 1) for x in r['tension_change_N']]):>22}", file=sys.stderr)
-    print(f"sweep: wrote {out}/stiffness.json, stiffness.png", file=sys.stderr)
-    return 0
-
-
-def main(args) -> int:
-    try:
-        return model_error(args) if args.grid == "model-error" else stiffness(args)
-    except ValueError as exc:
-        print(f"caic sweep {args.grid}: error: {exc}", file=sys.stderr)
-        return 2
+    return doc

@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from caic._native import ffi, lib
+from caic.protocol._frame import ffi, lib
 
 MAX_ACTUATORS = lib.CAIC_FRAME_MAX_ACT
 STATUS_ENABLED = lib.CAIC_FRAME_ENABLED    # feedback status bits, per actuator
@@ -19,12 +19,12 @@ STATUS_WATCHDOG = lib.CAIC_FRAME_WATCHDOG
 COMMAND_SCALE = 32767  # int16 command = round(duty * COMMAND_SCALE)
 
 
-class Command(NamedTuple):
+class CommandFrame(NamedTuple):
     seq: int
     duty: np.ndarray      # (n,) in [-1, 1]
 
 
-class Feedback(NamedTuple):
+class FeedbackFrame(NamedTuple):
     seq: int
     counts: np.ndarray    # (n,) int64 encoder counts
     adc: np.ndarray       # (n,) int64 tension ADC codes
@@ -94,10 +94,10 @@ class Receiver:
     def _decoded(self):
         if self.kind == "command":
             c = self._cmd
-            return Command(c.seq, np.array(list(c.cmd)[:c.n], dtype=float) / COMMAND_SCALE)
+            return CommandFrame(c.seq, np.array(list(c.cmd)[:c.n], dtype=float) / COMMAND_SCALE)
         f = self._fb
         n = f.n
-        return Feedback(f.seq, np.array(list(f.counts)[:n], dtype=np.int64),
+        return FeedbackFrame(f.seq, np.array(list(f.counts)[:n], dtype=np.int64),
                         np.array(list(f.adc)[:n], dtype=np.int64),
                         np.array(list(f.status)[:n], dtype=np.uint8))
 

@@ -1,0 +1,122 @@
+"""`caic sim section5` and `caic sim rig`: arguments, messages, exit codes (caic.experiments)."""
+from __future__ import annotations
+
+import pathlib
+import sys
+from dataclasses import replace
+
+from caic.experiments import section6 as s6
+from caic.runtime import Terminated, ending, terminate_as_exception
+from caic.schema import ConfigFileError
+
+
+def say(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
+
+
+def section5(args) -> int:
+    from caic.experiments import section5 as s5   # its plant is firmware_sim's: loaded only here
+    period = None if args.continuous else args.period
+    say(f"section5: {s5.label(period)}, {args.duration:g} s, plant RK4 at {args.plant_step * 1e3:g} ms")
+    try:
+        with terminate_as_exception():
+            doc = s5.run_and_write(period, args.duration, args.plant_step, pathlib.Path(args.out),
+                                   progress=lambda t, total: say(f"section5: {t:5.2f} / {total:g} s"))
+    except ValueError as exc:
+        say(f"caic sim section5: error: {exc}")
+        return 2
+    except KeyboardInterrupt:
+        say("caic sim section5: interrupted; nothing written")
+        return 130
+    say("section5: max|e| " + ", ".join(f"{k} s: {v:.2e} m" for k, v in doc["max_abs_e"].items()
+                                         if v is not None) + f"; max|u| {doc['max_abs_u']:.1f} N")
+    say(f"section5: wrote {args.out}/timeseries.csv, metrics.json, section5.png "
+        f"({doc['wall_time_s']:.1f} s)")
+    return 0
+
+
+def scenario(args) -> s6.Scenario:
+    return s6.Scenario(mode=args.mode, duration=args.duration,
+                       model_error=s6.ModelError.parse(args.model_error) if args.model_error else None,
+                       calibrate=not args.no_calibration,
+                       push=s6.parse_push(args.push) if args.push else None,
+                       kbar=args.kbar, dbar=args.dbar, hold=args.hold)
+
+
+def report(m: dict, prefix: str, keys) -> None:
+    say(f"{prefix}: " + s6.summary(m, keys))
+    e = m.get("ended")
+    if e and e["how"] != "completed":
+        say(f"{prefix}: stopped ({e['how']}: {e['message']}) after {e['cycles']} cycles, at t = "
+            f"{e['at_s'] if e['at_s'] is not None else 'pretension'}; everything up to it is written")
+
+
+def rig(args) -> int:
+    config = args.config or s6.DEFAULT_RIG
+    try:
+        setup = s6.load(config)
+        sc = scenario(args)
+    except (ConfigFileError, ValueError) as exc:
+        say(f"caic sim rig: error: {exc}")
+        return 2
+    out = pathlib.Path(args.out or f"out/rig-{args.mode}")
+    err = setup.model_error if sc.model_error is None else sc.model_error
+    say(f"rig: mode {sc.mode}, {sc.duration:g} s after {setup.config.controller.pretension.duration_s:g} s "
+        f"of pretension; model error: {err.describe()}; "
+        f"{'calibrated' if sc.calibrate else 'no straight-pose calibration'}")
+    title = f"caic sim rig --mode {sc.mode}"
+    extra = {}
+    status = None
+    with terminate_as_exception():
+        try:
+            run = s6.simulate(setup, sc, progress=lambda t, total: say(f"rig: {t:5.1f} / {total:g} s"))
+        except ConfigFileError as exc:   # the plant's tables of the same file
+            say(f"caic sim rig: error: {exc}")
+            return 2
+        m = s6.metrics(run)
+        m["config"] = str(config)
+        m["scenario"]["model_error"] = err.describe()
+        try:
+            compare(setup, sc, run, m, out, extra, args.baseline)
+        except (KeyboardInterrupt, Terminated) as exc:
+            status = ending(exc, 0, None).exit_status
+            say("rig: the comparison run was stopped; this run is written without it")
+    written = s6.write_outputs(run, m, out, title)
+    if extra:
+        what = (f"model error {err.describe()}" if "without model error" in extra else
+                f"push {sc.push[0]:g}, {sc.push[1]:g} N m from {sc.push[2]:g} s over {sc.push[3]:g} s")
+        s6.plot_compare({"this run": run, **extra}, out / "compare.png", f"{title}: {what}")
+        written.append("compare.png")
+    report(m, "rig", ("tracking_error_max_m", "true_length_error_max_m", "joint_error_max_rad",
+                      "tension_min_N", "tension_max_N", "tension_std_N", "vertex_jump_N",
+                      "aic_output_range_N", "constraint_violations", "model_error_share_N",
+                      "realtime_factor"))
+    a = m["antagonistic_force_N"]
+    if a:
+        say(f"rig: antagonistic force mean {a['mean']:.1f} N, range {a['min']:.1f} .. {a['max']:.1f} N")
+    if "push_response" in m:
+        pr = m["push_response"]
+        say(f"rig: push: stiffness {pr['stiffness_Nm_per_rad']:.3g} N m/rad, deflection "
+            f"{pr['deflection_rad']}, tension change {[round(x, 1) for x in pr['tension_change_N']]} N")
+    say(f"rig: wrote {out}/{', '.join(written)}")
+    return run.ended.exit_status if status is None else status
+
+
+def compare(setup, sc, run, m: dict, out: pathlib.Path, extra: dict, baseline: bool) -> None:
+    """The reference runs of --baseline and --push, into m and extra."""
+    if run.ended.how != "completed":
+        return
+    if baseline:
+        say("rig: the same run without model error ...")
+        base = s6.simulate(setup, replace(sc, model_error=s6.ModelError(), calibrate=True))
+        m["model_error_share_N"] = s6.model_error_share(run, base)
+        m["baseline"] = s6.metrics(base)
+        (out / "baseline").mkdir(parents=True, exist_ok=True)
+        s6.write_csv(base, out / "baseline" / "timeseries.csv")
+        extra["without model error"] = base
+    if sc.push is not None:
+        say("rig: the same run without the push, for the push's effect ...")
+        ref = s6.simulate(setup, replace(sc, push=None))
+        m["push_response"] = s6.push_response(run, ref)
+        extra.setdefault("without the push", ref)
+

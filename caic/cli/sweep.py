@@ -1,0 +1,70 @@
+"""`caic sweep model-error` and `caic sweep stiffness`: arguments, progress, tables, exit codes
+over caic.experiments.sweeps."""
+from __future__ import annotations
+
+import math
+import pathlib
+import sys
+
+from caic.cli.sim import say
+from caic.experiments import section6, sweeps
+from caic.schema import ConfigFileError
+
+
+def numbers(text: str, flag: str) -> tuple:
+    try:
+        values = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise ValueError(f"{flag}: expected comma-separated numbers, got {text!r}") from None
+    if not values or not all(math.isfinite(v) and v >= 0 for v in values):
+        raise ValueError(f"{flag}: expected finite numbers >= 0, got {text!r}")
+    return values
+
+
+def bar(label: str):
+    def show(done, total, elapsed):
+        filled = int(30 * done / total)
+        print(f"\r{label} [{'#' * filled}{'.' * (30 - filled)}] {done}/{total} {elapsed:5.1f} s",
+              end="\n" if done == total else "", file=sys.stderr, flush=True)
+    return show
+
+
+def main(args) -> int:
+    if args.jobs < 0:
+        say(f"caic sweep {args.grid}: error: --jobs: must be >= 0 (0: all cores), got {args.jobs}")
+        return 2
+    config = str(args.config or section6.DEFAULT_RIG)
+    out = pathlib.Path(args.out)
+    try:
+        if args.grid == "model-error":
+            levels = numbers(args.levels, "--levels")
+            modes = ("pid", "position", "tension") if args.mode == "all" else (args.mode,)
+            say(f"sweep: model error levels {levels} % for {', '.join(modes)}")
+            doc = sweeps.model_error(config, modes, levels, args.duration, out, args.jobs,
+                                     bar("sweep model-error"))
+            say(f"{'mode':>9} {'level %':>7} {'share N':>9} {'antag mean':>10} {'joint err rad':>13} "
+                f"{'T min':>7} {'T max':>7} {'viol':>5}")
+            for r in doc["rows"]:
+                say(f"{r['mode']:>9} {r['level_percent']:>7g} {r['model_error_share_N']:>9.2f} "
+                    f"{r['antagonistic_force_N']['mean']:>10.1f} {r['joint_error_max_rad']:>13.4f} "
+                    f"{r['tension_min_N']:>7.1f} {r['tension_max_N']:>7.1f} {r['constraint_violations']:>5}")
+            say(f"sweep: wrote {out}/model-error.json, model-error.png")
+        else:
+            kbars = numbers(args.kbar, "--kbar")
+            push = section6.parse_push(args.push)
+            modes = ("position", "tension") if args.mode == "all" else (args.mode,)
+            say(f"sweep: stiffness for Kbar {kbars} with the {', '.join(modes)} presets")
+            doc = sweeps.stiffness(config, modes, kbars, push, args.duration, out, args.jobs,
+                                   bar("sweep stiffness"))
+            say(f"{'mode':>9} {'Kbar':>7} {'stiffness N m/rad':>18} {'tension change N':>22}")
+            for r in doc["rows"]:
+                say(f"{r['mode']:>9} {r['Kbar']:>7g} {r['stiffness_Nm_per_rad']:>18.3g} "
+                    f"{str([round(x, 1) for x in r['tension_change_N']]):>22}")
+            say(f"sweep: wrote {out}/stiffness.json, stiffness.png")
+    except (ConfigFileError, ValueError) as exc:
+        say(f"caic sweep {args.grid}: error: {exc}")
+        return 2
+    except KeyboardInterrupt:
+        say(f"caic sweep {args.grid}: interrupted; the finished runs are not written")
+        return 130
+    return 0

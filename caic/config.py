@@ -1,0 +1,196 @@
+"""The controller's configuration and the run file, read by one loader (caic.schema).
+
+- `RigConfig`: the controller's tables of a rig file ([trajectory], [controller] with its kinematic
+  model [[controller.segment]], presets and monitor bounds, optional [model_error] and [caic]).
+  The plant's true parameters in the same file are another reader's (firmware_sim.rig.RigParams);
+  nothing here needs them, so a run against a real rig never loads the plant.
+- `RunFile`: what `caic run` and `caic boards` read ([run], [link], [link.bus]).
+Every number carries its unit in its key; errors name the file, the table and the key.
+"""
+from __future__ import annotations
+
+import pathlib
+from dataclasses import dataclass, field
+
+from caic import schema
+from caic.schema import ConfigFileError, check, length, nonneg, one_of, positive
+
+MODES = ("pid", "position", "tension")
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """eq. (32) (PAPER_NOTES 5): theta1 = a1 sin(2 pi t/T), theta2 = a2 sin(4 pi t/T)."""
+    amplitude1_rad: float
+    amplitude2_rad: float
+    period_s: float = field(metadata=check(positive))
+
+
+@dataclass(frozen=True)
+class SegmentModel:
+    """One 2-DOF segment as the controller believes it is (caic.Segment's R, L, phi)."""
+    disc_radius_m: float = field(metadata=check(positive))
+    half_hinge_m: float = field(metadata=check(positive))
+    cable_offset_rad: float
+
+
+@dataclass(frozen=True)
+class Pretension:
+    """The tension loop of calibration step 2: duty per N of tension error, per N s."""
+    kp_duty_per_N: float = field(metadata=check(nonneg))
+    ki_duty_per_Ns: float = field(metadata=check(nonneg))
+    duration_s: float = field(metadata=check(nonneg))
+
+
+@dataclass(frozen=True)
+class LengthLoop:
+    """VI-B pure position control: a PID on cable length error, duty out."""
+    kp_duty_per_m: float = field(metadata=check(nonneg))
+    ki_duty_per_ms: float = field(metadata=check(nonneg))
+    kd_duty_s_per_m: float = field(metadata=check(nonneg))
+    tau_d_s: float = field(metadata=check(nonneg))
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A CAIC preset: the law's gains, the initial estimate and the paper's force-PID gains with
+    the scale that turns them into duty (the paper gives no unit)."""
+    Kbar: float = field(metadata=check(positive))
+    Dbar: float = field(metadata=check(positive))
+    gamma1: float = field(metadata=check(positive))
+    gamma2: float = field(metadata=check(positive))
+    w0: tuple[float, ...] = field(metadata=check(length(4)))
+    k: float = field(metadata=check(nonneg))
+    kI: float = field(metadata=check(nonneg))
+    kP: float = field(metadata=check(nonneg))
+    kD: float = field(metadata=check(nonneg))
+    gain_form: str = field(metadata=check(one_of("per_sample", "per_second")))
+    output_scale_duty_per_unit: float = field(metadata=check(positive))
+    tau_d_s: float = field(metadata=check(nonneg))
+
+
+@dataclass(frozen=True)
+class Controller:
+    period_s: float = field(metadata=check(positive))
+    preload_N: float = field(metadata=check(positive))
+    tension_min_N: float
+    load_sum_max_N: float
+    torque_tol_Nm: float = field(metadata=check(nonneg))
+    rate_filter_s: float = field(metadata=check(nonneg))
+    segment: tuple[SegmentModel, ...]
+    pretension: Pretension
+    pid: LengthLoop
+    position: Preset
+    tension: Preset
+
+
+@dataclass(frozen=True)
+class ModelErrorTable:
+    disc_radius_rel: float
+    half_hinge_rel: float
+    cable_offset_rad: float
+    attachment_offset_m: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class Impedance:
+    """[caic]: Kbar and Dbar for both CAIC presets."""
+    Kbar: float = field(metadata=check(positive))
+    Dbar: float = field(metadata=check(positive))
+
+
+@dataclass(frozen=True)
+class RigConfig:
+    """The controller's side of a rig file."""
+    trajectory: Trajectory
+    controller: Controller
+    model_error: ModelErrorTable | None = None
+    caic: Impedance | None = None
+
+    @property
+    def n_cables(self) -> int:
+        return 3 * len(self.controller.segment)
+
+    @property
+    def n_joints(self) -> int:
+        return 2 * len(self.controller.segment)
+
+
+def load_rig(path) -> RigConfig:
+    cfg = schema.load(RigConfig, path)
+    if cfg.model_error is not None and len(cfg.model_error.attachment_offset_m) != cfg.n_cables:
+        raise ConfigFileError(f"{path}: [model_error] attachment_offset_m: needs {cfg.n_cables} values "
+                              f"(one per cable), got {len(cfg.model_error.attachment_offset_m)}")
+    return cfg
+
+
+# --- the run file -------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RunTable:
+    rig: str                 # the rig file, relative to the run file
+    mode: str = field(metadata=check(one_of(*MODES)))
+
+
+def _node_ids(v):
+    if not v or len(set(v)) != len(v) or not all(1 <= x <= 127 for x in v):
+        return "needs distinct node ids in 1..127"
+    return None
+
+
+@dataclass(frozen=True)
+class CanLinkConfig:
+    type: str
+    emulate: bool            # start the emulated drives and the plant in this process
+    node_ids: tuple[int, ...] = field(metadata=check(_node_ids))  # the drives of cables 1..m
+    heartbeat_timeout_s: float = field(metadata=check(positive))
+    rpdo_timeout_ms: float = field(metadata=check(nonneg))
+    bus: dict = field(default_factory=dict)  # python-can keyword arguments; none: can.conf
+
+
+@dataclass(frozen=True)
+class SerialLinkConfig:
+    type: str
+    emulate: bool            # a board emulator on a pseudo-terminal, backed by the plant
+    port: str
+    baudrate: int = field(metadata=check(positive))
+    watchdog_ms: float = field(metadata=check(positive))
+    # the board has no object dictionary: its scales, required for a real board (an emulated one
+    # reports its own, taken from the plant)
+    m_per_count: float | None = field(default=None, metadata=check(lambda v: None if v is None or v > 0 else "must be > 0"))
+    N_per_code: float | None = field(default=None, metadata=check(lambda v: None if v is None or v > 0 else "must be > 0"))
+
+
+LINKS = {"can": CanLinkConfig, "serial": SerialLinkConfig}
+
+
+@dataclass(frozen=True)
+class RunFile:
+    path: pathlib.Path
+    run: RunTable
+    link: CanLinkConfig | SerialLinkConfig
+
+    @property
+    def rig_path(self) -> pathlib.Path:
+        return (self.path.parent / self.run.rig).resolve()
+
+
+def load_run(path) -> RunFile:
+    """The run file at path, for `caic run` and `caic boards` alike."""
+    path = pathlib.Path(path)
+    doc = schema.load_toml(path)
+    src = str(path)
+    for name in ("run", "link"):
+        if not isinstance(doc.get(name), dict):
+            raise ConfigFileError(f"{src}: missing table [{name}]")
+    run = schema.table(RunTable, doc["run"], src, "run")
+    kind = doc["link"].get("type")
+    if kind not in LINKS:
+        raise ConfigFileError(f"{src}: [link] type: must be one of {', '.join(LINKS)}, got {kind!r}")
+    cfg = schema.table(LINKS[kind], doc["link"], src, "link")
+    if isinstance(cfg, SerialLinkConfig) and not cfg.emulate:
+        for key in ("m_per_count", "N_per_code"):
+            if getattr(cfg, key) is None:
+                raise ConfigFileError(f"{src}: [link] {key}: missing (a real serial board does not "
+                                      f"report its scales)")
+    return RunFile(path, run, cfg)

@@ -1,0 +1,131 @@
+"""A Section VI experiment through the link a run file names: CiA 402 drives over CAN (canopen on
+python-can) or the serial board protocol, emulated in this process or on the wire (`caic run`).
+
+    from caic.config import load_run
+    from caic.experiments import hardware, section6
+    rf = load_run("firmware_sim/rigs/run_virtual.toml")
+    run, doc = hardware.run(rf, section6.Scenario(rf.run.mode, 10.0), lockstep=True)
+
+With `emulate = false` nothing of firmware_sim (or MuJoCo) is imported: the boards are real.
+"""
+from __future__ import annotations
+
+import contextlib
+import gc
+from dataclasses import dataclass
+
+import can
+
+from caic.config import CanLinkConfig, RunFile
+from caic.drivers import Link, LinkError, describe
+from caic.experiments import section6
+from caic.runtime import Pacer
+
+
+@dataclass
+class Connection:
+    link: Link
+    where: str            # e.g. "CANopen ({'interface': 'virtual', ...})"
+    rig: object = None    # the plant, when emulated in this process
+    boards: object = None  # the emulated CiA 402 drives, when in this process
+
+
+@contextlib.contextmanager
+def connect(rf: RunFile, n_cables: int, can_log=None):
+    """The link of the run file (not yet opened), with whatever it needs started (emulated boards,
+    the bus log); everything started here is stopped on the way out."""
+    cfg = rf.link
+    if len(getattr(cfg, "node_ids", ())) not in (0, n_cables):
+        raise LinkError(f"{rf.path}: [link] node_ids: the controller's model has {n_cables} cables, "
+                        f"got {len(cfg.node_ids)} node ids")
+    cleanup = contextlib.ExitStack()
+    with cleanup:
+        if isinstance(cfg, CanLinkConfig):
+            from caic.drivers.can402 import CanLink, open_bus
+            conn = Connection(None, f"CANopen ({cfg.bus or 'can.conf'})")
+            if cfg.emulate:
+                import canopen
+
+                from firmware_sim.boards import EmulatedBoards
+                from firmware_sim.rig import Rig, RigParams
+                conn.rig = Rig(RigParams.from_file(rf.rig_path))
+                net = canopen.Network(open_bus(cfg.bus))
+                conn.boards = EmulatedBoards(conn.rig, net, node_ids=cfg.node_ids)
+                conn.boards.start()
+                cleanup.callback(net.disconnect)
+                cleanup.callback(conn.boards.stop)
+            if can_log:
+                tap = open_bus(cfg.bus)
+                cleanup.callback(tap.shutdown)
+                try:
+                    notifier = can.Notifier(tap, [can.Logger(str(can_log))])
+                except (OSError, ValueError) as exc:
+                    raise LinkError(f"cannot write the CAN log {can_log}: {describe(exc)}") from exc
+                cleanup.callback(notifier.stop)   # stops the logger too: the log is closed
+            conn.link = CanLink(open_bus(cfg.bus), node_ids=cfg.node_ids,
+                                heartbeat_timeout=cfg.heartbeat_timeout_s,
+                                rpdo_timeout_ms=int(cfg.rpdo_timeout_ms))
+        else:
+            import serial
+
+            from caic.drivers.serial_link import SerialLink
+            if can_log:
+                raise ValueError("--can-log: the run file's link is serial, there is no CAN bus to log")
+            m_per_count, N_per_code, port_name = cfg.m_per_count, cfg.N_per_code, cfg.port
+            rig = None
+            if cfg.emulate:
+                from firmware_sim.rig import Rig, RigParams
+                from firmware_sim.serial_board import SerialBoard
+                rig = Rig(RigParams.from_file(rf.rig_path))
+                board = SerialBoard(rig, watchdog_s=cfg.watchdog_ms / 1000.0)
+                board.start()
+                cleanup.callback(board.stop)
+                port_name = board.path
+                m_per_count = m_per_count or board.m_per_count   # the board's own scales
+                N_per_code = N_per_code or board.N_per_code
+            try:
+                port = serial.Serial(port_name, baudrate=cfg.baudrate, timeout=0.05)
+            except (serial.SerialException, OSError, ValueError) as exc:
+                raise LinkError(f"cannot open the serial port {port_name}: {describe(exc)}") from exc
+            conn = Connection(SerialLink(port, n=n_cables, m_per_count=m_per_count, N_per_code=N_per_code),
+                              f"serial {port_name}", rig)
+        yield conn
+
+
+def run(rf: RunFile, sc: section6.Scenario, lockstep: bool, can_log=None, progress=None,
+        status=None):
+    """The experiment of `sc` through the run file's link: bring-up, the run, the drives stopped.
+    Returns (Run, metrics document); how it ended is in both. status(text) reports progress of
+    the bring-up. LinkError for a link that cannot be opened or brought up."""
+    setup = section6.load(rf.rig_path)
+    pacer = None if lockstep else Pacer(setup.config.controller.period_s)
+    with connect(rf, setup.config.n_cables, can_log) as conn:
+        if status:
+            status(f"{sc.mode} through {conn.where}, {'lock-step' if lockstep else 'wall clock'}, "
+                   f"{'emulated boards' if rf.link.emulate else 'boards on the wire'}")
+        link = conn.link
+        one_thread = lockstep and conn.boards is not None
+        try:
+            link.open()
+            if status:
+                status("drives enabled")
+            # a full collection of everything set up so far took 48 ms mid-run (two missed cycles
+            # each): collect it once now and exempt it from later collections
+            gc.collect()
+            gc.freeze()
+            if one_thread:  # lock-step with the drives in this process: run them in this thread too
+                conn.boards.detach()
+                link.pump = conn.boards.pump
+            result = section6.experiment(setup, sc, link, conn.rig, progress=progress, pacer=pacer)
+        finally:
+            if one_thread:
+                link.pump = None
+                conn.boards.attach()
+            link.close()   # the quick stop on CAN, zero commands on serial
+    doc = section6.metrics(result)
+    doc["config"] = str(rf.path)
+    doc["link"] = {"type": rf.link.type, "lockstep": lockstep,
+                   "bus": getattr(rf.link, "bus", None) or None,
+                   **({"frames": link.rx.counters} if rf.link.type == "serial" else {}),
+                   **result.link}
+    return result, doc

@@ -1,0 +1,225 @@
+"""The control cycle, once, for everything that runs cycles: `caic sim rig`, `caic run`, the sweeps,
+the benches and the tests all go through `Runtime.cycle`.
+
+One cycle, top to bottom, in the spirit of ros2_control's read -> update -> write:
+
+    1. pace      wait for the cycle's start on absolute deadlines (wall clock), or not at all
+                 (lock-step: the emulated plant advances one cycle per command);
+    2. read      the link's feedback of the last command; in a wall-clock run a cycle whose feedback
+                 misses its deadline runs on the last feedback and is counted (with its time), and
+                 more than `max_missed` in a row stop the run: the controller never runs blind;
+    3. update    the controller: estimate, law and force loop, one C call for every actuator;
+    4. observe   the observers see what the cycle read and decided (recording; a simulation adds
+                 the plant's truth, taken before the plant moves on, and its push before the read);
+    5. write     the commands, to the link.
+
+How a run ends (completed, SIGINT, SIGTERM, a link fault, a controller error) is a `RunEnd`, so
+that a caller can write everything recorded up to the stop and exit with the status of `EXIT`.
+"""
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+import time
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from caic.drivers import Feedback, FeedbackTimeout, Link, LinkError
+from caic.errors import CaicError
+
+# exit statuses, one per ending (README, "Exit status")
+EXIT = {"completed": 0, "bad input": 2, "link fault": 3, "controller error": 5,
+        "interrupted": 130, "terminated": 143}
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread (as KeyboardInterrupt is for SIGINT) so that the run's
+    `finally` blocks stop the drives and its data is written."""
+
+
+@contextlib.contextmanager
+def terminate_as_exception():
+    """While inside, SIGTERM raises Terminated in the main thread (elsewhere: no change)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise Terminated("SIGTERM")
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+@dataclass(frozen=True)
+class RunEnd:
+    """How and when a run ended: `how` is a key of EXIT; `cycle` counts the cycles that ran,
+    `t_s` is the experiment time of the last one (None before the experiment's first)."""
+    how: str
+    cycle: int
+    t_s: float | None = None
+    message: str | None = None
+
+    @property
+    def exit_status(self) -> int:
+        return EXIT[self.how]
+
+    def as_dict(self) -> dict:
+        return {"how": self.how, "cycles": self.cycle, "at_s": self.t_s, "message": self.message,
+                "exit_status": self.exit_status}
+
+
+def ending(exc: BaseException | None, cycle: int, t_s: float | None) -> RunEnd:
+    """The RunEnd for what stopped a run (None: it completed); anything else is re-raised."""
+    if exc is None:
+        return RunEnd("completed", cycle, t_s)
+    if isinstance(exc, KeyboardInterrupt):
+        return RunEnd("interrupted", cycle, t_s, "SIGINT (Ctrl-C)")
+    if isinstance(exc, Terminated):
+        return RunEnd("terminated", cycle, t_s, "SIGTERM")
+    if isinstance(exc, LinkError):
+        return RunEnd("link fault", cycle, t_s, str(exc))
+    if isinstance(exc, CaicError):
+        return RunEnd("controller error", cycle, t_s, f"{type(exc).__name__}: {exc}")
+    raise exc
+
+
+class Step(NamedTuple):
+    """What a controller's update returns: at least the commands; more fields are recorded by
+    name (see Recorder)."""
+    cmd: np.ndarray
+
+
+class Observer:
+    """Sees every cycle; both hooks default to nothing."""
+
+    def before_read(self, k: int, t: float) -> None:
+        """Before the feedback is read (a simulation applies its push here)."""
+
+    def observe(self, k: int, t: float, fb: Feedback, out) -> None:
+        """After the controller's update, before the commands are written."""
+
+
+class Pacer:
+    """Absolute deadlines every `period` s: sleeps to within SPIN_S of each cycle start, then spins
+    (the scheduler's wake-up is coarser than that), and records how late each cycle started. (A
+    0.2 ms spin was tried: p99 jitter 4.1 ms through the hub against 0.23-0.85 ms with 1 ms.)
+    `clock` and `sleep` are time.perf_counter and time.sleep unless a test gives its own."""
+
+    SPIN_S = 1e-3
+
+    def __init__(self, period: float, clock=time.perf_counter, sleep=time.sleep):
+        self.period = period
+        self.clock, self.sleep = clock, sleep
+        self.t0 = None
+        self.t0_unix = None  # the same instant on the system clock: to line up with other processes
+        self.jitter = []
+        self.late_at = []   # [s from the first cycle] starts more than a period late
+
+    def __call__(self, k: int) -> None:
+        now = self.clock()
+        if self.t0 is None:
+            self.t0, self.t0_unix = now, time.time()
+        start = self.t0 + k * self.period
+        if now < start:
+            if start - now > self.SPIN_S:
+                self.sleep(start - now - self.SPIN_S)
+            while (now := self.clock()) < start:
+                pass
+        elif now > start + self.period:
+            self.late_at.append(k * self.period)
+        self.jitter.append(now - start)
+
+    def stats(self, missed_at=()) -> dict:
+        """Jitter figures; late and missed cycles with their times [s from the first cycle start]
+        (missed_at: instants on this pacer's clock)."""
+        j = np.array(self.jitter[1:]) * 1e3 if len(self.jitter) > 1 else np.zeros(1)
+        return {"cycles": len(self.jitter), "late_cycles": len(self.late_at),
+                "jitter_ms": {"median": float(np.median(j)), "p99": float(np.percentile(j, 99)),
+                              "max": float(j.max())},
+                "start_unix_s": self.t0_unix, "late_at_s": [round(t, 3) for t in self.late_at],
+                "missed_cycles": len(missed_at),
+                "missed_at_s": [round(t - self.t0, 3) for t in missed_at] if self.t0 is not None else []}
+
+
+class Runtime:
+    """Runs cycles of any controller over one link at period_s. With a pacer the cycles keep its
+    deadlines and the feedback deadline is one period; without one (lock-step) the feedback may
+    take up to 0.5 s and a missing one stops the run."""
+
+    MAX_MISSED = 5   # in a row, 50 ms at 10 ms; this machine's stalls cost 2-3 in a row
+
+    def __init__(self, link: Link, period_s: float, pacer: Pacer | None = None,
+                 max_missed: int = MAX_MISSED):
+        self.link, self.period_s, self.pacer = link, period_s, pacer
+        self.timeout = period_s if pacer is not None else max(period_s, 0.5)
+        self.max_missed = max_missed
+        self.k = 0               # cycles run so far: the pacer's index
+        self.missed_at = []      # [pacer clock] cycles that ran on the last feedback
+        self._last = None
+        self._in_a_row = 0
+
+    def read(self) -> Feedback:
+        """The link's feedback; in a paced run a missed one is replaced by the last (counted)."""
+        try:
+            self._last = self.link.read(self.timeout)
+            self._in_a_row = 0
+        except FeedbackTimeout as exc:
+            if self.pacer is None or self._last is None:
+                raise
+            self.missed_at.append(self.pacer.clock())
+            self._in_a_row += 1
+            if self._in_a_row > self.max_missed:
+                raise LinkError(f"{exc}: {self._in_a_row} cycles in a row without feedback") from exc
+        return self._last
+
+    def cycle(self, t: float, controller, observers=()):
+        """One control cycle at experiment time t [s] (see the module docstring); returns what the
+        controller's update returned."""
+        k = self.k
+        if self.pacer is not None:                       # 1. pace
+            self.pacer(k)
+        for o in observers:
+            o.before_read(k, t)
+        fb = self.read()                                 # 2. read
+        out = controller.update(t, fb)                   # 3. estimate, law, force loop
+        for o in observers:                              # 4. observe
+            o.observe(k, t, fb, out)
+        self.link.write(out.cmd)                         # 5. write
+        self.k = k + 1
+        return out
+
+    def stats(self) -> dict:
+        """The pacing figures of a wall-clock run ({} in lock-step)."""
+        return {} if self.pacer is None else self.pacer.stats(self.missed_at)
+
+
+class Recorder(Observer):
+    """Per cycle, the named fields of the controller's output (and the feedback's tension as T
+    when the output has none) into preallocated (n, width) arrays; `columns()` gives what was
+    recorded so far, so a run stopped early keeps its data."""
+
+    def __init__(self, n: int, widths: dict):
+        self.data = {name: np.full((n, w), np.nan) for name, w in widths.items()}
+        self.count = 0
+
+    def observe(self, k: int, t: float, fb: Feedback, out) -> None:
+        i = self.count
+        for name, arr in self.data.items():
+            if name == "t":
+                arr[i, 0] = t
+            elif hasattr(out, name):
+                arr[i] = getattr(out, name)
+        self.count = i + 1
+
+    def put(self, name: str, value) -> None:
+        """A value of the current cycle from another observer (before this one's observe)."""
+        self.data[name][self.count] = value
+
+    def recorded(self, name: str) -> np.ndarray:
+        return self.data[name][:self.count]
