@@ -194,7 +194,8 @@ def main() -> int:
         hub.stderr.readline()
         procs = [hub]
         try:
-            bp = subprocess.Popen(CAIC + ["boards", "--config", str(run_file)], stderr=subprocess.PIPE, text=True)
+            bp = subprocess.Popen(CAIC + ["boards", "--config", str(run_file), "--out", str(pathlib.Path(d) / "boards")],
+                                  stderr=subprocess.PIPE, text=True)
             procs.append(bp)
             bp.stderr.readline()
             runs = []
@@ -209,7 +210,8 @@ def main() -> int:
             out["hub"] = {**sorted(runs, key=lambda r: r["lockstep_x_realtime"])[len(runs) // 2], "runs": runs}
             bp.terminate()
             bp.wait(10)
-            bp = subprocess.Popen(CAIC + ["boards", "--config", str(run_file)], stderr=subprocess.PIPE, text=True)
+            bp = subprocess.Popen(CAIC + ["boards", "--config", str(run_file), "--out", str(pathlib.Path(d) / "boards")],
+                                  stderr=subprocess.PIPE, text=True)
             procs.append(bp)
             bp.stderr.readline()
             print("60 s wall-clock run through the hub ...", file=sys.stderr)

@@ -40,7 +40,6 @@ class Hub:
         self.sel = selectors.DefaultSelector()
         self.sel.register(self.listener, selectors.EVENT_READ, None)
         self.clients: dict[socket.socket, _Client] = {}
-        self.frames = 0
         self._running = False
 
     # --- the loop -----------------------------------------------------------------------------
@@ -125,7 +124,6 @@ class Hub:
             pos = end + 1
         c.inbuf = buf[pos:]
         if frames:
-            self.frames += len(frames)
             burst = b"".join(frames)
             for other in list(self.clients.values()):
                 if other is not c and other.channel == c.channel:

@@ -156,18 +156,22 @@ def antagonistic_force(J: np.ndarray, tension: np.ndarray) -> np.ndarray:
     for the unit null vector n (at the straight pose (1,1,1)/sqrt(3): 100 N on each cable is 173 N)."""
     J = np.asarray(J, dtype=float)
     T = np.asarray(tension, dtype=float)
-    if J.shape[:-2] == () and not np.isfinite(J).all():
-        return np.float64(np.nan)
-    U, sv, _ = np.linalg.svd(J)
-    rank = (sv > sv.max(axis=-1, keepdims=True) * 1e-9).sum(axis=-1)
-    out = np.empty(J.shape[:-2])
-    for r in np.unique(rank):   # one batch per rank (all full rank but at a singular pose)
-        sel = rank == r
-        N = U[sel][..., :, r:]
-        proj = np.einsum("kij,kj->ki", N, np.einsum("kji,kj->ki", N, T[sel]))
-        size = np.linalg.norm(proj, axis=-1)
-        out[sel] = np.where(proj.sum(axis=-1) >= 0, size, -size)
-    return out if out.shape else out[()]
+    lead = J.shape[:-2]
+    J, T = J.reshape(-1, *J.shape[-2:]), T.reshape(-1, T.shape[-1])
+    out = np.full(len(J), np.nan)   # NaN where J or T is not finite
+    ok = np.isfinite(J).all(axis=(1, 2)) & np.isfinite(T).all(axis=1)
+    if ok.any():
+        U, sv, _ = np.linalg.svd(J[ok])
+        rank = (sv > sv.max(axis=-1, keepdims=True) * 1e-9).sum(axis=-1)
+        res = np.empty(len(U))
+        for r in np.unique(rank):   # one batch per rank (all full rank but at a singular pose)
+            sel = rank == r
+            N = U[sel][..., :, r:]
+            proj = np.einsum("kij,kj->ki", N, np.einsum("kji,kj->ki", N, T[ok][sel]))
+            size = np.linalg.norm(proj, axis=-1)
+            res[sel] = np.where(proj.sum(axis=-1) >= 0, size, -size)
+        out[ok] = res
+    return out.reshape(lead) if lead else out[0]
 
 
 def mjcf(p: RigParams) -> str:

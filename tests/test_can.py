@@ -179,21 +179,35 @@ tcp_tune = true''')
     boards = None
     try:
         assert "hub: socketcand" in hub.stderr.readline()
-        boards = subprocess.Popen(caic + ["boards", "--config", str(run_file)], stderr=subprocess.PIPE, text=True)
+        truth = tmp_path / "boards"
+        boards = subprocess.Popen(caic + ["boards", "--config", str(run_file), "--out", str(truth)],
+                                  stderr=subprocess.PIPE, text=True)
         assert "waiting for the master" in boards.stderr.readline()
         out = tmp_path / "out"
         r = subprocess.run(caic + ["run", "--config", str(run_file), "--lockstep", "--duration", "10",
                                    "--out", str(out)], capture_output=True, text=True, timeout=300)
         assert r.returncode == 0, r.stderr
-        m = json.loads((out / "metrics.json").read_text())
+        m = json.loads((out / "metrics.json").read_text(), parse_constant=pytest.fail)  # no bare NaN
         assert m["tracking_error_max_m"] < 1e-4 and m["constraint_violations"] == 0
         assert m["link"]["lockstep"] is True  # a lock-step cycle that missed its feedback would stop the run
+        # the truth is not in the controller's process: null, and said why
+        assert m["tension_min_N"] is None and "truth is not in this process" in m["missing"]["tension_min_N"]
     finally:
         for p in (boards, hub):
             if p is not None:
                 p.terminate()
                 p.wait(timeout=10)
     assert boards.returncode == 0
+    # ... it is in the plant's: the same columns, one row per SYNC, covering the run
+    import csv
+    with (truth / "timeseries.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0]) == ["sync", "t", "theta1", "theta2", "lt_1", "lt_2", "lt_3", "Tt_1", "Tt_2",
+                             "Tt_3", "antag"]
+    late = [r for r in rows if 5.0 <= float(r["t"]) < 10.0]   # the experiment (the drives stop after it)
+    assert float(rows[-1]["t"]) >= 9.9 and len(late) > 400
+    assert all(50.0 < float(r[f"Tt_{i}"]) < 150.0 for r in late for i in (1, 2, 3))
+    assert all(140.0 < float(r["antag"]) < 190.0 for r in late)   # 149-175 N in caic sim rig
 
 
 def test_wall_clock_run_accounts_for_every_cycle_and_reports_jitter(tmp_path):
@@ -301,6 +315,14 @@ def test_serial_board_lockstep_run_tracks_like_the_sim(tmp_path):
     m = json.loads((out / "metrics.json").read_text())
     assert m["link"]["type"] == "serial" and m["link"]["frames"]["bad_crc"] == 0
     assert m["tracking_error_max_m"] < 1e-4 and m["constraint_violations"] == 0
+
+
+def test_a_can_log_for_a_serial_link_is_refused_not_silently_ignored(tmp_path, capsys):
+    run_file = DEFAULT_RIG.parent / "run_serial.toml"
+    log = tmp_path / "bus.asc"
+    assert main(["run", "--config", str(run_file), "--lockstep", "--duration", "1", "--out",
+                 str(tmp_path / "o"), "--can-log", str(log)]) == 2
+    assert "--can-log" in capsys.readouterr().err and not log.exists() and not (tmp_path / "o").exists()
 
 
 def test_the_hub_forwards_frames_in_order_to_the_other_clients_of_a_channel_only():

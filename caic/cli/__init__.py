@@ -137,6 +137,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    try:
+        return _dispatch(args)
+    except KeyboardInterrupt:   # outside a run's own handling (start-up, writing files)
+        print(f"caic {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+def _dispatch(args) -> int:
     if args.command == "sim":
         from caic.cli import sim
         return sim.section5(args) if args.scenario == "section5" else sim.rig(args)

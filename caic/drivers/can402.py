@@ -20,7 +20,7 @@ import numpy as np
 from canopen.profiles.p402 import BaseNode402
 
 from caic.drivers import Feedback, FeedbackTimeout, Link, LinkError, describe
-from caic.protocol.cia402 import (CST, CW_ENABLE, CW_QUICK_STOP, EDS, RPDO1, Feed,
+from caic.protocol.cia402 import (CST, CW_ENABLE, CW_QUICK_STOP, EDS, RPDO1, TPDO1, Feed,
                                   dispatch_pending, state_of)
 
 log = logging.getLogger("caic.can")
@@ -58,7 +58,7 @@ class CanLink(Link):
         self._bringup_period = sync_during_bringup
         self._lock = threading.Lock()  # the notifier thread (bring-up, close) against the cycle
         self._got = set()   # node ids whose TPDO1 arrived since the last SYNC
-        self._values = {}
+        self._tpdo1 = {}    # node id -> (statusword, position [counts], tension [code])
         self._fault = None
         self._last_hb = {}
         self.m_per_count = None
@@ -69,10 +69,10 @@ class CanLink(Link):
         self.pump = None  # lock-step with the drives in this thread: read() runs them first
 
     # --- callbacks (the bring-up reader's thread, then the cycle's) ------------------------------
-    def _on_tpdo1(self, nid, pdo_map):
-        # canopen's BaseNode402 has already cached the mapped values (node.tpdo_values); a cycle
-        # waits for TPDO1 of every drive
+    def _on_tpdo1(self, nid, data):
+        # the layout of the EDS's 1A00 (caic.protocol.cia402.TPDO1); a cycle waits for every drive's
         with self._lock:
+            self._tpdo1[nid] = TPDO1.unpack_from(data)
             self._got.add(nid)
 
     def _on_emcy(self, nid, err):
@@ -104,7 +104,6 @@ class CanLink(Link):
             node.tpdo.read(from_od=True)
             node.rpdo.read(from_od=True)
             node.setup_402_state_machine(read_pdos=False)
-            node.tpdo[1].add_callback(lambda m, nid=nid: self._on_tpdo1(nid, m))
             node.emcy.add_callback(lambda e, nid=nid: self._on_emcy(nid, e))
             node.nmt.add_heartbeat_callback(lambda s, nid=nid: self._on_heartbeat(nid, s))
         for node in self.nodes:
@@ -136,7 +135,16 @@ class CanLink(Link):
             self.network.sync.stop()
             for node in self.nodes:
                 node.rpdo[1].stop()
-        # from here on the cycle's own thread reads the bus: one thread hand-off less per cycle
+        # From here on the TPDOs come to this link (canopen's own PDO maps, which decode every mapped
+        # object for BaseNode402's cache, cost about 60 us a cycle and are only needed by its state
+        # machine): Network.unsubscribe/subscribe, canopen's public routing. TPDO2 (velocity,
+        # torque every 10th SYNC) is on the bus for tools and logs; the cycle does not use it.
+        for node in self.nodes:
+            for pdo in (node.tpdo[1], node.tpdo[2]):
+                self.network.unsubscribe(pdo.cob_id, pdo.on_message)
+            self.network.subscribe(node.tpdo[1].cob_id,
+                                   lambda can_id, data, ts, nid=node.id: self._on_tpdo1(nid, data))
+        # and the cycle's own thread reads the bus: one thread hand-off less per cycle
         self._stop_reader()
         self.opened = True
         self._step = "the first exchange"
@@ -165,15 +173,16 @@ class CanLink(Link):
     def _feedback(self) -> Feedback:
         """Every drive's TPDO1 is in: the state check, then the values canopen has cached."""
         self._check_faults()
+        with self._lock:
+            values = [self._tpdo1[nid] for nid in self.ids]
         states = []
-        for node in self.nodes:
-            sw = node.tpdo_values[0x6041]
+        for nid, (sw, _, _) in zip(self.ids, values):
             state = state_of(sw)
             states.append(state)
             if state != "OPERATION ENABLED":
-                raise self._fail(f"node {node.id}: left OPERATION ENABLED (statusword 0x{sw:04X}, {state})")
-        counts = np.array([node.tpdo_values[0x6064] for node in self.nodes], dtype=np.int64)
-        codes = np.array([node.tpdo_values[0x2100] for node in self.nodes], dtype=float)
+                raise self._fail(f"node {nid}: left OPERATION ENABLED (statusword 0x{sw:04X}, {state})")
+        counts = np.array([v[1] for v in values], dtype=np.int64)
+        codes = np.array([v[2] for v in values], dtype=float)
         return Feedback(counts, codes * self.N_per_code, tuple(states))
 
     def _check_faults(self) -> None:

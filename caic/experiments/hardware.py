@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import gc
+import pathlib
 from dataclasses import dataclass
 
 import can
@@ -55,13 +56,14 @@ def connect(rf: RunFile, n_cables: int, can_log=None):
                 cleanup.callback(net.disconnect)
                 cleanup.callback(conn.boards.stop)
             if can_log:
+                pathlib.Path(can_log).parent.mkdir(parents=True, exist_ok=True)
                 tap = open_bus(cfg.bus)
                 cleanup.callback(tap.shutdown)
                 try:
-                    notifier = can.Notifier(tap, [can.Logger(str(can_log))])
+                    logger = can.Logger(str(can_log))
                 except (OSError, ValueError) as exc:
                     raise LinkError(f"cannot write the CAN log {can_log}: {describe(exc)}") from exc
-                cleanup.callback(notifier.stop)   # stops the logger too: the log is closed
+                cleanup.callback(_close_log, can.Notifier(tap, [_Forward(logger)]), tap, logger)
             conn.link = CanLink(open_bus(cfg.bus), node_ids=cfg.node_ids,
                                 heartbeat_timeout=cfg.heartbeat_timeout_s,
                                 rpdo_timeout_ms=int(cfg.rpdo_timeout_ms))
@@ -90,6 +92,25 @@ def connect(rf: RunFile, n_cables: int, can_log=None):
             conn = Connection(SerialLink(port, n=n_cables, m_per_count=m_per_count, N_per_code=N_per_code),
                               f"serial {port_name}", rig)
         yield conn
+
+
+class _Forward(can.Listener):
+    """Hands frames to the logger but leaves closing it to _close_log (Notifier.stop would close
+    it before the frames still queued, such as the final quick stop, are written)."""
+
+    def __init__(self, logger):
+        self.logger = logger
+
+    def on_message_received(self, msg) -> None:
+        self.logger(msg)
+
+
+def _close_log(notifier: can.Notifier, tap: can.BusABC, logger) -> None:
+    """Stop logging after the last frames (the quick stop, sent just before) are in the file."""
+    notifier.stop()
+    while (msg := tap.recv(0.02)) is not None:
+        logger(msg)
+    logger.stop()
 
 
 def run(rf: RunFile, sc: section6.Scenario, lockstep: bool, can_log=None, progress=None,
