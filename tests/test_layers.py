@@ -47,21 +47,8 @@ def test_the_controller_and_the_library_do_not_load_the_plant(module):
 def test_a_run_against_real_boards_never_imports_firmware_sim(tmp_path):
     """caic run with emulate = false on a bus with no drives: bring-up fails (exit 3) without
     the plant ever loaded."""
-    from caic.experiments.section6 import DEFAULT_RIG
-    run_file = tmp_path / "real.toml"
-    run_file.write_text(f'''[run]
-rig = "{DEFAULT_RIG}"
-mode = "position"
-[link]
-type = "can"
-emulate = false
-node_ids = [1, 2, 3]
-heartbeat_timeout_s = 0.5
-rpdo_timeout_ms = 100
-[link.bus]
-interface = "virtual"
-channel = "nobody-here"
-''')
+    from test_can import _run_file
+    run_file = _run_file(tmp_path / "real.toml", 'interface = "virtual"\nchannel = "nobody-here"')
     code = ("import sys\nfrom caic.cli import main\n"
             f"status = main(['run', '--config', {str(run_file)!r}, '--lockstep', '--duration', '1', "
             f"'--out', {str(tmp_path / 'o')!r}])\n"

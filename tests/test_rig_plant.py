@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from caic.schema import RigFileError, load_toml
-from firmware_sim.rig import antagonistic_force  # noqa: F401 (the plant's own truth)
 from caic.experiments.section6 import DEFAULT_RIG
 from firmware_sim.rig import Rig, RigParams, mjcf
 

@@ -8,7 +8,6 @@ metrics.json with how and when it ended, the plot) and exits with that ending's 
 from __future__ import annotations
 
 import pathlib
-import sys
 from importlib.util import find_spec
 
 from caic.cli.sim import report, say

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import pathlib
 import sys
-from dataclasses import replace
 
 from caic.experiments import section6 as s6
 from caic.runtime import Terminated, ending, terminate_as_exception
@@ -77,11 +76,16 @@ def rig(args) -> int:
         m["config"] = str(config)
         m["scenario"]["model_error"] = err.describe()
         try:
-            compare(setup, sc, run, m, out, extra, args.baseline)
+            if run.ended.how == "completed":
+                extra = s6.references(setup, sc, run, m, args.baseline, say=lambda x: say(f"rig: {x}"))
         except (KeyboardInterrupt, Terminated) as exc:
             status = ending(exc, 0, None).exit_status
             say("rig: the comparison run was stopped; this run is written without it")
     written = s6.write_outputs(run, m, out, title)
+    if "without model error" in extra:
+        (out / "baseline").mkdir(parents=True, exist_ok=True)
+        s6.write_csv(extra["without model error"], out / "baseline" / "timeseries.csv")
+        written.append("baseline/timeseries.csv")
     if extra:
         what = (f"model error {err.describe()}" if "without model error" in extra else
                 f"push {sc.push[0]:g}, {sc.push[1]:g} N m from {sc.push[2]:g} s over {sc.push[3]:g} s")
@@ -100,23 +104,3 @@ def rig(args) -> int:
             f"{pr['deflection_rad']}, tension change {[round(x, 1) for x in pr['tension_change_N']]} N")
     say(f"rig: wrote {out}/{', '.join(written)}")
     return run.ended.exit_status if status is None else status
-
-
-def compare(setup, sc, run, m: dict, out: pathlib.Path, extra: dict, baseline: bool) -> None:
-    """The reference runs of --baseline and --push, into m and extra."""
-    if run.ended.how != "completed":
-        return
-    if baseline:
-        say("rig: the same run without model error ...")
-        base = s6.simulate(setup, replace(sc, model_error=s6.ModelError(), calibrate=True))
-        m["model_error_share_N"] = s6.model_error_share(run, base)
-        m["baseline"] = s6.metrics(base)
-        (out / "baseline").mkdir(parents=True, exist_ok=True)
-        s6.write_csv(base, out / "baseline" / "timeseries.csv")
-        extra["without model error"] = base
-    if sc.push is not None:
-        say("rig: the same run without the push, for the push's effect ...")
-        ref = s6.simulate(setup, replace(sc, push=None))
-        m["push_response"] = s6.push_response(run, ref)
-        extra.setdefault("without the push", ref)
-

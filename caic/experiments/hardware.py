@@ -21,6 +21,7 @@ from caic.config import CanLinkConfig, RunFile
 from caic.drivers import Link, LinkError, describe
 from caic.experiments import section6
 from caic.runtime import Pacer
+from caic.schema import ConfigFileError
 
 
 @dataclass
@@ -32,13 +33,14 @@ class Connection:
 
 
 @contextlib.contextmanager
-def connect(rf: RunFile, n_cables: int, can_log=None):
+def connect(rf: RunFile, setup: section6.Setup, can_log=None):
     """The link of the run file (not yet opened), with whatever it needs started (emulated boards,
     the bus log); everything started here is stopped on the way out."""
     cfg = rf.link
+    n_cables = setup.config.n_cables
     if len(getattr(cfg, "node_ids", ())) not in (0, n_cables):
-        raise LinkError(f"{rf.path}: [link] node_ids: the controller's model has {n_cables} cables, "
-                        f"got {len(cfg.node_ids)} node ids")
+        raise ConfigFileError(f"{rf.path}: [link] node_ids: the controller's model has {n_cables} cables, "
+                              f"got {len(cfg.node_ids)} node ids")
     cleanup = contextlib.ExitStack()
     with cleanup:
         if isinstance(cfg, CanLinkConfig):
@@ -48,8 +50,8 @@ def connect(rf: RunFile, n_cables: int, can_log=None):
                 import canopen
 
                 from firmware_sim.boards import EmulatedBoards
-                from firmware_sim.rig import Rig, RigParams
-                conn.rig = Rig(RigParams.from_file(rf.rig_path))
+                from firmware_sim.rig import Rig
+                conn.rig = Rig(setup.plant())
                 net = canopen.Network(open_bus(cfg.bus))
                 conn.boards = EmulatedBoards(conn.rig, net, node_ids=cfg.node_ids)
                 conn.boards.start()
@@ -76,9 +78,9 @@ def connect(rf: RunFile, n_cables: int, can_log=None):
             m_per_count, N_per_code, port_name = cfg.m_per_count, cfg.N_per_code, cfg.port
             rig = None
             if cfg.emulate:
-                from firmware_sim.rig import Rig, RigParams
+                from firmware_sim.rig import Rig
                 from firmware_sim.serial_board import SerialBoard
-                rig = Rig(RigParams.from_file(rf.rig_path))
+                rig = Rig(setup.plant())
                 board = SerialBoard(rig, watchdog_s=cfg.watchdog_ms / 1000.0)
                 board.start()
                 cleanup.callback(board.stop)
@@ -120,7 +122,7 @@ def run(rf: RunFile, sc: section6.Scenario, lockstep: bool, can_log=None, progre
     the bring-up. LinkError for a link that cannot be opened or brought up."""
     setup = section6.load(rf.rig_path)
     pacer = None if lockstep else Pacer(setup.config.controller.period_s)
-    with connect(rf, setup.config.n_cables, can_log) as conn:
+    with connect(rf, setup, can_log) as conn:
         if status:
             status(f"{sc.mode} through {conn.where}, {'lock-step' if lockstep else 'wall clock'}, "
                    f"{'emulated boards' if rf.link.emulate else 'boards on the wire'}")

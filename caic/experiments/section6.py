@@ -34,6 +34,7 @@ import numpy as np
 
 from caic import CAIC, AICParams, Chain, ForcePID, LengthPID, PIDParams, Segment
 from caic.config import MODES, RigConfig, load_rig
+from caic.schema import ConfigFileError
 from caic.coord import LOAD_SUM, TENSION_LOW, TORQUE
 from caic.drivers import Feedback, Link
 from caic.drivers import LinkError
@@ -135,9 +136,19 @@ class Setup:
                               phi=s.cable_offset_rad + err.phi_rad) for s in self.config.controller.segment])
 
     def plant(self):
-        """The true rig of the same file (loads firmware_sim and MuJoCo)."""
+        """The true rig of the same file (loads firmware_sim and MuJoCo), checked against the
+        controller: one plant period per control period, one drive per cable."""
         from firmware_sim.rig import RigParams
-        return RigParams.from_file(self.path)
+        p = RigParams.from_file(self.path)
+        c = self.config
+        if p.plant.control_period_s != c.controller.period_s:
+            raise ConfigFileError(f"{self.path}: [controller] period_s ({c.controller.period_s:g} s) and "
+                                  f"[plant] control_period_s ({p.plant.control_period_s:g} s) must be equal: "
+                                  f"the emulated boards advance the plant one control period per command")
+        if p.n_cables != c.n_cables:
+            raise ConfigFileError(f"{self.path}: [[controller.segment]]: the model has {c.n_cables} cables, "
+                                  f"the plant {p.n_cables}")
+        return p
 
 
 def load(path) -> Setup:
@@ -419,7 +430,7 @@ def metrics(run: Run) -> dict:
         "vertex_count": len(jumps),
         "aic_output_range_N": (float(np.max(u[late].max(0) - u[late].min(0)))
                                if run.mode != "pid" and late.any() else None),
-        "constraint_violations": int(((run.flags & (TENSION_LOW | LOAD_SUM | TORQUE)) != 0).any(axis=1).sum()),
+        "constraint_violations": int(violated.any(axis=1).sum()),
         "load_sum_max_N": _stat(np.max, (tt - run.preload).sum(axis=1)),
         "tension_per_cable_N": [{"min": _stat(np.min, tt[:, i]), "max": _stat(np.max, tt[:, i])}
                                 for i in range(m)],
@@ -471,6 +482,27 @@ def model_error_share(run: Run, baseline: Run) -> float:
     sample by sample (the two runs share the time base and the sensor noise seed)."""
     late = run.columns["t"] >= SETTLE_S
     return float(np.abs(run.columns["antag"] - baseline.columns["antag"])[late].max())
+
+
+def references(setup: Setup, sc: Scenario, run: Run, doc: dict, baseline: bool, say=None) -> dict:
+    """The reference runs that give a run its comparisons: with `baseline` the same run without
+    model error (doc gains model_error_share_N and baseline), with a push the same run without it
+    (doc gains push_response). Returns {label: Run} for plot_compare."""
+    extra = {}
+    if baseline:
+        if say:
+            say("the same run without model error ...")
+        base = simulate(setup, replace(sc, model_error=ModelError(), calibrate=True))
+        doc["model_error_share_N"] = model_error_share(run, base)
+        doc["baseline"] = metrics(base)
+        extra["without model error"] = base
+    if sc.push is not None:
+        if say:
+            say("the same run without the push, for the push's effect ...")
+        ref = simulate(setup, replace(sc, push=None))
+        doc["push_response"] = push_response(run, ref)
+        extra["without the push"] = ref
+    return extra
 
 
 def push_response(pushed: Run, reference: Run, window: float = 1.0) -> dict:
@@ -565,7 +597,11 @@ def write_outputs(run: Run, doc: dict, out: pathlib.Path, title: str) -> list:
 
 
 def parse_push(text: str):
-    parts = [float(x) for x in text.split(",")]
+    """'TX,TY[,START_S[,RAMP_S]]' [N m, s] -> (tx, ty, start, ramp); ValueError naming --push."""
+    try:
+        parts = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise ValueError(f"--push: expected numbers TX,TY[,START_S[,RAMP_S]] in N m and s, got {text!r}") from None
     if len(parts) not in (2, 3, 4) or not all(math.isfinite(x) for x in parts):
         raise ValueError("--push: expected TX,TY[,START_S[,RAMP_S]] in N m and s")
     tx, ty = parts[:2]

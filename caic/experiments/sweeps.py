@@ -49,16 +49,6 @@ def _stiffness_job(config: str, mode: str, kbar: float, push: tuple, duration: f
     return {"mode": mode, "Kbar": kbar, **push_response(pushed, ref)}
 
 
-def numbers(text: str, flag: str) -> tuple:
-    try:
-        values = tuple(float(x) for x in text.split(","))
-    except ValueError:
-        raise ValueError(f"{flag}: expected comma-separated numbers, got {text!r}") from None
-    if not values or not all(math.isfinite(v) and v >= 0 for v in values):
-        raise ValueError(f"{flag}: expected finite numbers >= 0, got {text!r}")
-    return values
-
-
 def _run_pool(jobs: list, workers: int, progress=None):
     """Run (fn, args) jobs in processes; progress(done, total, elapsed_s) after each; results in
     job order."""
