@@ -137,11 +137,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    from caic.runtime import EXIT, Terminated, terminate_as_exception
     try:
-        return _dispatch(args)
-    except KeyboardInterrupt:   # outside a run's own handling (start-up, writing files)
-        print(f"caic {args.command}: interrupted", file=sys.stderr)
-        return 130
+        with terminate_as_exception():   # SIGTERM unwinds like Ctrl-C: drives stopped, data written
+            return _dispatch(args)
+    except (KeyboardInterrupt, Terminated) as exc:   # outside a run's own handling (start-up, files)
+        how = "interrupted" if isinstance(exc, KeyboardInterrupt) else "terminated"
+        print(f"caic {args.command}: {how}", file=sys.stderr)
+        return EXIT[how]
 
 
 def _dispatch(args) -> int:

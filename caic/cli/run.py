@@ -13,7 +13,7 @@ from importlib.util import find_spec
 from caic.cli.sim import report, say
 from caic.config import load_run
 from caic.drivers import LinkError
-from caic.runtime import EXIT, Terminated, terminate_as_exception
+from caic.runtime import EXIT, Terminated
 from caic.schema import ConfigFileError
 
 # found without importing firmware_sim: a run against real boards never loads the plant
@@ -33,10 +33,9 @@ def run(args) -> int:
         return 2
     out = pathlib.Path(args.out or f"out/run-{mode}")
     try:
-        with terminate_as_exception():
-            result, doc = hardware.run(rf, sc, args.lockstep, can_log=args.can_log,
-                                       progress=lambda t, total: say(f"run: {t:5.1f} / {total:g} s"),
-                                       status=lambda text: say(f"run: {text}"))
+        result, doc = hardware.run(rf, sc, args.lockstep, can_log=args.can_log,
+                                   progress=lambda t, total: say(f"run: {t:5.1f} / {total:g} s"),
+                                   status=lambda text: say(f"run: {text}"))
     except (ConfigFileError, ValueError) as exc:
         say(f"caic run: error: {exc}")
         return 2

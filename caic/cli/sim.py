@@ -5,7 +5,7 @@ import pathlib
 import sys
 
 from caic.experiments import section6 as s6
-from caic.runtime import Terminated, ending, terminate_as_exception
+from caic.runtime import Terminated, ending
 from caic.schema import ConfigFileError
 
 
@@ -18,15 +18,11 @@ def section5(args) -> int:
     period = None if args.continuous else args.period
     say(f"section5: {s5.label(period)}, {args.duration:g} s, plant RK4 at {args.plant_step * 1e3:g} ms")
     try:
-        with terminate_as_exception():
-            doc = s5.run_and_write(period, args.duration, args.plant_step, pathlib.Path(args.out),
-                                   progress=lambda t, total: say(f"section5: {t:5.2f} / {total:g} s"))
+        doc = s5.run_and_write(period, args.duration, args.plant_step, pathlib.Path(args.out),
+                               progress=lambda t, total: say(f"section5: {t:5.2f} / {total:g} s"))
     except ValueError as exc:
         say(f"caic sim section5: error: {exc}")
         return 2
-    except KeyboardInterrupt:
-        say("caic sim section5: interrupted; nothing written")
-        return 130
     say("section5: max|e| " + ", ".join(f"{k} s: {v:.2e} m" for k, v in doc["max_abs_e"].items()
                                          if v is not None) + f"; max|u| {doc['max_abs_u']:.1f} N")
     say(f"section5: wrote {args.out}/timeseries.csv, metrics.json, section5.png "
@@ -66,21 +62,20 @@ def rig(args) -> int:
     title = f"caic sim rig --mode {sc.mode}"
     extra = {}
     status = None
-    with terminate_as_exception():
-        try:
-            run = s6.simulate(setup, sc, progress=lambda t, total: say(f"rig: {t:5.1f} / {total:g} s"))
-        except ConfigFileError as exc:   # the plant's tables of the same file
-            say(f"caic sim rig: error: {exc}")
-            return 2
-        m = s6.metrics(run)
-        m["config"] = str(config)
-        m["scenario"]["model_error"] = err.describe()
-        try:
-            if run.ended.how == "completed":
-                extra = s6.references(setup, sc, run, m, args.baseline, say=lambda x: say(f"rig: {x}"))
-        except (KeyboardInterrupt, Terminated) as exc:
-            status = ending(exc, 0, None).exit_status
-            say("rig: the comparison run was stopped; this run is written without it")
+    try:
+        run = s6.simulate(setup, sc, progress=lambda t, total: say(f"rig: {t:5.1f} / {total:g} s"))
+    except ConfigFileError as exc:   # the plant's tables of the same file
+        say(f"caic sim rig: error: {exc}")
+        return 2
+    m = s6.metrics(run)
+    m["config"] = str(config)
+    m["scenario"]["model_error"] = err.describe()
+    try:
+        if run.ended.how == "completed":
+            extra = s6.references(setup, sc, run, m, args.baseline, say=lambda x: say(f"rig: {x}"))
+    except (KeyboardInterrupt, Terminated) as exc:
+        status = ending(exc, 0, None).exit_status
+        say("rig: the comparison run was stopped; this run is written without it")
     written = s6.write_outputs(run, m, out, title)
     if "without model error" in extra:
         (out / "baseline").mkdir(parents=True, exist_ok=True)

@@ -3,10 +3,11 @@
 Set-up by SDO (the drive's tension and travel scales, its RPDO timeout, cyclic synchronous torque
 mode), NMT to OPERATIONAL, the 402 state machine to OPERATION ENABLED, then per cycle: the RPDOs
 (controlword, target torque) and a SYNC; each drive answers with TPDO1 (statusword, position,
-cable tension) and, every 10th SYNC, TPDO2 (velocity, torque); see devices/caic_drive.eds (the
-drive's object dictionary and PDO mapping) and devices/caic_drive.dbc (the traffic, for tools). A fault stops the run in a defined way: an EMCY, a
-missing heartbeat, or a drive leaving OPERATION ENABLED raises LinkError naming the node and the
-code, after every drive has been commanded to quick stop.
+cable tension) and, every 10th SYNC, TPDO2 (velocity, torque); see caic.protocol.cia402 and its
+devices/caic_drive.eds (the drive's object dictionary and PDO mapping) and caic_drive.dbc (the
+traffic, for tools). A fault stops the run in a defined way: an EMCY, a missing heartbeat, or a
+drive leaving OPERATION ENABLED raises LinkError naming the node and the code, after every drive
+has been commanded to quick stop.
 """
 from __future__ import annotations
 

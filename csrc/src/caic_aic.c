@@ -117,6 +117,23 @@ caic_status caic_aic_check(const caic_aic_cfg *cfg)
     return CAIC_OK;
 }
 
+/* cfg, a count and n*4 estimates as init and law_at take them; bad_w is the status for a
+ * non-finite estimate (a config field at init, an input for law_at) */
+static caic_status check_bank(const caic_aic_cfg *cfg, size_t n, const caic_real *w, caic_status bad_w)
+{
+    const caic_status st = caic_aic_check(cfg);
+    if (st != CAIC_OK) {
+        return st;
+    }
+    if (w == NULL) {
+        return CAIC_ERR_NULL;
+    }
+    if (n == 0u) {
+        return CAIC_ERR_COUNT;
+    }
+    return all_finite(w, 4u * n) ? CAIC_OK : bad_w;
+}
+
 static void aic_load(caic_aic *s, const caic_real *w0)
 {
     size_t i;
@@ -136,18 +153,12 @@ caic_status caic_aic_init(caic_aic *s, const caic_aic_cfg *cfg, size_t n, caic_a
                           const caic_real *w0)
 {
     caic_status st;
-    if (s == NULL || buf == NULL || w0 == NULL) {
+    if (s == NULL || buf == NULL) {
         return CAIC_ERR_NULL;
     }
-    st = caic_aic_check(cfg);
+    st = check_bank(cfg, n, w0, CAIC_ERR_AIC_W0);
     if (st != CAIC_OK) {
         return st;
-    }
-    if (n == 0u) {
-        return CAIC_ERR_COUNT;
-    }
-    if (!all_finite(w0, 4u * n)) {
-        return CAIC_ERR_AIC_W0;
     }
     s->cfg = *cfg;
     s->n = n;
@@ -220,19 +231,9 @@ caic_status caic_aic_law_at(const caic_aic_cfg *cfg, size_t n, const caic_real *
                             const caic_real *x1, const caic_real *x2, caic_real *u,
                             caic_real *wdot)
 {
-    caic_status st;
-    if (w == NULL) {
-        return CAIC_ERR_NULL;
-    }
-    st = caic_aic_check(cfg);
+    const caic_status st = check_bank(cfg, n, w, CAIC_ERR_NONFINITE);
     if (st != CAIC_OK) {
         return st;
-    }
-    if (n == 0u) {
-        return CAIC_ERR_COUNT;
-    }
-    if (!all_finite(w, 4u * n)) {
-        return CAIC_ERR_NONFINITE;
     }
     return law_strided(cfg, n, w, 4u, x1, x2, u, wdot);
 }
