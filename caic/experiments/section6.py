@@ -56,21 +56,27 @@ class ModelError:
     R_rel: float = 0.0              # model disc radius = true * (1 + R_rel)
     L_rel: float = 0.0              # model half-hinge length = true * (1 + L_rel)
     phi_rad: float = 0.0            # added to the model's cable offset angle
-    attach_m: tuple = (0.0, 0.0, 0.0)  # added to the model's length of each cable (attachment point)
+    attach_m: tuple = (0.0, 0.0, 0.0)  # added to the model's length of cables 1, 2, ... (attachment
+                                       # point); cables past the end get none
 
     UNITS = {"%": 0.01, "deg": math.pi / 180, "rad": 1.0, "mm": 1e-3, "um": 1e-6, "m": 1.0, "": 1.0}
 
     @classmethod
     def parse(cls, text: str) -> "ModelError":
-        """'R=+3%,L=-3%,phi=+2deg,a1=0.05mm' (R, L relative; phi an angle; a1..a3 lengths)."""
-        values = {"R": 0.0, "L": 0.0, "phi": 0.0, "a1": 0.0, "a2": 0.0, "a3": 0.0}
-        allowed = {"R": ("%", ""), "L": ("%", ""), "phi": ("deg", "rad"),
-                   "a1": ("mm", "um", "m"), "a2": ("mm", "um", "m"), "a3": ("mm", "um", "m")}
+        """'R=+3%,L=-3%,phi=+2deg,a1=0.05mm' (R, L relative; phi an angle; a1, a2, ... the length
+        offsets of cables 1, 2, ...)."""
+        values = {"R": 0.0, "L": 0.0, "phi": 0.0}
+        allowed = {"R": ("%", ""), "L": ("%", ""), "phi": ("deg", "rad")}
+        attach = {}
         for item in filter(None, (x.strip() for x in text.split(","))):
             key, sep, raw = item.partition("=")
             key = key.strip()
-            if not sep or key not in values:
-                raise ValueError(f"--model-error: {item!r}: expected R=, L=, phi=, a1=, a2= or a3=")
+            cable = key[1:].isdigit() and key[0] == "a" and int(key[1:]) >= 1
+            if not sep or not (key in values or cable):
+                raise ValueError(f"--model-error: {item!r}: expected R=, L=, phi= or a1=, a2=, ... "
+                                 f"(the length offset of cable 1, 2, ...)")
+            if cable:
+                allowed[key] = ("mm", "um", "m")
             raw = raw.strip()
             unit = next((u for u in sorted(allowed[key], key=len, reverse=True) if u and raw.endswith(u)), "")
             if unit == "" and "" not in allowed[key]:
@@ -81,8 +87,21 @@ class ModelError:
                 raise ValueError(f"--model-error: {key}: not a number: {raw!r}") from None
             if not math.isfinite(number):
                 raise ValueError(f"--model-error: {key}: must be finite")
-            values[key] = number * cls.UNITS[unit]
-        return cls(values["R"], values["L"], values["phi"], (values["a1"], values["a2"], values["a3"]))
+            if cable:
+                attach[int(key[1:])] = number * cls.UNITS[unit]
+            else:
+                values[key] = number * cls.UNITS[unit]
+        offsets = tuple(attach.get(i, 0.0) for i in range(1, max(attach, default=3) + 1))
+        return cls(values["R"], values["L"], values["phi"], offsets)
+
+    def offsets(self, m: int) -> np.ndarray:
+        """The length offsets of m cables [m] (zero past the given ones); ValueError for more."""
+        if len(self.attach_m) > m and any(self.attach_m[m:]):
+            raise ValueError(f"model error: an attachment offset for cable {len(self.attach_m)}, "
+                             f"the model has {m} cables")
+        out = np.zeros(m)
+        out[:min(m, len(self.attach_m))] = self.attach_m[:m]
+        return out
 
     @classmethod
     def from_table(cls, t) -> "ModelError":
@@ -295,6 +314,10 @@ class Run:
     def n_cables(self) -> int:
         return self.flags.shape[1]
 
+    @property
+    def n_joints(self) -> int:
+        return sum(1 for k in self.columns if k.startswith("theta") and k.endswith("_d"))
+
 
 def simulate(setup: Setup, sc: Scenario, progress=None) -> Run:
     """One experiment on the plant in this process, driven through DirectLink as a board would."""
@@ -321,7 +344,7 @@ def experiment(setup: Setup, sc: Scenario, link: Link, rig=None, progress=None,
     m = chain.n_cables
     if link.n != m:
         raise ValueError(f"the link drives {link.n} actuators, the controller's model has {m} cables")
-    offsets = np.asarray(err.attach_m, dtype=float)
+    offsets = err.offsets(m)
     rt = Runtime(link, dt, pacer=pacer)
     n_pre = int(round(c.pretension.duration_s / dt))
     n = int(round(sc.duration / dt))
@@ -360,8 +383,9 @@ def experiment(setup: Setup, sc: Scenario, link: Link, rig=None, progress=None,
     ended = ending(stopped, rt.k, t)
     wall = time.perf_counter() - t_wall
     r = rec.recorded
-    columns = {"t": r("t")[:, 0], "theta1_d": r("theta_d")[:, 0], "theta2_d": r("theta_d")[:, 1],
-               "theta1": r("theta")[:, 0], "theta2": r("theta")[:, 1]}
+    columns = {"t": r("t")[:, 0]}
+    columns.update({f"theta{j + 1}_d": r("theta_d")[:, j] for j in range(nj)})
+    columns.update({f"theta{j + 1}": r("theta")[:, j] for j in range(nj)})
     for i in range(m):
         for key in ("ld", "l", "lt", "T", "u", "cmd"):
             columns[f"{key}_{i + 1}"] = r(key)[:, i]
@@ -410,7 +434,7 @@ def metrics(run: Run) -> dict:
     err = _cables(c, "l", m) - _cables(c, "ld", m)
     terr = _cables(c, "lt", m) - _cables(c, "ld", m)
     tt, tm, u = _cables(c, "Tt", m), _cables(c, "T", m), _cables(c, "u", m)
-    theta = np.stack([c["theta1"] - c["theta1_d"], c["theta2"] - c["theta2_d"]], 1)
+    theta = np.stack([c[f"theta{j}"] - c[f"theta{j}_d"] for j in range(1, run.n_joints + 1)], 1)
     jumps = [j for i in range(1, m + 1) for j in vertex_jumps(t, c[f"ld_{i}"], c[f"Tt_{i}"])]
     violated = (run.flags & (TENSION_LOW | LOAD_SUM | TORQUE)) != 0
     nan = float("nan")
@@ -513,7 +537,7 @@ def push_response(pushed: Run, reference: Run, window: float = 1.0) -> dict:
     c, r = pushed.columns, reference.columns
     last = c["t"] >= c["t"][-1] - window
     dtheta = np.array([np.mean((c[f"theta{j}"] - r[f"theta{j}"])[last]) for j in (1, 2)])
-    dT = [float(np.mean((c[f"Tt_{i}"] - r[f"Tt_{i}"])[last])) for i in (1, 2, 3)]
+    dT = [float(np.mean((c[f"Tt_{i}"] - r[f"Tt_{i}"])[last])) for i in range(1, pushed.n_cables + 1)]
     along = float(q @ dtheta)
     return {"joint_torque_Nm": q.tolist(), "deflection_rad": dtheta.tolist(),
             "stiffness_Nm_per_rad": float(q @ q / along) if along != 0 else None,
@@ -543,7 +567,7 @@ def plot(run: Run, path: pathlib.Path, title: str | None = None) -> None:
     m = run.n_cables
     panels = 5 if run.mode != "pid" else 4
     fig, ax = plt.subplots(panels, 1, figsize=(11, 2.6 * panels), sharex=True)
-    for j in (1, 2):
+    for j in range(1, run.n_joints + 1):
         ax[0].plot(t, np.degrees(c[f"theta{j}_d"]), "--", color=f"C{j - 1}", label=f"theta{j} desired")
         ax[0].plot(t, np.degrees(c[f"theta{j}"]), color=f"C{j - 1}", alpha=0.7, label=f"theta{j}")
     ax[0].set_ylabel("joint [deg]")
@@ -626,7 +650,7 @@ def plot_compare(runs: dict, path: pathlib.Path, title: str) -> None:
         for i in range(1, run.n_cables + 1):
             ax[1].plot(c["t"], c[f"Tt_{i}"], styles[k % 4], color=f"C{i - 1}",
                        label=f"cable {i}, {name}")
-        for j in (1, 2):
+        for j in range(1, run.n_joints + 1):
             ax[2].plot(c["t"], np.degrees(c[f"theta{j}"] - c[f"theta{j}_d"]), styles[k % 4],
                        color=f"C{j + 2}", label=f"theta{j}, {name}")
     ax[0].set_ylabel("N")
