@@ -24,6 +24,8 @@ import numpy as np
 # the published device description the drive implements, its PDO layouts and 402 states
 from caic.protocol.cia402 import EDS, RPDO1, SW_MASK, SYNC_COB, TPDO1, TPDO2, Feed, dispatch_pending
 from firmware_sim.rig import Rig
+
+NMT_COB, NMT_START = 0x000, 0x01   # CiA 301: the NMT command and "start remote node"
 EMCY_OVER_CURRENT = 0x2310
 EMCY_FOLLOWING_ERROR = 0x8611
 RATED_TORQUE_NM = 0.0856   # RE30 nominal torque (data sheet), the unit of 0x6071/0x6077 per mille
@@ -114,6 +116,8 @@ class EmulatedBoards:
         self.cycles = 0
         self.on_sample = None
         self._reader = None
+        self.sessions = 0           # bring-ups seen (NMT start): each after the first puts the
+        self._started = False       # calibration support back; a start not yet acted on
         self._lock = threading.Lock()
         self._tpdo_cob = [(node.tpdo[1].cob_id, node.tpdo[2].cob_id) for node in self.nodes]
         self._tpdo2_every = self.nodes[0].tpdo[2].trans_type
@@ -122,6 +126,7 @@ class EmulatedBoards:
             node.rpdo[1].add_callback(lambda m, i=i: self._on_rpdo(i, m))
             node.add_write_callback(lambda index, subindex, od, data, i=i: self._on_write(i, index, data))
         network.subscribe(SYNC_COB, self._on_sync)
+        network.subscribe(NMT_COB, self._on_nmt)
         self._stop = threading.Event()
         self._watchdog = threading.Thread(target=self._watch, name="rpdo-watchdog", daemon=True)
 
@@ -165,6 +170,11 @@ class EmulatedBoards:
         if index == 0x2103:  # the RPDO timeout, set by SDO
             self._rpdo_timeout[i] = struct.unpack("<H", data)[0] / 1000.0
 
+    def _on_nmt(self, can_id, data, timestamp) -> None:
+        if len(data) >= 2 and data[0] == NMT_START and data[1] in (0, *self.ids):
+            with self._lock:
+                self._started = True
+
     def _on_rpdo(self, i: int, pdo_map) -> None:
         cw, target = RPDO1.unpack_from(pdo_map.data)
         with self._lock:
@@ -176,6 +186,14 @@ class EmulatedBoards:
         with self._lock:
             if any(n.nmt.state != "OPERATIONAL" for n in self.nodes):
                 return
+            if self._started:
+                # a master has brought the drives up (NMT start): a new run, which starts from the
+                # calibration state, as on the real rig
+                self._started = False
+                self.sessions += 1
+                if self.sessions > 1:
+                    self.rig.support_for_pretension()
+                self._sat_cycles = [0] * len(self.ids)
             for i, d in enumerate(self.drives):
                 d.command(self._cw[i])
             duty = np.array([self._target[i] if d.enabled else 0.0 for i, d in enumerate(self.drives)])

@@ -256,6 +256,7 @@ class Rig:
         self._ten_J = np.zeros((m.ntendon, m.nv))
         self.time = 0.0
         self.support_until = p.plant.pretension_s
+        self._ramp = None   # (start time, start angles) of the support bringing the disc straight
         self.support(True)
         mujoco.mj_forward(self.model, self.data)
 
@@ -279,9 +280,27 @@ class Rig:
         """Hold (True) or release (False) the straight pose, the calibration cylinder."""
         self.data.eq_active[:] = 1 if on else 0
 
+    SUPPORT_RAMP_S = 1.0   # [s] assumption: the cylinder brings a tilted disc back to straight in 1 s
+
+    def support_for_pretension(self) -> None:
+        """The calibration procedure starts again (a new run brings the drives up): the support goes
+        back in, bringing the disc from wherever the last run left it to the straight pose over
+        SUPPORT_RAMP_S (a snap would stretch the cables by millimetres in one step), and stays
+        until [plant] pretension_s from now. The mechanism keeps everything else the last run left
+        (nut positions, tensions); the run pretensions and zeroes anew."""
+        self.support_until = self.time + self.p.plant.pretension_s
+        self._ramp = (self.time, self.joint_angles().copy())
+        self.support(True)
+
     def release_support_on_time(self) -> None:
         """The calibration cylinder of the rig's procedure: in until [plant] pretension_s, then out
         (every board that drives this plant calls it before each period)."""
+        if self._ramp is not None:   # the support's target, from the disc's pose to straight
+            t0, theta0 = self._ramp
+            f = min(1.0, (self.time - t0) / self.SUPPORT_RAMP_S)
+            self.model.eq_data[:, 0] = theta0 * (1.0 - f)
+            if f >= 1.0:
+                self._ramp = None
         self.support(self.time < self.support_until)
 
     def push(self, torque_xy) -> None:

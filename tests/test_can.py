@@ -75,6 +75,28 @@ def test_lockstep_position_run_agrees_with_caic_sim_rig_within_10_percent(bench,
     assert over_can["constraint_violations"] == 0
 
 
+def test_every_run_against_the_same_drives_starts_from_the_calibration_state(bench):
+    """A second and third master on the same emulated drives (as successive `caic run`s against
+    one `caic boards`): the support goes back in at each bring-up, so each run gives the first's
+    figures (before, the second stopped on an over-current EMCY, the third had 2.3x the error)."""
+    rig, boards, link, channel = bench
+    runs = []
+    for k in range(3):
+        if k:
+            link = CanLink(can.Bus(interface="virtual", channel=channel), rpdo_timeout_ms=100)
+        link.open()
+        try:
+            runs.append(metrics(experiment(SETUP, Scenario("position", 8.0), link, rig)))
+        finally:
+            link.close()
+        assert runs[-1]["ended"]["how"] == "completed"
+    assert boards.sessions == 3
+    for m in runs[1:]:
+        for key in ("tracking_error_max_m", "tension_max_N", "tension_std_N"):
+            assert m[key] == pytest.approx(runs[0][key], rel=0.10), key
+        assert m["constraint_violations"] == 0
+
+
 def test_an_emcy_stops_the_run_naming_node_and_code(bench):
     rig, boards, link, _ = bench
     link.open()

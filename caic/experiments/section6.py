@@ -670,8 +670,12 @@ def plot_compare(runs: dict, path: pathlib.Path, title: str) -> None:
 
 
 def summary(m: dict, keys) -> str:
-    """'key value, ...' for the metrics present (floats to 4 digits, None as None)."""
-    return ", ".join(f"{k} {m[k]:.4g}" if isinstance(m[k], float) else f"{k} {m[k]}"
-                     for k in keys if k in m)
+    """'key value, ...' for the metrics present (floats to 4 digits; a figure the run cannot give,
+    None or NaN, as n/a)."""
+    def text(v):
+        if v is None or (isinstance(v, float) and not math.isfinite(v)):
+            return "n/a"
+        return f"{v:.4g}" if isinstance(v, float) else f"{v}"
+    return ", ".join(f"{k} {text(m[k])}" for k in keys if k in m)
 
 
