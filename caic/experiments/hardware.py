@@ -3,7 +3,7 @@ python-can) or the serial board protocol, emulated in this process or on the wir
 
     from caic.config import load_run
     from caic.experiments import hardware, section6
-    rf = load_run("firmware_sim/rigs/run_virtual.toml")
+    rf = load_run(section6.RIGS / "run_virtual.toml")
     run, doc = hardware.run(rf, section6.Scenario(rf.run.mode, 10.0), lockstep=True)
 
 With `emulate = false` nothing of firmware_sim (or MuJoCo) is imported: the boards are real.
