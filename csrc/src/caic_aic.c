@@ -144,6 +144,7 @@ static void aic_load(caic_aic *s, const caic_real *w0)
             cur[i].w[j] = w0[4 * i + (size_t)j];
             cur[i].wdot[j] = CAIC_R(0.0);
         }
+        cur[i].u = CAIC_R(0.0);   /* the "last outputs" an overflow before any step puts back */
     }
     s->primed = 0u;
     s->staged = 0u;
@@ -248,7 +249,10 @@ caic_status caic_aic_law(const caic_aic *s, const caic_real *x1, const caic_real
                        sizeof(caic_aic_slot) / sizeof(caic_real), x1, x2, u, wdot);
 }
 
-caic_status caic_aic_stage(caic_aic *s, const caic_real *x1, const caic_real *x2, caic_real *u)
+/* The step's arithmetic (s not NULL): the next state into the back half, u written as it
+ * goes; on an overflow u is put back to the last committed outputs (the current half's), so the
+ * hot path has no second loop and an error still leaves u as it was after the last step. */
+static caic_status aic_stage(caic_aic *s, const caic_real *x1, const caic_real *x2, caic_real *u)
 {
     const caic_aic_slot *a;
     caic_aic_slot *b;
@@ -256,11 +260,7 @@ caic_status caic_aic_stage(caic_aic *s, const caic_real *x1, const caic_real *x2
     caic_real h, dt;
     size_t i, n;
     caic_real z = CAIC_R(0.0);
-    caic_status st;
-    if (s == NULL) {
-        return CAIC_ERR_NULL;
-    }
-    st = check_inputs(s->n, x1, x2, u);
+    const caic_status st = check_inputs(s->n, x1, x2, u);
     if (st != CAIC_OK) {
         return st;
     }
@@ -273,6 +273,7 @@ caic_status caic_aic_stage(caic_aic *s, const caic_real *x1, const caic_real *x2
     for (i = 0; i < n; ++i) {
         aic_at_x X;
         caic_real w[4];
+        caic_real ui;
         aic_prepare(c, x1[i], x2[i], &X);
         if (s->primed) {
             /* Heun over [t_{k-1}, t_k]: k1 = wdot at the last sample (stored), predictor
@@ -291,21 +292,40 @@ caic_status caic_aic_stage(caic_aic *s, const caic_real *x1, const caic_real *x2
             w[2] = a[i].w[2];
             w[3] = a[i].w[3];
         }
-        b[i].u = aic_eval(&X, w, b[i].wdot);
+        ui = aic_eval(&X, w, b[i].wdot);
         b[i].w[0] = w[0];
         b[i].w[1] = w[1];
         b[i].w[2] = w[2];
         b[i].w[3] = w[3];
-        z += nonfinite_mark9(b[i].u, w, b[i].wdot);
+        b[i].u = ui;
+        u[i] = ui;
+        z += nonfinite_mark9(ui, w, b[i].wdot);
     }
     if (z != CAIC_R(0.0)) {
+        for (i = 0; i < n; ++i) {
+            u[i] = a[i].u;
+        }
         return CAIC_ERR_OVERFLOW;
     }
-    for (i = 0; i < n; ++i) {
-        u[i] = b[i].u;
-    }
-    s->staged = 1u;
     return CAIC_OK;
+}
+
+static void aic_commit(caic_aic *s)
+{
+    s->cur ^= 1u;
+    s->primed = 1u;
+    s->staged = 0u;
+}
+
+caic_status caic_aic_stage(caic_aic *s, const caic_real *x1, const caic_real *x2, caic_real *u)
+{
+    caic_status st;
+    if (s == NULL) {
+        return CAIC_ERR_NULL;
+    }
+    st = aic_stage(s, x1, x2, u);   /* (it checks x1, x2 and u) */
+    s->staged = st == CAIC_OK ? 1u : 0u;
+    return st;
 }
 
 caic_status caic_aic_commit(caic_aic *s)
@@ -316,19 +336,21 @@ caic_status caic_aic_commit(caic_aic *s)
     if (!s->staged) {
         return CAIC_ERR_STATE;
     }
-    s->cur ^= 1u;
-    s->primed = 1u;
-    s->staged = 0u;
+    aic_commit(s);
     return CAIC_OK;
 }
 
 caic_status caic_aic_step(caic_aic *s, const caic_real *x1, const caic_real *x2, caic_real *u)
 {
-    const caic_status st = caic_aic_stage(s, x1, x2, u);
-    if (st != CAIC_OK) {
-        return st;
+    caic_status st;
+    if (s == NULL) {
+        return CAIC_ERR_NULL;
     }
-    return caic_aic_commit(s);
+    st = aic_stage(s, x1, x2, u);   /* (it checks x1, x2 and u) */
+    if (st == CAIC_OK) {
+        aic_commit(s);
+    }
+    return st;
 }
 
 const caic_real *caic_aic_estimate(const caic_aic *s, size_t i)

@@ -228,9 +228,17 @@ static void overflowing_result_is_rejected_with_state_untouched(ctest *t)
     CHECK(t, caic_aic_step(&s, x1, x2, u) == CAIC_ERR_OVERFLOW);
     CHECK(t, memcmp(&s, &before, sizeof s) == 0);
     CHECK(t, caic_aic_estimate(&s, 1u)[3] == CAIC_R(0.0));
-    CHECK(t, u[0] == CAIC_R(7.0) && u[1] == CAIC_R(7.0)); /* the last outputs hold */
-    CHECK(t, caic_aic_law(&s, x1, x2, u, NULL) == CAIC_ERR_OVERFLOW);
-    CHECK(t, u[0] == CAIC_R(7.0) && u[1] == CAIC_R(7.0));
+    CHECK(t, u[0] == CAIC_R(0.0) && u[1] == CAIC_R(0.0)); /* no step yet: the outputs are zero */
+    CHECK(t, caic_aic_law(&s, x1, x2, u, NULL) == CAIC_ERR_OVERFLOW);  /* the law writes nothing */
+    CHECK(t, u[0] == CAIC_R(0.0) && u[1] == CAIC_R(0.0));
+    {   /* after a good step, an overflowing one puts back that step's outputs */
+        caic_real good[2], x2_ok[2] = {CAIC_R(0.1), CAIC_R(0.1)};
+        CHECK(t, caic_aic_step(&s, x1, x2_ok, good) == CAIC_OK);
+        u[0] = good[0];
+        u[1] = good[1];
+        CHECK(t, caic_aic_step(&s, x1, x2, u) == CAIC_ERR_OVERFLOW);
+        CHECK(t, u[0] == good[0] && u[1] == good[1]);
+    }
 }
 
 static void a_staged_step_changes_nothing_until_it_is_committed(ctest *t)

@@ -17,9 +17,9 @@
  * estimate where it is.
  *
  * The estimates are double-buffered in caller-owned memory: a step stages the next state (and u)
- * in the back half and commits it, making it current and writing u, only when every result is
- * finite, so an error leaves the state and the caller's u exactly as they were (the last outputs
- * hold, as in the PID). A caller that must undo a step because a later stage of its cycle failed
+ * in the back half and commits it, making it current, only when every result is finite, so an
+ * error leaves the state exactly as it was; u then holds the last committed step's outputs (zero
+ * before the first), as the PID holds its last outputs. A caller that must undo a step because a later stage of its cycle failed
  * (caic_coord) calls caic_aic_stage and commits only once the whole cycle has succeeded. Every
  * operation loops over all n actuators in one call.
  */
@@ -87,10 +87,10 @@ caic_status caic_aic_law(const caic_aic *s, const caic_real *x1, const caic_real
                          caic_real *wdot);
 
 /**
- * The first half of a step: the estimates advanced to this sample and u for the coming period,
- * into the back half; the current state is untouched whatever happens. Only when every result is
- * finite is u[n] written and CAIC_OK returned (else CAIC_ERR_NONFINITE for bad inputs,
- * CAIC_ERR_OVERFLOW, and u holds its last values). Not committing drops the staged step.
+ * The first half of a step: the estimates advanced to this sample into the back half, u[n] for
+ * the coming period; the current state is untouched whatever happens. CAIC_ERR_NONFINITE for bad
+ * inputs (u not written), CAIC_ERR_OVERFLOW when a result is not finite (u back to the last
+ * committed outputs). Not committing drops the staged step.
  */
 caic_status caic_aic_stage(caic_aic *s, const caic_real *x1, const caic_real *x2, caic_real *u);
 
@@ -100,8 +100,8 @@ caic_status caic_aic_commit(caic_aic *s);
 
 /**
  * One control period, stage then commit: advance the estimates to this sample (see the
- * discretisation above) and write u[n] for this period. On any error neither the state nor u is
- * written.
+ * discretisation above) and write u[n] for this period. On an error the state is as it was and
+ * u holds the last committed outputs (a non-finite input: u not written at all).
  */
 caic_status caic_aic_step(caic_aic *s, const caic_real *x1, const caic_real *x2, caic_real *u);
 
