@@ -86,3 +86,17 @@ def test_cli_names_a_bad_rig_file_key(tmp_path, capsys):
     assert main(["sim", "rig", "--mode", "tension", "--config", str(bad), "--out", str(tmp_path)]) == 2
     assert "[controller.tension] kP: must be >= 0" in capsys.readouterr().err
     assert main(["sim", "rig", "--mode", "tension", "--push", "1,2,3,4,5", "--out", str(tmp_path)]) == 2
+
+
+def test_an_output_folder_that_cannot_be_written_is_refused_before_the_run(tmp_path, capsys):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    for argv in (["sim", "rig", "--mode", "pid", "--out", str(blocker / "out")],
+                 ["run", "--lockstep", "--out", str(blocker / "out")],
+                 ["run", "--lockstep", "--out", str(tmp_path / "o"), "--can-log", str(blocker / "x.asc")],
+                 ["sim", "section5", "--out", str(blocker / "out")]):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert "cannot write to" in err
+        assert not [ln for ln in err.splitlines() if ln.startswith(("rig: ", "run: ", "section5: "))]  # no work done
+    assert not (tmp_path / "o").exists()

@@ -10,7 +10,7 @@ from __future__ import annotations
 import pathlib
 from importlib.util import find_spec
 
-from caic.cli.sim import report, say
+from caic.cli.sim import out_dir, report, say
 from caic.config import load_run
 from caic.drivers import LinkError
 from caic.runtime import EXIT, Terminated
@@ -28,10 +28,12 @@ def run(args) -> int:
         sc = section6.Scenario(mode, args.duration)
         if args.can_log and rf.link.type != "can":
             raise ValueError(f"--can-log: {rf.path} has a {rf.link.type} link, there is no CAN bus to log")
+        if args.can_log:
+            out_dir(str(pathlib.Path(args.can_log).parent), "--can-log")
+        out = out_dir(args.out or f"out/run-{mode}")
     except (ConfigFileError, ValueError) as exc:
         say(f"caic run: error: {exc}")
         return 2
-    out = pathlib.Path(args.out or f"out/run-{mode}")
     try:
         result, doc = hardware.run(rf, sc, args.lockstep, can_log=args.can_log,
                                    progress=lambda t, total: say(f"run: {t:5.1f} / {total:g} s"),
@@ -64,6 +66,11 @@ def run(args) -> int:
 
 def boards(args) -> int:
     from firmware_sim.boards_main import run as serve_boards
+    try:
+        out_dir(args.out)
+    except ValueError as exc:
+        say(f"caic boards: error: {exc}")
+        return 2
     return serve_boards(args.config, args.out)
 
 

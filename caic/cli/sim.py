@@ -13,12 +13,27 @@ def say(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
 
 
+def out_dir(text: str, flag: str = "--out") -> pathlib.Path:
+    """The output folder, created and checked writable before any work is done (a run that fails
+    to write after it has run loses its data); ValueError naming the flag."""
+    path = pathlib.Path(text)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / ".caic-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise ValueError(f"{flag}: cannot write to {path}: {exc.strerror or exc}") from None
+    return path
+
+
 def section5(args) -> int:
     from caic.experiments import section5 as s5   # its plant is firmware_sim's: loaded only here
     period = None if args.continuous else args.period
-    say(f"section5: {s5.label(period)}, {args.duration:g} s, plant RK4 at {args.plant_step * 1e3:g} ms")
     try:
-        doc = s5.run_and_write(period, args.duration, args.plant_step, pathlib.Path(args.out),
+        out = out_dir(args.out)
+        say(f"section5: {s5.label(period)}, {args.duration:g} s, plant RK4 at {args.plant_step * 1e3:g} ms")
+        doc = s5.run_and_write(period, args.duration, args.plant_step, out,
                                progress=lambda t, total: say(f"section5: {t:5.2f} / {total:g} s"))
     except ValueError as exc:
         say(f"caic sim section5: error: {exc}")
@@ -51,10 +66,10 @@ def rig(args) -> int:
     try:
         setup = s6.load(config)
         sc = scenario(args)
+        out = out_dir(args.out or f"out/rig-{args.mode}")
     except (ConfigFileError, ValueError) as exc:
         say(f"caic sim rig: error: {exc}")
         return 2
-    out = pathlib.Path(args.out or f"out/rig-{args.mode}")
     err = setup.model_error if sc.model_error is None else sc.model_error
     say(f"rig: mode {sc.mode}, {sc.duration:g} s after {setup.config.controller.pretension.duration_s:g} s "
         f"of pretension; model error: {err.describe()}; "

@@ -3,10 +3,9 @@ over caic.experiments.sweeps."""
 from __future__ import annotations
 
 import math
-import pathlib
 import sys
 
-from caic.cli.sim import say
+from caic.cli.sim import out_dir, say
 from caic.experiments import section6, sweeps
 from caic.schema import ConfigFileError
 
@@ -34,8 +33,8 @@ def main(args) -> int:
         say(f"caic sweep {args.grid}: error: --jobs: must be >= 0 (0: all cores), got {args.jobs}")
         return 2
     config = str(args.config or section6.DEFAULT_RIG)
-    out = pathlib.Path(args.out)
     try:
+        out = out_dir(args.out)
         if args.grid == "model-error":
             levels = numbers(args.levels, "--levels")
             modes = ("pid", "position", "tension") if args.mode == "all" else (args.mode,)
