@@ -20,6 +20,16 @@ def _positive(name):
     return parse
 
 
+def _port(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--port must be an integer, got {text!r}") from None
+    if not 0 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"--port must be in 0..65535, got {v}")
+    return v
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="caic",
@@ -97,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Serve a CAN hub on TCP that python-can's socketcand interface connects to "
                     "(interface=socketcand, host, port, channel). Runs until interrupted.")
     hub.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
-    hub.add_argument("--port", type=int, default=29536, help="TCP port (default 29536)")
+    hub.add_argument("--port", type=_port, default=29536, help="TCP port, 0 for any free one (default 29536)")
     boards = sub.add_parser(
         "boards", help="the emulated CiA 402 drives and the plant as their own process",
         description="Run the emulated drives and the MuJoCo rig on the bus a run file names "
