@@ -18,7 +18,7 @@ typedef enum {
     CAIC_ERR_PID_OUT_MIN, CAIC_ERR_PID_OUT_MAX, CAIC_ERR_KIN_R, CAIC_ERR_KIN_L, CAIC_ERR_KIN_PHI,
     CAIC_ERR_COORD_DT, CAIC_ERR_COORD_TAU_V, CAIC_ERR_COORD_TENSION_MIN,
     CAIC_ERR_COORD_LOAD_SUM_MAX, CAIC_ERR_COORD_TORQUE_ARM, CAIC_ERR_COORD_TORQUE_TOL,
-    CAIC_ERR_COORD_PRELOAD, ...
+    CAIC_ERR_COORD_PRELOAD, CAIC_ERR_COORD_FF, ...
 } caic_status;
 
 const char *caic_status_str(caic_status st);
@@ -65,7 +65,7 @@ caic_status caic_kin_jacobian(const caic_kin_chain *c, const caic_real *theta, c
 #define CAIC_COORD_CMD_SAT 8
 typedef struct {
     caic_aic_cfg aic; caic_pid_cfg pid; caic_real tau_v_s, tension_min_N, load_sum_max_N,
-    torque_arm_m, torque_tol_Nm;
+    torque_arm_m, torque_tol_Nm, ff_cmd_per_N;
 } caic_coord_cfg;
 typedef struct { caic_real l_prev, v; } caic_coord_rate;
 typedef struct {

@@ -67,6 +67,8 @@ class Preset:
     gain_form: str = field(metadata=check(one_of("per_sample", "per_second")))
     output_scale_duty_per_unit: float = field(metadata=check(positive))
     tau_d_s: float = field(metadata=check(nonneg))
+    # the force loop's feedforward on T_nom [duty per N]; 0 (or absent) is the paper's loop
+    feedforward_duty_per_N: float = field(default=0.0, metadata=check(nonneg))
 
 
 @dataclass(frozen=True)

@@ -30,26 +30,28 @@ class CAIC:
 
     Per cycle: length-error rate estimate, AIC law, nominal tension preload - u, force PID to the
     motor command, and the constraint monitor of eqs. (31)/(36); see csrc/include/caic/caic_coord.h.
-    Position- and tension-based CAIC are the same class with different gains.
+    Position- and tension-based CAIC are the same class with different gains. `ff` [command per N]
+    adds ff * T_nom to the force loop's command inside its limits (0: the paper's loop).
     """
 
     def __init__(self, aic: AICParams, pid: PIDParams, n: int, dt: float, preload,
                  w0=(0.0, 0.0, 0.0, 0.0), tau_v: float = 0.02, tension_min: float = 10.0,
-                 load_sum_max: float = 500.0, torque_arm: float = 0.0, torque_tol: float = 0.0):
+                 load_sum_max: float = 500.0, torque_arm: float = 0.0, torque_tol: float = 0.0,
+                 ff: float = 0.0):
         self.n = count(n)
         if self.n > lib.CAIC_COORD_MAX:
             raise ConfigError(f"n: at most {lib.CAIC_COORD_MAX} actuators, got {n}")
         a = numbers(aic)
         extra = {name: number(name, v) for name, v in (
             ("dt", dt), ("tau_v", tau_v), ("tension_min", tension_min), ("load_sum_max", load_sum_max),
-            ("torque_arm", torque_arm), ("torque_tol", torque_tol))}
+            ("torque_arm", torque_arm), ("torque_tol", torque_tol), ("ff", ff))}
         self.dt = extra["dt"]
         self._cfg = ffi.new("caic_coord_cfg *", {
             "aic": {**a, "dt_s": self.dt},
             "pid": pid_cfg(pid, self.dt),
             "tau_v_s": extra["tau_v"], "tension_min_N": extra["tension_min"],
             "load_sum_max_N": extra["load_sum_max"], "torque_arm_m": extra["torque_arm"],
-            "torque_tol_Nm": extra["torque_tol"]})
+            "torque_tol_Nm": extra["torque_tol"], "ff_cmd_per_N": extra["ff"]})
         pre = np.empty(self.n)
         try:
             pre[...] = np.asarray(preload, dtype=np.float64)

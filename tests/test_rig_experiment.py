@@ -100,3 +100,21 @@ def test_an_output_folder_that_cannot_be_written_is_refused_before_the_run(tmp_p
         assert "cannot write to" in err
         assert not [ln for ln in err.splitlines() if ln.startswith(("rig: ", "run: ", "section5: "))]  # no work done
     assert not (tmp_path / "o").exists()
+
+
+def test_the_force_loop_feedforward_holds_the_tensions_the_back_drivable_screw_lets_sag(tmp_path):
+    """Without feedforward the tension preset's tensions sag to 55-80 N once the support is out
+    (holding a tension takes current on a back-drivable screw, and its PID has almost no integral
+    action); with ff = the duty that holds 1 N at standstill they stay near the nominal tension."""
+    rig = tmp_path / "ff.toml"
+    rig.write_text(DEFAULT_RIG.read_text().replace("# feedforward_duty_per_N = 4.47e-4 ",
+                                                   "feedforward_duty_per_N = 4.47e-4 "))
+    out = {}
+    for name, path in (("paper", DEFAULT_RIG), ("ff", rig)):
+        run = simulate(load(path), Scenario("tension", 10.0))
+        T = np.stack([run.columns[f"T_{i}"] for i in (1, 2, 3)], 1)[run.columns["t"] >= 1.0]
+        out[name] = (T.min(), metrics(run))
+    assert out["paper"][0] < 70.0                      # the sag this fixes
+    assert out["ff"][0] >= 85.0                        # every measured tension, from 1 s after release
+    assert out["ff"][1]["constraint_violations"] == 0
+    assert out["ff"][1]["aic_output_range_N"] < out["paper"][1]["aic_output_range_N"]

@@ -210,7 +210,7 @@ def law(setup: Setup, sc: Scenario, chain: Chain):
     dbar = sc.dbar if sc.dbar is not None else imp.Dbar if imp else pr.Dbar
     return CAIC(AICParams(k=pr.k, Kbar=kbar, Dbar=dbar, gamma1=pr.gamma1, gamma2=pr.gamma2),
                 force_pid_params(pr, dt), n=m, dt=dt, preload=c.preload_N, w0=pr.w0,
-                **monitor_bounds(setup, chain))
+                ff=pr.feedforward_duty_per_N, **monitor_bounds(setup, chain))
 
 
 def monitor_bounds(setup: Setup, chain: Chain) -> dict:

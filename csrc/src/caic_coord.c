@@ -17,6 +17,7 @@ caic_status caic_coord_check(const caic_coord_cfg *cfg)
     if (!CAIC_FINITE(cfg->load_sum_max_N)) return CAIC_ERR_COORD_LOAD_SUM_MAX;
     if (!finite_nonneg(cfg->torque_arm_m)) return CAIC_ERR_COORD_TORQUE_ARM;
     if (!finite_nonneg(cfg->torque_tol_Nm)) return CAIC_ERR_COORD_TORQUE_TOL;
+    if (!finite_nonneg(cfg->ff_cmd_per_N)) return CAIC_ERR_COORD_FF;
     return CAIC_OK;
 }
 
@@ -75,7 +76,7 @@ caic_status caic_coord_reset(caic_coord *s, const caic_real *w0)
 caic_status caic_coord_step(caic_coord *s, const caic_coord_in *in, caic_coord_out *out)
 {
     caic_real x1[CAIC_COORD_MAX] = {CAIC_R(0.0)}, x2[CAIC_COORD_MAX] = {CAIC_R(0.0)};
-    caic_real u[CAIC_COORD_MAX], tnom[CAIC_COORD_MAX];
+    caic_real u[CAIC_COORD_MAX], tnom[CAIC_COORD_MAX], ff[CAIC_COORD_MAX];
     const caic_coord_rate *ra;
     caic_coord_rate *rb;
     caic_real z = CAIC_R(0.0), dt;
@@ -110,8 +111,11 @@ caic_status caic_coord_step(caic_coord *s, const caic_coord_in *in, caic_coord_o
     st = caic_aic_stage(&s->aic, x1, x2, u);
     if (st != CAIC_OK) return st;
     /* nominal tension, then the force loop */
-    for (i = 0; i < m; ++i) tnom[i] = s->preload_N[i] - u[i];
-    st = caic_pid_step(&s->pid, tnom, in->T_N, in->saturated, out->cmd);
+    for (i = 0; i < m; ++i) {
+        tnom[i] = s->preload_N[i] - u[i];
+        ff[i] = s->cfg.ff_cmd_per_N * tnom[i];
+    }
+    st = caic_pid_step_ff(&s->pid, tnom, in->T_N, ff, in->saturated, out->cmd);
     if (st != CAIC_OK) return st; /* the staged law step is dropped: the state is as it was */
     (void)caic_aic_commit(&s->aic);
     s->cur ^= 1u;

@@ -85,6 +85,12 @@ static void hold_outputs(const caic_pid *s, caic_real *out)
 caic_status caic_pid_step(caic_pid *s, const caic_real *setpoint, const caic_real *measured,
                           const uint8_t *saturated, caic_real *out)
 {
+    return caic_pid_step_ff(s, setpoint, measured, NULL, saturated, out);
+}
+
+caic_status caic_pid_step_ff(caic_pid *s, const caic_real *setpoint, const caic_real *measured,
+                             const caic_real *ff, const uint8_t *saturated, caic_real *out)
+{
     const caic_pid_slot *a;
     caic_pid_slot *b;
     size_t i;
@@ -93,7 +99,8 @@ caic_status caic_pid_step(caic_pid *s, const caic_real *setpoint, const caic_rea
         return CAIC_ERR_NULL;
     }
     for (i = 0; i < s->n; ++i) {
-        if (!CAIC_FINITE(setpoint[i]) || !CAIC_FINITE(measured[i])) {
+        if (!CAIC_FINITE(setpoint[i]) || !CAIC_FINITE(measured[i]) ||
+            (ff != NULL && !CAIC_FINITE(ff[i]))) {
             hold_outputs(s, out);
             return CAIC_ERR_NONFINITE;
         }
@@ -107,20 +114,21 @@ caic_status caic_pid_step(caic_pid *s, const caic_real *setpoint, const caic_rea
         const caic_real d = s->primed ? s->d_a * a[i].d_term - s->d_b * (y - a[i].y_prev)
                                       : CAIC_R(0.0);
         const caic_real inc = s->ki_dt * e;
+        const caic_real f = ff != NULL ? ff[i] : CAIC_R(0.0); /* inside the limits: anti-windup sees it */
         caic_real i_term = a[i].i_term + inc;
-        caic_real v = p + i_term + d;
+        caic_real v = p + i_term + d + f;
         if (v > s->cfg.out_max && inc > CAIC_R(0.0)) {
             /* grow only until the output reaches the limit, never beyond where it was */
-            const caic_real room = s->cfg.out_max - p - d;
+            const caic_real room = s->cfg.out_max - p - d - f;
             i_term = room > a[i].i_term ? room : a[i].i_term;
         } else if (v < s->cfg.out_min && inc < CAIC_R(0.0)) {
-            const caic_real room = s->cfg.out_min - p - d;
+            const caic_real room = s->cfg.out_min - p - d - f;
             i_term = room < a[i].i_term ? room : a[i].i_term;
         } else if (saturated != NULL && saturated[i] != 0u
                    && (v >= CAIC_R(0.0) ? inc > CAIC_R(0.0) : inc < CAIC_R(0.0))) {
             i_term = a[i].i_term; /* saturated downstream in the direction of the output */
         }
-        v = p + i_term + d;
+        v = p + i_term + d + f;
         if (v > s->cfg.out_max) {
             v = s->cfg.out_max;
         } else if (v < s->cfg.out_min) {

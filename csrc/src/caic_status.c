@@ -32,6 +32,7 @@ const char *caic_status_str(caic_status st)
     case CAIC_ERR_COORD_TORQUE_ARM: return "torque_arm: must be finite and >= 0";
     case CAIC_ERR_COORD_TORQUE_TOL: return "torque_tol: must be finite and >= 0";
     case CAIC_ERR_COORD_PRELOAD: return "preload: every preload must be finite";
+    case CAIC_ERR_COORD_FF: return "ff: the force-loop feedforward must be finite and >= 0";
     }
     return "unknown status";
 }

@@ -26,6 +26,7 @@ static caic_coord_cfg position_cfg(void)
     c.load_sum_max_N = CAIC_R(500.0);
     c.torque_arm_m = CAIC_R(0.0335);
     c.torque_tol_Nm = CAIC_R(20.0);
+    c.ff_cmd_per_N = CAIC_R(0.0);
     return c;
 }
 
@@ -151,9 +152,39 @@ static void bad_config_fields_are_named(ctest *t)
     c.torque_tol_Nm = CAIC_R(-1.0);
     CHECK(t, caic_coord_init(&s, &c, 3u, preload, w0) == CAIC_ERR_COORD_TORQUE_TOL);
     c = position_cfg();
+    c.ff_cmd_per_N = CAIC_R(-1e-4);
+    CHECK(t, caic_coord_init(&s, &c, 3u, preload, w0) == CAIC_ERR_COORD_FF);
+    c = position_cfg();
     CHECK(t, caic_coord_init(&s, &c, 3u, bad_pre, w0) == CAIC_ERR_COORD_PRELOAD);
     CHECK(t, caic_coord_init(&s, &c, CAIC_COORD_MAX + 1u, preload, w0) == CAIC_ERR_COUNT);
     CHECK(t, memcmp(&s, &before, sizeof s) == 0);
+}
+
+static void the_feedforward_commands_ff_times_the_nominal_tension(ctest *t)
+{
+    caic_coord s, r;
+    caic_coord_cfg c = position_cfg(), cr = position_cfg();
+    const caic_real l[3] = {CAIC_R(0.031), CAIC_R(0.030), CAIC_R(0.029)};
+    const caic_real ld[3] = {CAIC_R(0.030), CAIC_R(0.030), CAIC_R(0.030)};
+    const caic_real zero[3] = {CAIC_R(0.0), CAIC_R(0.0), CAIC_R(0.0)};
+    const caic_real T[3] = {CAIC_R(90.0), CAIC_R(100.0), CAIC_R(110.0)};
+    caic_real cmd[3], cmd_r[3], tn[3];
+    caic_coord_in in;
+    caic_coord_out out, out_r;
+    int i;
+    c.ff_cmd_per_N = CAIC_R(4.5e-4);
+    in.l_m = l; in.T_N = T; in.ld_m = ld; in.ld_dot_mps = zero; in.saturated = NULL;
+    memset(&out, 0, sizeof out);
+    memset(&out_r, 0, sizeof out_r);
+    out.cmd = cmd; out.T_nom_N = tn;
+    out_r.cmd = cmd_r;
+    CHECK(t, caic_coord_init(&s, &c, 3u, preload, w0) == CAIC_OK);
+    CHECK(t, caic_coord_init(&r, &cr, 3u, preload, w0) == CAIC_OK);
+    CHECK(t, caic_coord_step(&s, &in, &out) == CAIC_OK);
+    CHECK(t, caic_coord_step(&r, &in, &out_r) == CAIC_OK);
+    for (i = 0; i < 3; ++i) {
+        CHECK_CLOSE(t, cmd[i], (double)cmd_r[i] + 4.5e-4 * (double)tn[i], CTEST_RTOL * 10.0, 1.0);
+    }
 }
 
 const ctest_case coord_cases[] = {
@@ -162,5 +193,6 @@ const ctest_case coord_cases[] = {
     {"constraint_flags_report_low_tension_and_load_sum", constraint_flags_report_low_tension_and_load_sum},
     {"nonfinite_input_leaves_every_state_untouched", nonfinite_input_leaves_every_state_untouched},
     {"bad_config_fields_are_named", bad_config_fields_are_named},
+    {"the_feedforward_commands_ff_times_the_nominal_tension", the_feedforward_commands_ff_times_the_nominal_tension},
 };
 const int coord_case_count = (int)(sizeof coord_cases / sizeof coord_cases[0]);

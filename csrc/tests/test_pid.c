@@ -203,6 +203,33 @@ static void bank_of_two_equals_two_single_loops(ctest *t)
     }
 }
 
+static void feedforward_adds_inside_the_limits_and_the_integrator_sees_the_whole_command(ctest *t)
+{
+    caic_pid_slot buf[2], ref_buf[2];
+    caic_pid s, ref;
+    caic_pid_cfg c = cfg_of(CAIC_R(2.0), CAIC_R(10.0), CAIC_R(0.0), CAIC_R(0.0));
+    caic_real sp[1] = {CAIC_R(5.0)}, y[1] = {CAIC_R(0.0)}, out[1], out_ref[1], ff[1] = {CAIC_R(30.0)};
+    caic_real i_ff, i_ref, bad[1] = {(caic_real)NAN};
+    int k;
+    CHECK(t, caic_pid_init(&s, &c, 1u, buf) == CAIC_OK);
+    CHECK(t, caic_pid_init(&ref, &c, 1u, ref_buf) == CAIC_OK);
+    CHECK(t, caic_pid_step_ff(&s, sp, y, ff, NULL, out) == CAIC_OK);
+    CHECK(t, caic_pid_step(&ref, sp, y, NULL, out_ref) == CAIC_OK);
+    CHECK_CLOSE(t, out[0], (double)out_ref[0] + 30.0, CTEST_RTOL, 1.0);   /* ff adds to the PID's output */
+    /* held far from the setpoint: with ff = 30 the command saturates at 100 with the integrator
+     * 30 lower than without it (the limit applies to the whole command) */
+    for (k = 0; k < 400; ++k) {
+        CHECK(t, caic_pid_step_ff(&s, sp, y, ff, NULL, out) == CAIC_OK);
+        CHECK(t, caic_pid_step(&ref, sp, y, NULL, out_ref) == CAIC_OK);
+    }
+    CHECK(t, out[0] == c.out_max && out_ref[0] == c.out_max);
+    CHECK(t, caic_pid_integrators(&s, &i_ff) == CAIC_OK && caic_pid_integrators(&ref, &i_ref) == CAIC_OK);
+    CHECK_CLOSE(t, i_ff, (double)i_ref - 30.0, CTEST_RTOL, 100.0);
+    /* ff = NULL is caic_pid_step; a non-finite ff is an input error that holds the outputs */
+    CHECK(t, caic_pid_step_ff(&s, sp, y, bad, NULL, out) == CAIC_ERR_NONFINITE);
+    CHECK(t, out[0] == c.out_max);
+}
+
 const ctest_case pid_cases[] = {
     {"init_rejects_each_bad_field_and_leaves_state", init_rejects_each_bad_field_and_leaves_state},
     {"step_response_matches_hand_computed_case", step_response_matches_hand_computed_case},
@@ -212,5 +239,6 @@ const ctest_case pid_cases[] = {
     {"external_saturation_flag_blocks_growth_but_allows_shrinking", external_saturation_flag_blocks_growth_but_allows_shrinking},
     {"nonfinite_input_holds_outputs_and_state", nonfinite_input_holds_outputs_and_state},
     {"bank_of_two_equals_two_single_loops", bank_of_two_equals_two_single_loops},
+    {"feedforward_adds_inside_the_limits_and_the_integrator_sees_the_whole_command", feedforward_adds_inside_the_limits_and_the_integrator_sees_the_whole_command},
 };
 const int pid_case_count = (int)(sizeof pid_cases / sizeof pid_cases[0]);

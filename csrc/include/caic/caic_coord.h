@@ -9,9 +9,10 @@
  *   3. law: the AIC bank at x1 = e, x2 = k*e + de/dt gives u [N] (caic_aic.h);
  *   4. nominal tension T_nom = preload - u: u acts along +l (eq. 2) and a cable's tension
  *      shortens it, so more tension is the opposite of u (PAPER_NOTES, "Signs and units");
- *   5. force loop: the PID on T_nom - T gives the motor command (positive winds the cable in);
- *      its output limits are the command limits, so command saturation stops its integrator
- *      (caic_pid.h); a downstream flag (e.g. a drive's current limit) does too;
+ *   5. force loop: the PID on T_nom - T plus the feedforward ff * T_nom gives the motor command
+ *      (positive winds the cable in; ff [command per N] from the drive train, 0 for the paper's
+ *      loop); its output limits are the command limits and its anti-windup sees the whole command,
+ *      so command saturation stops its integrator (caic_pid.h); a downstream flag does too;
  *   6. monitor: the compound constraints of eqs. (31)/(36) with F_e,i = T_i - preload_i:
  *      T_i > tension_min, sum F_e <= load_sum_max, |R * sum F_e| <= torque_tol.
  * Position-based and tension-based CAIC are this same code with different gains.
@@ -47,6 +48,7 @@ typedef struct {
     caic_real load_sum_max_N; /**< [N] eq. (36) bound on the sum of loads (500 N) */
     caic_real torque_arm_m;   /**< [m] R of eq. (36), >= 0 */
     caic_real torque_tol_Nm;  /**< [N m] tolerance on the torque balance of eq. (36), >= 0 */
+    caic_real ff_cmd_per_N;   /**< [command/N] force-loop feedforward on T_nom, >= 0 (0: the paper's) */
 } caic_coord_cfg;
 
 typedef struct {

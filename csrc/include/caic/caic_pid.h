@@ -75,6 +75,14 @@ void caic_pid_reset(caic_pid *s);
 caic_status caic_pid_step(caic_pid *s, const caic_real *setpoint, const caic_real *measured,
                           const uint8_t *saturated, caic_real *out);
 
+/**
+ * caic_pid_step with a feedforward ff[i] [out] added to each output inside the limits: the
+ * output is kp*e + integrator + derivative + ff, clamped, and the anti-windup rule applies to that
+ * whole command. ff == NULL is caic_pid_step; a non-finite ff[i] is CAIC_ERR_NONFINITE.
+ */
+caic_status caic_pid_step_ff(caic_pid *s, const caic_real *setpoint, const caic_real *measured,
+                             const caic_real *ff, const uint8_t *saturated, caic_real *out);
+
 /** A copy of the n integrator terms [out] into i_term[n]. */
 caic_status caic_pid_integrators(const caic_pid *s, caic_real *i_term);
 

@@ -67,7 +67,8 @@ typedef enum {
     CAIC_ERR_COORD_LOAD_SUM_MAX = 43, /**< load_sum_max_N must be finite */
     CAIC_ERR_COORD_TORQUE_ARM = 44,   /**< torque_arm_m must be finite and >= 0 */
     CAIC_ERR_COORD_TORQUE_TOL = 45,   /**< torque_tol_Nm must be finite and >= 0 */
-    CAIC_ERR_COORD_PRELOAD = 46       /**< every preload must be finite */
+    CAIC_ERR_COORD_PRELOAD = 46,      /**< every preload must be finite */
+    CAIC_ERR_COORD_FF = 47            /**< ff_cmd_per_N must be finite and >= 0 */
 } caic_status;
 
 /** A short English description of a status (static storage, never NULL). */
