@@ -57,6 +57,7 @@ caic_status caic_kin_lengths(const caic_kin_chain *c, const caic_real *theta, ca
 caic_status caic_kin_rates(const caic_kin_chain *c, const caic_real *theta,
                            const caic_real *theta_dot, caic_real *l, caic_real *ldot);
 caic_status caic_kin_jacobian(const caic_kin_chain *c, const caic_real *theta, caic_real *J);
+caic_status caic_kin_poses(const caic_kin_chain *c, const caic_real *theta, caic_real *T);
 
 #define CAIC_COORD_MAX 36
 #define CAIC_COORD_TENSION_LOW 1

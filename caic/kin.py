@@ -82,3 +82,15 @@ class Chain:
         J = np.empty((self.n_cables, self.n_joints))
         check(lib.caic_kin_jacobian(self._c, dptr(th), dptr(J)), {"theta": th})
         return J
+
+    def disc_poses(self, theta) -> np.ndarray:
+        """Every moving disc's frame in the base frame, (n_seg, 4, 4): for disc j the homogeneous
+        transform T_1 ... T_j of eq. (1), its origin at the disc's centre in its cable plane [m]."""
+        th = self._joints("theta", theta)
+        T = np.empty((self.n_seg, 4, 4))
+        check(lib.caic_kin_poses(self._c, dptr(th), dptr(T)), {"theta": th})
+        return T
+
+    def tip_position(self, theta) -> np.ndarray:
+        """The last disc's centre in the base frame [m], (3,)."""
+        return self.disc_poses(theta)[-1, :3, 3].copy()

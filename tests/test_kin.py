@@ -88,3 +88,33 @@ def test_bad_segments_and_inputs_are_rejected_by_name():
         chain.cable_lengths([0.0, 0.0, 0.0])
     with pytest.raises(NonFiniteError, match=r"theta_dot\[0\]"):
         chain.cable_rates([0.0, 0.0], [np.inf, 0.0])
+
+
+def _eq1(th1, th2, L):
+    """eq. (1) as printed: disc j's frame in disc j-1's."""
+    s1, c1, s2, c2 = np.sin(th1), np.cos(th1), np.sin(th2), np.cos(th2)
+    return np.array([[c1, -s1 * s2, -s1 * c2, -L * s1 * c2], [0.0, c2, -s2, -L * s2],
+                     [s1, c1 * s2, c1 * c2, L * c1 * c2 + L], [0.0, 0.0, 0.0, 1.0]])
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.floats(0.01, 0.05), st.floats(0.005, 0.03), st.floats(-3.0, 3.0)),
+                min_size=1, max_size=12),
+       st.integers(0, 2**32 - 1))
+def test_disc_poses_are_products_of_eq_1_and_the_tip_is_the_last_origin(segs, seed):
+    chain = Chain([Segment(R=r, L=L, phi=ph) for r, L, ph in segs])
+    theta = np.random.default_rng(seed).uniform(-0.6, 0.6, chain.n_joints)
+    T = chain.disc_poses(theta)
+    assert T.shape == (chain.n_seg, 4, 4)
+    acc = np.eye(4)
+    for j, (_, L, _) in enumerate(segs):
+        acc = acc @ _eq1(theta[2 * j], theta[2 * j + 1], L)
+        np.testing.assert_allclose(T[j], acc, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(chain.tip_position(theta), acc[:3, 3], rtol=1e-12, atol=1e-14)
+
+
+def test_the_straight_tip_is_twice_the_half_hinges_up_and_a_bad_theta_is_named():
+    chain = Chain([Segment(R=0.0335, L=0.015), Segment(R=0.03, L=0.012)])
+    np.testing.assert_allclose(chain.tip_position(np.zeros(4)), [0.0, 0.0, 2 * (0.015 + 0.012)], atol=1e-15)
+    with pytest.raises(ValueError, match=r"theta: expected shape \(4,\)"):
+        chain.disc_poses(np.zeros(3))

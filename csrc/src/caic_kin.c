@@ -188,3 +188,24 @@ caic_status caic_kin_jacobian(const caic_kin_chain *c, const caic_real *theta, c
     }
     return CAIC_OK;
 }
+
+caic_status caic_kin_poses(const caic_kin_chain *c, const caic_real *theta, caic_real *T)
+{
+    disc_frame f[CAIC_KIN_MAX_SEG + 1];
+    size_t j;
+    int a, b;
+    caic_status st = check_chain(c, theta, c != NULL ? 2u * c->n_seg : 0u);
+    if (st != CAIC_OK) return st;
+    if (T == NULL) return CAIC_ERR_NULL;
+    chain_frames(c, theta, NULL, f);
+    for (j = 0; j < c->n_seg; ++j) {
+        caic_real *m = T + 16u * j;
+        for (a = 0; a < 3; ++a) {
+            for (b = 0; b < 3; ++b) m[4 * a + b] = f[j + 1].r[a][b];
+            m[4 * a + 3] = f[j + 1].o[a];
+        }
+        m[12] = m[13] = m[14] = CAIC_R(0.0);
+        m[15] = CAIC_R(1.0);
+    }
+    return CAIC_OK;
+}

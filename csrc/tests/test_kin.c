@@ -1,4 +1,5 @@
 /* Tests of caic_kin: each name says the behaviour it checks. */
+#include <math.h>
 #include <string.h>
 
 #include "caic/caic_kin.h"
@@ -102,11 +103,42 @@ static void bad_segments_and_nonfinite_angles_are_rejected(ctest *t)
     CHECK(t, l[0] == CAIC_R(7.0));
 }
 
+static void disc_poses_are_the_products_of_eq_1(ctest *t)
+{
+    caic_kin_chain c;
+    const caic_real th[4] = {CAIC_R(0.3), CAIC_R(-0.2), CAIC_R(0.1), CAIC_R(0.25)};
+    caic_real T[32], e1[16], e2[16], prod[16];
+    int i, j, k, seg;
+    CHECK(t, caic_kin_init(&c, two, 2u) == CAIC_OK);
+    CHECK(t, caic_kin_poses(&c, th, T) == CAIC_OK);
+    for (seg = 0; seg < 2; ++seg) {   /* eq. (1) written out for each segment */
+        const double s1 = sin((double)th[2 * seg]), c1 = cos((double)th[2 * seg]);
+        const double s2 = sin((double)th[2 * seg + 1]), c2 = cos((double)th[2 * seg + 1]);
+        const double L = (double)two[seg].L_m;
+        const double m[16] = {c1, -s1 * s2, -s1 * c2, -L * s1 * c2, 0, c2, -s2, -L * s2,
+                              s1, c1 * s2, c1 * c2, L * c1 * c2 + L, 0, 0, 0, 1};
+        for (i = 0; i < 16; ++i) (seg == 0 ? e1 : e2)[i] = (caic_real)m[i];
+    }
+    for (i = 0; i < 4; ++i) {
+        for (j = 0; j < 4; ++j) {
+            double acc = 0.0;
+            for (k = 0; k < 4; ++k) acc += (double)e1[4 * i + k] * (double)e2[4 * k + j];
+            prod[4 * i + j] = (caic_real)acc;
+        }
+    }
+    for (i = 0; i < 16; ++i) {
+        CHECK_CLOSE(t, T[i], e1[i], CTEST_RTOL * 10.0, 1.0);
+        CHECK_CLOSE(t, T[16 + i], prod[i], CTEST_RTOL * 10.0, 1.0);
+    }
+    CHECK(t, caic_kin_poses(&c, th, NULL) == CAIC_ERR_NULL);
+}
+
 const ctest_case kin_cases[] = {
     {"straight_chain_has_2L_per_run", straight_chain_has_2L_per_run},
     {"one_segment_tilt_shortens_the_cable_on_the_inside", one_segment_tilt_shortens_the_cable_on_the_inside},
     {"rates_match_finite_differences_of_lengths", rates_match_finite_differences_of_lengths},
     {"jacobian_times_rates_equals_rates", jacobian_times_rates_equals_rates},
     {"bad_segments_and_nonfinite_angles_are_rejected", bad_segments_and_nonfinite_angles_are_rejected},
+    {"disc_poses_are_the_products_of_eq_1", disc_poses_are_the_products_of_eq_1},
 };
 const int kin_case_count = (int)(sizeof kin_cases / sizeof kin_cases[0]);

@@ -47,6 +47,13 @@ caic_status caic_kin_rates(const caic_kin_chain *c, const caic_real *theta,
 /** The Jacobian J = dl/dtheta, row-major (3*n_seg) x (2*n_seg) [m/rad]. */
 caic_status caic_kin_jacobian(const caic_kin_chain *c, const caic_real *theta, caic_real *J);
 
+/**
+ * Every moving disc's frame in the base frame: T[16*n_seg], for disc j (1-based) the row-major
+ * homogeneous transform T_1 T_2 ... T_j of eq. (1), its origin at the disc's centre in its cable
+ * plane [m]. The last one's origin is the tip.
+ */
+caic_status caic_kin_poses(const caic_kin_chain *c, const caic_real *theta, caic_real *T);
+
 #ifdef __cplusplus
 }
 #endif
