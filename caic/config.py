@@ -86,10 +86,14 @@ class Controller:
     tension: Preset
 
 
+def _relative(v):
+    return None if -1.0 < v < 1.0 else "must be a relative change within (-1, 1): the model's length stays > 0"
+
+
 @dataclass(frozen=True)
 class ModelErrorTable:
-    disc_radius_rel: float
-    half_hinge_rel: float
+    disc_radius_rel: float = field(metadata=check(_relative))
+    half_hinge_rel: float = field(metadata=check(_relative))
     cable_offset_rad: float
     attachment_offset_m: tuple[float, ...]
 

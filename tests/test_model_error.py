@@ -51,7 +51,8 @@ def test_model_error_specs_parse_with_units(text, expect):
 
 @pytest.mark.parametrize("text, message", [
     ("Q=3%", "expected R=, L=, phi="), ("phi=2", "needs a unit"), ("R=abc%", "not a number"),
-    ("a1=5", "needs a unit")])
+    ("a1=5", "needs a unit"), ("R=-100%", "must stay > 0"), ("R=3", r"did you mean R=3% \?"),
+    ("L=150%", "within \\+-100%")])
 def test_bad_model_error_specs_are_named(text, message):
     with pytest.raises(ValueError, match=message):
         ModelError.parse(text)

@@ -79,7 +79,7 @@ def rig(args) -> int:
     status = None
     try:
         run = s6.simulate(setup, sc, progress=lambda t, total: say(f"rig: {t:5.1f} / {total:g} s"))
-    except ConfigFileError as exc:   # the plant's tables of the same file
+    except ValueError as exc:   # the plant's tables of the same file, a model the core refuses
         say(f"caic sim rig: error: {exc}")
         return 2
     m = s6.metrics(run)

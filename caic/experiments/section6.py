@@ -87,10 +87,16 @@ class ModelError:
                 raise ValueError(f"--model-error: {key}: not a number: {raw!r}") from None
             if not math.isfinite(number):
                 raise ValueError(f"--model-error: {key}: must be finite")
+            value = number * cls.UNITS[unit]
+            if key in ("R", "L") and not -1.0 < value < 1.0:
+                hint = f"; did you mean {key}={raw}% ?" if unit == "" else ""
+                raise ValueError(f"--model-error: {key}={raw} is a change of {value * 100:+g}%: the model's "
+                                 f"{'disc radius' if key == 'R' else 'half-hinge length'} must stay > 0 and "
+                                 f"the change within +-100%{hint}")
             if cable:
-                attach[int(key[1:])] = number * cls.UNITS[unit]
+                attach[int(key[1:])] = value
             else:
-                values[key] = number * cls.UNITS[unit]
+                values[key] = value
         offsets = tuple(attach.get(i, 0.0) for i in range(1, max(attach, default=3) + 1))
         return cls(values["R"], values["L"], values["phi"], offsets)
 
