@@ -33,7 +33,11 @@ def _port(text):
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="caic",
-        description="Coordinated Adaptive Impedance Control: simulations and runs.")
+        description="Coordinated Adaptive Impedance Control: simulations and runs.",
+        epilog="Exit status: 0 completed, 2 bad input (a flag or a file, named), 3 link fault (drives, "
+               "bus, port), 5 controller error, 130 interrupted (Ctrl-C), 143 terminated (SIGTERM). "
+               "A run that stops early still writes everything it recorded, and metrics.json says how "
+               "and when it ended.")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
     sim = sub.add_parser("sim", help="software simulations of the paper's experiments",
                          description="Software simulations of the paper's experiments.")
