@@ -120,3 +120,22 @@ def test_a_wall_clock_run_stopped_by_a_signal_stops_the_drives_and_writes_everyt
     quick = [m for m in frames if 0x201 <= m.arbitration_id <= 0x203 and m.data[:2] == b"\x02\x00"]
     assert {m.arbitration_id for m in quick} == {0x201, 0x202, 0x203}
     assert not math.isnan(frames[-1].timestamp)
+
+
+@pytest.mark.parametrize("delay", [0, 1, 2])
+def test_the_in_process_link_applies_a_command_io_delay_cycles_after_its_sample(delay):
+    """A known step: the command written after reading sample k first moves the nut in the period
+    that starts io_delay_cycles later."""
+    rig = Rig(SETUP.plant())
+    rig.support(False)
+    link = DirectLink(rig, io_delay_cycles=delay)
+    moved_at = None
+    counts0 = link.read(0.1).counts.copy()
+    for k in range(8):
+        fb = link.read(0.1)
+        if moved_at is None and np.abs(fb.counts - counts0).max() > 50:
+            moved_at = k
+        link.write(np.full(3, 0.5) if k == 0 else np.zeros(3))   # one pulse, computed at sample 0
+    assert moved_at == 1 + delay   # seen at the first sample after the period it acted in
+    with pytest.raises(ValueError, match="io_delay_cycles"):
+        DirectLink(rig, io_delay_cycles=-1)

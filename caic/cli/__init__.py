@@ -20,6 +20,16 @@ def _positive(name):
     return parse
 
 
+def _cycles(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--io-delay must be a whole number of cycles, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"--io-delay must be >= 0, got {v}")
+    return v
+
+
 def _port(text):
     try:
         v = int(text)
@@ -89,6 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="override Kbar of the CAIC preset (or set [caic] Kbar in the rig file)")
     rig.add_argument("--dbar", type=_positive("--dbar"), metavar="NS/M",
                      help="override Dbar of the CAIC preset (or set [caic] Dbar in the rig file)")
+    rig.add_argument("--io-delay", type=_cycles, default=0, metavar="CYCLES",
+                     help="periods between a sample and the command computed from it taking effect: "
+                          "0 the paper's myRIO tick (default), 1 a SYNC-based drive")
     rig.add_argument("--out", metavar="DIR", help="output directory (default out/rig-MODE)")
     run = sub.add_parser(
         "run", help="the rig controller through a real link (CANopen drives, emulated or not)",

@@ -325,12 +325,13 @@ class Run:
         return sum(1 for k in self.columns if k.startswith("theta") and k.endswith("_d"))
 
 
-def simulate(setup: Setup, sc: Scenario, progress=None) -> Run:
-    """One experiment on the plant in this process, driven through DirectLink as a board would."""
+def simulate(setup: Setup, sc: Scenario, progress=None, io_delay_cycles: int = 0) -> Run:
+    """One experiment on the plant in this process, driven through DirectLink as a board would;
+    io_delay_cycles 0 is the paper's myRIO tick, 1 a SYNC-based drive (see firmware_sim.direct)."""
     from firmware_sim.direct import DirectLink
     from firmware_sim.rig import Rig
     rig = Rig(setup.plant())
-    return experiment(setup, sc, DirectLink(rig), rig, progress)
+    return experiment(setup, sc, DirectLink(rig, io_delay_cycles), rig, progress)
 
 
 def experiment(setup: Setup, sc: Scenario, link: Link, rig=None, progress=None,
@@ -514,7 +515,8 @@ def model_error_share(run: Run, baseline: Run) -> float:
     return float(np.abs(run.columns["antag"] - baseline.columns["antag"])[late].max())
 
 
-def references(setup: Setup, sc: Scenario, run: Run, doc: dict, baseline: bool, say=None) -> dict:
+def references(setup: Setup, sc: Scenario, run: Run, doc: dict, baseline: bool, say=None,
+               io_delay_cycles: int = 0) -> dict:
     """The reference runs that give a run its comparisons: with `baseline` the same run without
     model error (doc gains model_error_share_N and baseline), with a push the same run without it
     (doc gains push_response). Returns {label: Run} for plot_compare."""
@@ -522,14 +524,15 @@ def references(setup: Setup, sc: Scenario, run: Run, doc: dict, baseline: bool, 
     if baseline:
         if say:
             say("the same run without model error ...")
-        base = simulate(setup, replace(sc, model_error=ModelError(), calibrate=True))
+        base = simulate(setup, replace(sc, model_error=ModelError(), calibrate=True),
+                        io_delay_cycles=io_delay_cycles)
         doc["model_error_share_N"] = model_error_share(run, base)
         doc["baseline"] = metrics(base)
         extra["without model error"] = base
     if sc.push is not None:
         if say:
             say("the same run without the push, for the push's effect ...")
-        ref = simulate(setup, replace(sc, push=None))
+        ref = simulate(setup, replace(sc, push=None), io_delay_cycles=io_delay_cycles)
         doc["push_response"] = push_response(run, ref)
         extra["without the push"] = ref
     return extra
