@@ -163,8 +163,8 @@ class SerialLinkConfig:
     watchdog_ms: float = field(metadata=check(positive))
     # the board has no object dictionary: its scales, required for a real board (an emulated one
     # reports its own, taken from the plant)
-    m_per_count: float | None = field(default=None, metadata=check(lambda v: None if v is None or v > 0 else "must be > 0"))
-    N_per_code: float | None = field(default=None, metadata=check(lambda v: None if v is None or v > 0 else "must be > 0"))
+    m_per_count: float | None = field(default=None, metadata=check(positive))  # (checked when given)
+    N_per_code: float | None = field(default=None, metadata=check(positive))
 
 
 LINKS = {"can": CanLinkConfig, "serial": SerialLinkConfig}

@@ -200,21 +200,22 @@ class Runtime:
 
 
 class Recorder(Observer):
-    """Per cycle, the named fields of the controller's output (and the feedback's tension as T
-    when the output has none) into preallocated (n, width) arrays; `columns()` gives what was
-    recorded so far, so a run stopped early keeps its data."""
+    """Per cycle, the time `t` and the named fields of the controller's output into preallocated
+    (n, width) arrays (other observers `put` theirs); `recorded(name)` gives what was recorded so
+    far, so a run stopped early keeps its data."""
 
     def __init__(self, n: int, widths: dict):
         self.data = {name: np.full((n, w), np.nan) for name, w in widths.items()}
         self.count = 0
+        self._fields = None   # (name, array) of the output's fields, found on the first cycle
 
     def observe(self, k: int, t: float, fb: Feedback, out) -> None:
         i = self.count
-        for name, arr in self.data.items():
-            if name == "t":
-                arr[i, 0] = t
-            elif hasattr(out, name):
-                arr[i] = getattr(out, name)
+        if self._fields is None:
+            self._fields = [(name, arr) for name, arr in self.data.items() if name != "t" and hasattr(out, name)]
+        self.data["t"][i, 0] = t
+        for name, arr in self._fields:
+            arr[i] = getattr(out, name)
         self.count = i + 1
 
     def put(self, name: str, value) -> None:

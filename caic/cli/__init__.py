@@ -20,24 +20,18 @@ def _positive(name):
     return parse
 
 
-def _cycles(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--io-delay must be a whole number of cycles, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"--io-delay must be >= 0, got {v}")
-    return v
-
-
-def _port(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--port must be an integer, got {text!r}") from None
-    if not 0 <= v <= 65535:
-        raise argparse.ArgumentTypeError(f"--port must be in 0..65535, got {v}")
-    return v
+def _integer(name, lo, hi=None, note=""):
+    """An argparse type: an integer in lo..hi (hi None: no upper bound), the flag named."""
+    def parse(text):
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
+        if v < lo or (hi is not None and v > hi):
+            bound = f"in {lo}..{hi}" if hi is not None else f">= {lo}"
+            raise argparse.ArgumentTypeError(f"{name} must be {bound}{note}, got {v}")
+        return v
+    return parse
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -99,7 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="override Kbar of the CAIC preset (or set [caic] Kbar in the rig file)")
     rig.add_argument("--dbar", type=_positive("--dbar"), metavar="NS/M",
                      help="override Dbar of the CAIC preset (or set [caic] Dbar in the rig file)")
-    rig.add_argument("--io-delay", type=_cycles, default=0, metavar="CYCLES",
+    rig.add_argument("--io-delay", type=_integer("--io-delay", 0), default=0, metavar="CYCLES",
                      help="periods between a sample and the command computed from it taking effect: "
                           "0 the paper's myRIO tick (default), 1 a SYNC-based drive")
     rig.add_argument("--out", metavar="DIR", help="output directory (default out/rig-MODE)")
@@ -124,7 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Serve a CAN hub on TCP that python-can's socketcand interface connects to "
                     "(interface=socketcand, host, port, channel). Runs until interrupted.")
     hub.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
-    hub.add_argument("--port", type=_port, default=29536, help="TCP port, 0 for any free one (default 29536)")
+    hub.add_argument("--port", type=_integer("--port", 0, 65535), default=29536, help="TCP port, 0 for any free one (default 29536)")
     boards = sub.add_parser(
         "boards", help="the emulated CiA 402 drives and the plant as their own process",
         description="Run the emulated drives and the MuJoCo rig on the bus a run file names "
@@ -145,7 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
     me.add_argument("--duration", type=_positive("--duration"), default=50.0, metavar="S")
     me.add_argument("--config", metavar="FILE", help="rig file (TOML)")
     me.add_argument("--out", default="out/sweep-model-error", metavar="DIR")
-    me.add_argument("--jobs", type=int, default=0, metavar="N", help="processes (default: all cores)")
+    me.add_argument("--jobs", type=_integer("--jobs", 0, note=" (0: all cores)"), default=0, metavar="N", help="processes (default: all cores)")
     st = swsub.add_parser(
         "stiffness", help="output stiffness under a push against Kbar",
         description="Holds the straight pose, pushes the disc with a ramped then held torque and "
@@ -158,7 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--duration", type=_positive("--duration"), default=12.0, metavar="S")
     st.add_argument("--config", metavar="FILE", help="rig file (TOML)")
     st.add_argument("--out", default="out/sweep-stiffness", metavar="DIR")
-    st.add_argument("--jobs", type=int, default=0, metavar="N", help="processes (default: all cores)")
+    st.add_argument("--jobs", type=_integer("--jobs", 0, note=" (0: all cores)"), default=0, metavar="N", help="processes (default: all cores)")
     return ap
 
 

@@ -29,9 +29,6 @@ def bar(label: str):
 
 
 def main(args) -> int:
-    if args.jobs < 0:
-        say(f"caic sweep {args.grid}: error: --jobs: must be >= 0 (0: all cores), got {args.jobs}")
-        return 2
     config = str(args.config or section6.DEFAULT_RIG)
     try:
         out = out_dir(args.out)
