@@ -88,6 +88,11 @@ class Controller:
     pid: LengthLoop
     position: Preset
     tension: Preset
+    # where the host's loops command a servo drive's velocity (CSV) or torque (CST) instead of a
+    # duty (caic.drivers.VELOCITY, TORQUE): the preset values that change, as sub-tables of the
+    # tables above ([controller.velocity.tension] output_scale_duty_per_unit = ...), the rest kept
+    velocity: dict = field(default_factory=dict)
+    torque: dict = field(default_factory=dict)
 
 
 def _relative(v):
@@ -126,8 +131,34 @@ class RigConfig:
         return 2 * len(self.controller.segment)
 
 
+PRESET_TABLES = ("pretension", "pid", "position", "tension")
+
+
+def for_command(cfg: RigConfig, command: str, source: str = "rig file") -> RigConfig:
+    """The configuration whose presets serve a host loop that writes `command` (caic.drivers:
+    "duty" as configured; "velocity" or "torque" with [controller.<command>]'s changes applied,
+    each checked as its table is); ConfigFileError naming the table and key."""
+    import dataclasses
+    changes = getattr(cfg.controller, command, None) if command in ("velocity", "torque") else {}
+    if not changes:
+        return cfg
+    tables = {}
+    for name, values in changes.items():
+        if name not in PRESET_TABLES or not isinstance(values, dict):
+            raise ConfigFileError(f"{source}: [controller.{command}] unknown table {name!r} (one of "
+                                  f"{', '.join(PRESET_TABLES)})")
+        base = getattr(cfg.controller, name)
+        doc = {f.name: list(v) if isinstance(v := getattr(base, f.name), tuple) else v
+               for f in dataclasses.fields(base)}
+        doc.update(values)
+        tables[name] = schema.table(type(base), doc, source, f"controller.{command}.{name}")
+    return dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, **tables))
+
+
 def load_rig(path) -> RigConfig:
     cfg = schema.load(RigConfig, path)
+    for command in ("velocity", "torque"):
+        for_command(cfg, command, str(path))   # a bad change is the file's error, at load time
     if cfg.model_error is not None and len(cfg.model_error.attachment_offset_m) != cfg.n_cables:
         raise ConfigFileError(f"{path}: [model_error] attachment_offset_m: needs {cfg.n_cables} values "
                               f"(one per cable), got {len(cfg.model_error.attachment_offset_m)}")
@@ -149,12 +180,30 @@ def _node_ids(v):
 
 
 @dataclass(frozen=True)
+class Epos4Config:
+    """[link.epos4]: a maxon EPOS4 per cable (profile = "epos4"), the host's side of it: the mode,
+    what the host's normalised command means in the drive's units, the feedback's scales, the
+    heartbeat this host produces and what the drives do without it. Each value's derivation
+    belongs next to it in the run file."""
+    mode: str = field(metadata=check(one_of("csv", "cst")))
+    full_scale_rpm: float = field(metadata=check(positive))          # CSV: 0x60FF [rpm] per unit command
+    torque_full_scale_mNm: float = field(metadata=check(positive))   # CST: torque per unit command
+    m_per_count: float = field(metadata=check(positive))             # 0x6064's increments -> cable [m]
+    tension_N_per_mV: float = field(metadata=check(positive))        # 0x3160:01 [mV] -> tension [N]
+    tension_offset_mV: float = 0.0                                  # the amplifier's zero
+    host_node_id: int = field(default=127, metadata=check(lambda v: None if 1 <= v <= 127 else "must be 1..127"))
+    host_heartbeat_ms: int = field(default=50, metadata=check(positive))
+    consumer_heartbeat_ms: int = field(default=150, metadata=check(positive))   # 0x1016:01's time
+    abort_option: int = field(default=3, metadata=check(one_of(0, 1, 2, 3)))  # 0x6007
+
+
+@dataclass(frozen=True)
 class CanLinkConfig:
     type: str
     emulate: bool            # start the emulated drives and the plant in this process
     node_ids: tuple[int, ...] = field(metadata=check(_node_ids))  # the drives of cables 1..m
     heartbeat_timeout_s: float = field(metadata=check(positive))
-    rpdo_timeout_ms: float = field(metadata=check(nonneg))
+    rpdo_timeout_ms: float = field(default=100.0, metadata=check(nonneg))   # the project boards' 0x2103
     bus: dict = field(default_factory=dict)  # python-can keyword arguments; none: can.conf
     # where the force loop runs: "host" (duties on the bus, one period behind the sample) or
     # "board" (tension set-points; each board's own 1 kHz loop with the preset's force PID and
@@ -163,6 +212,10 @@ class CanLinkConfig:
     # CiA 402 0x605A, what a drive does on a quick stop: 0-4 brake, then SWITCH ON DISABLED (the
     # motor free-wheels); 5-8 brake and stay in QUICK STOP ACTIVE (6: the quick stop ramp)
     quick_stop_option: int = field(default=6, metadata=check(lambda v: None if v in range(9) else "must be 0..8"))
+    # the drives: "caic" (this project's cable boards, their EDS) or "epos4" (maxon EPOS4s, with
+    # [link.epos4]; the force loop on the host)
+    profile: str = field(default="caic", metadata=check(one_of("caic", "epos4")))
+    epos4: Epos4Config | None = None
 
 
 @dataclass(frozen=True)
@@ -208,6 +261,21 @@ def load_run(path) -> RunFile:
     if kind not in LINKS:
         raise ConfigFileError(f"{src}: [link] type: must be one of {', '.join(LINKS)}, got {kind!r}")
     cfg = schema.table(LINKS[kind], doc["link"], src, "link")
+    if isinstance(cfg, CanLinkConfig) and cfg.profile == "epos4":
+        if cfg.epos4 is None:
+            raise ConfigFileError(f"{src}: [link.epos4]: missing (profile = \"epos4\" needs the drives' mode "
+                                  f"and scales)")
+        if cfg.force_loop != "host":
+            raise ConfigFileError(f"{src}: [link] force_loop: an EPOS4 runs no tension loop of its own; "
+                                  f"\"host\" with profile = \"epos4\", got {cfg.force_loop!r}")
+        if cfg.epos4.host_node_id in cfg.node_ids:
+            raise ConfigFileError(f"{src}: [link.epos4] host_node_id: {cfg.epos4.host_node_id} is a drive's node id")
+        if cfg.epos4.host_heartbeat_ms >= cfg.epos4.consumer_heartbeat_ms:
+            raise ConfigFileError(f"{src}: [link.epos4] consumer_heartbeat_ms: must be longer than "
+                                  f"host_heartbeat_ms ({cfg.epos4.host_heartbeat_ms} ms), got "
+                                  f"{cfg.epos4.consumer_heartbeat_ms}")
+    elif isinstance(cfg, CanLinkConfig) and cfg.epos4 is not None:
+        raise ConfigFileError(f"{src}: [link.epos4]: only with profile = \"epos4\"")
     if isinstance(cfg, SerialLinkConfig) and not cfg.emulate:
         for key in ("m_per_count", "N_per_code"):
             if getattr(cfg, key) is None:

@@ -10,6 +10,8 @@ Per actuator the command is one of (caic.drivers.COMMANDS):
                 tension sensor, for the whole period: the cascade every servo drive uses, the fast
                 loop next to its sensor. Gains: the board's tracking set;
 - "pretension": the same loop with the board's calibration gain set;
+- "velocity", "torque": a servo drive's cyclic synchronous velocity (CSV) or torque (CST) target,
+                normalised (caic.drivers): `ServoDrives`, the drive's own loops at its rate;
 - None:         the power stage off: no voltage and no braking, the motor free-wheels.
 The gains are the board's parameters, written by the host at bring-up (SDO on CAN); `TensionLoop`
 validates a new set whole through caic_pid_check and keeps the old one on an error.
@@ -20,7 +22,7 @@ import math
 
 import numpy as np
 
-from caic.drivers import COMMANDS, DUTY
+from caic.drivers import COMMANDS, DUTY, TORQUE, VELOCITY
 from caic.protocol import LOOP_GAIN_NAMES as GAINS, TENSION_LOOPS as LOOPS
 from firmware_sim._board import ffi, lib
 
@@ -70,6 +72,92 @@ class TensionLoop:
         return float(self._out[0])
 
 
+class ServoDrives:
+    """A servo drive on each motor (an EPOS4-like one, the plant's [servo] table), one loop period
+    (loop_period_s) at a time:
+    - its current loop, a current source: the winding's current follows the demand with a
+      first-order lag (current_loop_tau_s), within the output current limit ([motor]
+      current_limit_A, the drive's 0x3001:02) and what the supply voltage can drive against the
+      back-EMF; the drive applies R I + Ke w across the winding, so the back-EMF brakes nothing
+      until the voltage runs out (the H-bridge's 7.6 kN s/m at the nut is gone);
+    - CST ("torque"): the current demand is the target (normalised: 1.0 is V / R);
+    - CSV ("velocity"): a PI on the motor's speed (target normalised: 1.0 is V / Ke), the speed
+      estimated from the encoder's counts over one loop period through a first-order low-pass
+      (velocity_filter_s), current out, anti-windup at the current limit: the same caic_pid code
+      as the boards' tension loops (the drive's firmware is not the host's controller);
+    - off (None): no voltage, the motor free-wheels."""
+
+    def __init__(self, rig):
+        p = rig.p
+        if p.servo is None:
+            raise ValueError("the rig file has no [servo] table: no servo drive to emulate")
+        sv, n = p.servo, p.n_cables
+        sub = sv.loop_period_s / p.plant.step_s
+        per = p.plant.control_period_s / sv.loop_period_s
+        if abs(sub - round(sub)) > 1e-9 or abs(per - round(per)) > 1e-9 or round(sub) < 1:
+            raise ValueError(f"[servo] loop_period_s {sv.loop_period_s:g} s: must be a multiple of the plant "
+                             f"step ({p.plant.step_s:g} s) and divide the control period")
+        self.rig, self.n = rig, n
+        self._sub, self._per = int(round(sub)), int(round(per))
+        self._period = sv.loop_period_s
+        self._rad_per_count = 2 * math.pi / p.sensors.encoder_counts_per_rev
+        self._ilim = p.motor.current_limit_A
+        self._R, self._Ke, self._V = p.motor.terminal_resistance_ohm, p.motor.torque_constant_Nm_per_A, \
+            p.motor.supply_voltage_V
+        self._w_full, self._i_full = p.no_load_speed_rad_s, p.stall_current_A
+        self._lag = 1.0 - math.exp(-sv.loop_period_s / sv.current_loop_tau_s)
+        self._filt = 1.0 if sv.velocity_filter_s <= 0 else 1.0 - math.exp(-sv.loop_period_s / sv.velocity_filter_s)
+        self._ratio = p.screw_ratio_rad_per_m
+        self._slots = ffi.new("caic_pid_slot[]", 2 * n)
+        self._pid = ffi.new("caic_pid *")
+        cfg = ffi.new("caic_pid_cfg *", {"kp": sv.velocity_kp_A_s_per_rad, "ki": sv.velocity_ki_A_per_rad,
+                                         "kd": 0.0, "tau_d_s": 0.0, "out_min": -self._ilim,
+                                         "out_max": self._ilim, "dt_s": sv.loop_period_s})
+        st = lib.caic_pid_init(self._pid, cfg, n, self._slots)
+        if st != 0:
+            raise ValueError(f"[servo] velocity loop: {ffi.string(lib.caic_status_str(st)).decode()}")
+        self._sp, self._y, self._out = (ffi.new("double[]", n) for _ in range(3))
+        self.current = [0.0] * n           # [A] the winding's current
+        self.speed = [0.0] * n             # [rad/s] the drive's speed estimate (0x606C's source)
+        self._counts = rig.counts().tolist()
+        self._looping = False              # the velocity loop ran last period (else it restarts)
+
+    def run_period(self, kinds, targets) -> None:
+        """One control period of the plant under the drives' latched kinds and targets."""
+        rig, n = self.rig, self.n
+        velocity = [k == VELOCITY for k in kinds]
+        if any(velocity) and not self._looping:
+            lib.caic_pid_reset(self._pid)
+        self._looping = any(velocity)
+        powered = [k is not None for k in kinds]
+        duty = [0.0] * n
+        for _ in range(self._per):
+            counts = rig.counts().tolist()
+            for i in range(n):
+                w = (counts[i] - self._counts[i]) * self._rad_per_count / self._period
+                self.speed[i] += self._filt * (w - self.speed[i])
+                self._sp[i] = targets[i] * self._w_full if velocity[i] else 0.0
+                self._y[i] = self.speed[i] if velocity[i] else 0.0
+            self._counts = counts
+            if self._looping:
+                lib.caic_pid_step_ff(self._pid, self._sp, self._y, ffi.NULL, ffi.NULL, self._out)
+            w_true = (rig.nut_velocity() * self._ratio).tolist()   # the current loop sees the real winding
+            for i, k in enumerate(kinds):
+                if k == VELOCITY:
+                    demand = self._out[i]
+                elif k == TORQUE:
+                    demand = targets[i] * self._i_full
+                else:
+                    demand = 0.0
+                demand = min(max(demand, -self._ilim), self._ilim) if powered[i] else 0.0
+                self.current[i] += self._lag * (demand - self.current[i])
+                volts = self._R * self.current[i] + self._Ke * w_true[i]
+                duty[i] = min(max(volts / self._V, -1.0), 1.0) if powered[i] else 0.0
+                if duty[i] in (-1.0, 1.0):   # out of voltage: the current the winding can take
+                    self.current[i] = (duty[i] * self._V - self._Ke * w_true[i]) / self._R
+            rig.advance(duty, self._sub, powered)
+
+
 class Boards:
     """The boards of one plant: each one's latched command, and one control period of the plant
     under them. `loops[i][kind]` is board i's tension loop with the gains of kind (LOOPS)."""
@@ -90,6 +178,7 @@ class Boards:
         self._n_per_code = p.tension_N_per_code
         self.kinds = [None] * n
         self.targets = np.zeros(n)
+        self.servo = None   # the servo drives, once a servo command arrives (ServoDrives)
 
     def configure(self, gains: dict) -> None:
         """Every board's loops: gains {kind: {gain: value}} (what a host writes at bring-up)."""
@@ -111,9 +200,14 @@ class Boards:
         """One control period of the plant: held duties, and the tension loops at their rate on
         each board's own sensor (the ADC read at the loop's rate)."""
         rig, kinds = self.rig, self.kinds
+        rig.release_support_on_time()
+        if self.servo is not None or any(k in (VELOCITY, TORQUE) for k in kinds):
+            if self.servo is None:
+                self.servo = ServoDrives(rig)
+            self.servo.run_period(kinds, self.targets.tolist())
+            return
         duty = np.array([t if k == DUTY else 0.0 for k, t in zip(kinds, self.targets)])
         powered = [k is not None for k in kinds]   # None: the power stage is off, the motor free-wheels
-        rig.release_support_on_time()
         looped = [(i, self.loops[i][k]) for i, k in enumerate(kinds) if k in LOOPS]
         if not looped:
             rig.advance(duty, powered=powered)

@@ -97,9 +97,9 @@ class Drive402:
         elif cw & 0x0F == 0x07:                            # switch on
             if s in ("READY TO SWITCH ON", "OPERATION ENABLED"):
                 self.state = "SWITCHED ON"
-        elif cw & 0x0F == 0x0F:                            # enable operation
-            if s in ("SWITCHED ON", "QUICK STOP ACTIVE"):
-                self.state = "OPERATION ENABLED"
+        elif cw & 0x0F == 0x0F:                            # enable operation (from QUICK STOP
+            if s == "SWITCHED ON" or (s == "QUICK STOP ACTIVE" and self.quick_stop_option >= 5):
+                self.state = "OPERATION ENABLED"              # ACTIVE only with options 5-8)
         self._last_cw = cw
 
     def fault(self) -> None:
@@ -124,79 +124,37 @@ class Drive402:
         return self.state == "OPERATION ENABLED"
 
 
-class EmulatedBoards:
-    """The drives of one rig on a canopen network (node ids 1..3 by default). The network is not
-    connected by the caller: the boards read its bus themselves (a notifier thread feeding
-    `Network.notify`, or `pump` in the caller's thread after `detach`). `on_sample(rig)`, if set,
-    is called at every SYNC once the plant has advanced and the sensors were sampled (the truth
+class BusDrives:
+    """Emulated drives of one rig on a canopen network, what every kind shares: the bus reading
+    (the network is not connected by the caller: a notifier thread feeding `Network.notify`, or
+    `pump` in the caller's thread after `detach`), NMT start as a new session (the calibration
+    support goes back in), and a watchdog thread (`_watch_once`, the subclass's timed checks).
+    `on_sample(rig)`, if set, is called at every SYNC once the sensors were sampled (the truth
     recorder of `caic boards`)."""
 
-    WATCH_S = 0.05   # [s] the RPDO watchdog's longest sleep (a drive enabled meanwhile waits this long)
+    WATCH_S = 0.05   # [s] the watchdog's longest sleep (a drive enabled meanwhile waits this long)
 
     def __init__(self, rig: Rig, network: canopen.Network, node_ids=(1, 2, 3),
                  over_current_s: float = 0.5, travel_m: float = 0.02):
         self.rig, self.network = rig, network
         self.ids = tuple(node_ids)
-        self.nodes = []
-        p = rig.p
-        self.boards = Boards(rig)   # each board's latched command and tension loop
-        for nid, loop in zip(self.ids, self.boards.loops):
-            node = canopen.LocalNode(nid, canopen.import_od(str(EDS), nid))
-            network.add_node(node)
-            node.sdo[0x2101].raw = p.tension_N_per_code
-            node.sdo[0x2102].raw = p.encoder_m_per_count
-            for kind, index in LOOP_OBJECTS.items():
-                node.sdo[index][LOOP_PERIOD_SUB].raw = loop[kind].period_s
-            node.rpdo.read(from_od=True)
-            node.tpdo.read(from_od=True)
-            self.nodes.append(node)
-        # the quick stop option code until a host writes one: the EDS's
-        self.drives = [Drive402(node.object_dictionary[0x605A].default) for node in self.nodes]
-        self._target = np.zeros(len(self.ids))
-        self._mode = [CST] * len(self.ids)
-        self._cw = [0] * len(self.ids)
-        self._last_rpdo = [time.monotonic()] * len(self.ids)
-        self.quick_stop_delay = [None] * len(self.ids)  # [s] last RPDO to watchdog quick stop
-        self._sat_cycles = [0] * len(self.ids)
-        self._over_current_cycles = int(round(over_current_s / p.plant.control_period_s))
+        self._sat_cycles = [0] * len(self.ids)   # periods each drive has been at its current limit
+        self._over_current_cycles = int(round(over_current_s / rig.p.plant.control_period_s))
         self._travel = travel_m
-        nut_N_per_Nm = p.screw_ratio_rad_per_m   # nut force per motor torque (before the screw's friction)
-        self._fmax = nut_N_per_Nm * p.motor.torque_constant_Nm_per_A * p.motor.current_limit_A
-        self._N_per_rated_torque = nut_N_per_Nm * RATED_TORQUE_NM
-        self._counts_prev = rig.read()[0].tolist()
-        self._period = p.plant.control_period_s
+        self.nodes = []
+        self.drives = []
         self.cycles = 0
         self.on_sample = None
         self._reader = None
         self.sessions = 0           # bring-ups seen (NMT start): each after the first puts the
         self._started = False       # calibration support back; a start not yet acted on
         self._lock = threading.Lock()
-        self._tpdo_cob = [(node.tpdo[1].cob_id, node.tpdo[2].cob_id) for node in self.nodes]
-        self._tpdo2_every = self.nodes[0].tpdo[2].trans_type
-        self._rpdo_timeout = [node.sdo[0x2103].raw / 1000.0 for node in self.nodes]
-        # what this firmware implements: its PDOs as its EDS maps them, its SYNC, its period
-        self._fixed = []   # per board: (index, sub) -> the value its firmware implements
-        for node in self.nodes:
-            od, fixed = node.object_dictionary, {}
-            for comm, mapping in PDO_OBJECTS:
-                fixed[(comm, 1)] = od[comm][1].default & 0x7FF   # the COB-ID (valid bit aside)
-                fixed[(comm, 2)] = od[comm][2].default
-                for sub in range(od[mapping][0].default + 1):
-                    fixed[(mapping, sub)] = od[mapping][sub].default
-            self._fixed.append(fixed)
-        self._period_obj = interpolation_period(p.plant.control_period_s)
-        for i, node in enumerate(self.nodes):
-            node.rpdo[1].add_callback(lambda m, i=i: self._on_rpdo(i, m))
-            node.add_write_callback(lambda index, subindex, od, data, i=i: self._on_write(i, index, subindex, od, data))
-            node.add_read_callback(lambda index, subindex, od, i=i: self._on_read(i, index))
-        network.subscribe(SYNC_COB, self._on_sync)
-        network.subscribe(NMT_COB, self._on_nmt)
         self._stop = threading.Event()
-        self._watchdog = threading.Thread(target=self._watch, name="rpdo-watchdog", daemon=True)
+        self._watchdog = threading.Thread(target=self._watch, name="drive-watchdog", daemon=True)
 
     def start(self) -> None:
         """Boot the drives into PRE-OPERATIONAL (their heartbeat starts at 0x1017 ms), start reading
-        the bus and the RPDO watchdog."""
+        the bus and the watchdog."""
         self.attach()
         for node in self.nodes:
             node.nmt.state = "PRE-OPERATIONAL"
@@ -228,6 +186,103 @@ class EmulatedBoards:
         self.detach()
         for node in self.nodes:
             node.nmt.stop_heartbeat()
+
+    def _on_nmt(self, can_id, data, timestamp) -> None:
+        if len(data) >= 2 and data[0] == NMT_START and data[1] in (0, *self.ids):
+            with self._lock:
+                self._started = True
+
+    def _new_session(self) -> None:
+        """At a SYNC (under the lock): a master that has brought the drives up (NMT start) starts
+        a new run, which starts from the calibration state, as on the real rig."""
+        if self._started:
+            self._started = False
+            self.sessions += 1
+            if self.sessions > 1:
+                self.rig.support_for_pretension()
+            self._sat_cycles = [0] * len(self.ids)
+
+    def _check_faults(self, i, node, d, saturated: bool, counts: int) -> None:
+        """Drive i's own protection at a SYNC: its current limit held for longer than
+        over_current_s (EMCY 0x2310) or its nut outside the travel (0x8611) faults it."""
+        if not d.enabled:
+            self._sat_cycles[i] = 0
+            return
+        self._sat_cycles[i] = self._sat_cycles[i] + 1 if saturated else 0
+        code = None
+        if self._sat_cycles[i] > self._over_current_cycles:
+            code = EMCY_OVER_CURRENT
+        elif abs(counts * self.rig.p.encoder_m_per_count) > self._travel:
+            code = EMCY_FOLLOWING_ERROR
+        if code is not None:
+            d.fault()
+            node.emcy.send(code, 0x01)
+
+    def _watch(self) -> None:
+        """Sleeps until the earliest moment a timed check could fire (at most WATCH_S), then
+        checks: one wake-up per timeout while the master is alive, not a poll every few ms."""
+        wait = self.WATCH_S
+        while not self._stop.wait(wait):
+            with self._lock:
+                wait = self._watch_once(time.monotonic())
+
+    def _watch_once(self, now: float) -> float:
+        return self.WATCH_S
+
+    def states(self) -> list:
+        return [d.state for d in self.drives]
+
+
+class EmulatedBoards(BusDrives):
+    """The project's own cable boards (their EDS, caic_drive.eds; node ids 1..3 by default)."""
+
+    def __init__(self, rig: Rig, network: canopen.Network, node_ids=(1, 2, 3),
+                 over_current_s: float = 0.5, travel_m: float = 0.02):
+        super().__init__(rig, network, node_ids, over_current_s, travel_m)
+        p = rig.p
+        self.boards = Boards(rig)   # each board's latched command and tension loop
+        for nid, loop in zip(self.ids, self.boards.loops):
+            node = canopen.LocalNode(nid, canopen.import_od(str(EDS), nid))
+            network.add_node(node)
+            node.sdo[0x2101].raw = p.tension_N_per_code
+            node.sdo[0x2102].raw = p.encoder_m_per_count
+            for kind, index in LOOP_OBJECTS.items():
+                node.sdo[index][LOOP_PERIOD_SUB].raw = loop[kind].period_s
+            node.rpdo.read(from_od=True)
+            node.tpdo.read(from_od=True)
+            self.nodes.append(node)
+        # the quick stop option code until a host writes one: the EDS's
+        self.drives = [Drive402(node.object_dictionary[0x605A].default) for node in self.nodes]
+        self._target = np.zeros(len(self.ids))
+        self._mode = [CST] * len(self.ids)
+        self._cw = [0] * len(self.ids)
+        self._last_rpdo = [time.monotonic()] * len(self.ids)
+        self.quick_stop_delay = [None] * len(self.ids)  # [s] last RPDO to watchdog quick stop
+        nut_N_per_Nm = p.screw_ratio_rad_per_m   # nut force per motor torque (before the screw's friction)
+        self._fmax = nut_N_per_Nm * p.motor.torque_constant_Nm_per_A * p.motor.current_limit_A
+        self._N_per_rated_torque = nut_N_per_Nm * RATED_TORQUE_NM
+        self._counts_prev = rig.read()[0].tolist()
+        self._period = p.plant.control_period_s
+        self._tpdo_cob = [(node.tpdo[1].cob_id, node.tpdo[2].cob_id) for node in self.nodes]
+        self._tpdo2_every = self.nodes[0].tpdo[2].trans_type
+        self._rpdo_timeout = [node.sdo[0x2103].raw / 1000.0 for node in self.nodes]
+        # what this firmware implements: its PDOs as its EDS maps them, its SYNC, its period
+        self._fixed = []   # per board: (index, sub) -> the value its firmware implements
+        for node in self.nodes:
+            od, fixed = node.object_dictionary, {}
+            for comm, mapping in PDO_OBJECTS:
+                fixed[(comm, 1)] = od[comm][1].default & 0x7FF   # the COB-ID (valid bit aside)
+                fixed[(comm, 2)] = od[comm][2].default
+                for sub in range(od[mapping][0].default + 1):
+                    fixed[(mapping, sub)] = od[mapping][sub].default
+            self._fixed.append(fixed)
+        self._period_obj = interpolation_period(p.plant.control_period_s)
+        for i, node in enumerate(self.nodes):
+            node.rpdo[1].add_callback(lambda m, i=i: self._on_rpdo(i, m))
+            node.add_write_callback(lambda index, subindex, od, data, i=i: self._on_write(i, index, subindex, od, data))
+            node.add_read_callback(lambda index, subindex, od, i=i: self._on_read(i, index))
+        network.subscribe(SYNC_COB, self._on_sync)
+        network.subscribe(NMT_COB, self._on_nmt)
 
     # --- the bus side --------------------------------------------------------------------------
     def _on_read(self, i: int, index: int):
@@ -273,11 +328,6 @@ class EmulatedBoards:
                 except ValueError:   # refused: the SDO aborts, the loop keeps its gains
                     raise canopen.sdo.SdoAbortedError(SDO_VALUE_RANGE) from None
 
-    def _on_nmt(self, can_id, data, timestamp) -> None:
-        if len(data) >= 2 and data[0] == NMT_START and data[1] in (0, *self.ids):
-            with self._lock:
-                self._started = True
-
     def _on_rpdo(self, i: int, pdo_map) -> None:
         cw, mode, torque, tension = RPDO1.unpack_from(pdo_map.data)
         with self._lock:
@@ -290,14 +340,7 @@ class EmulatedBoards:
         with self._lock:
             if any(n.nmt.state != "OPERATIONAL" for n in self.nodes):
                 return
-            if self._started:
-                # a master has brought the drives up (NMT start): a new run, which starts from the
-                # calibration state, as on the real rig
-                self._started = False
-                self.sessions += 1
-                if self.sessions > 1:
-                    self.rig.support_for_pretension()
-                self._sat_cycles = [0] * len(self.ids)
+            self._new_session()
             for i, d in enumerate(self.drives):   # 1. the RPDO latched with this SYNC
                 d.tick(self.rig.time)
                 d.command(self._cw[i])
@@ -309,7 +352,7 @@ class EmulatedBoards:
             force = self.rig.data.actuator_force[:len(self.ids)].tolist()
             tpdo2 = self.cycles % self._tpdo2_every == 0
             for i, (node, d) in enumerate(zip(self.nodes, self.drives)):
-                self._check_faults(i, node, d, force[i], counts[i])
+                self._check_faults(i, node, d, abs(force[i]) >= 0.999 * self._fmax, counts[i])
                 # the TPDO layouts of the EDS: 1A00 every SYNC, 1A01 every 10th (1801 type 10)
                 self.network.send_message(self._tpdo_cob[i][0], TPDO1.pack(d.statusword, counts[i], codes[i]))
                 if tpdo2:
@@ -328,39 +371,18 @@ class EmulatedBoards:
                     self.boards.latch(i, DUTY if braking else None, 0.0)
             self.boards.run_period()
 
-    def _check_faults(self, i, node, d, force, counts) -> None:
-        if not d.enabled:
-            self._sat_cycles[i] = 0
-            return
-        self._sat_cycles[i] = self._sat_cycles[i] + 1 if abs(force) >= 0.999 * self._fmax else 0
-        code = None
-        if self._sat_cycles[i] > self._over_current_cycles:
-            code = EMCY_OVER_CURRENT
-        elif abs(counts * self.rig.p.encoder_m_per_count) > self._travel:
-            code = EMCY_FOLLOWING_ERROR
-        if code is not None:
-            d.fault()
-            node.emcy.send(code, 0x01)
-
-    def _watch(self) -> None:
-        """Sleeps until the earliest moment a drive's RPDO timeout could expire (at most WATCH_S),
-        then checks: one wake-up per timeout while RPDOs flow, instead of a poll every few ms."""
+    def _watch_once(self, now: float) -> float:
+        """The RPDO watchdog: a drive without RPDOs for longer than 0x2103 quick-stops."""
         wait = self.WATCH_S
-        while not self._stop.wait(wait):
-            now = time.monotonic()
-            wait = self.WATCH_S
-            with self._lock:
-                for i, d in enumerate(self.drives):
-                    timeout = self._rpdo_timeout[i]
-                    if not (d.enabled and timeout > 0):
-                        continue
-                    left = self._last_rpdo[i] + timeout - now
-                    if left < 0:
-                        d.quick_stop()
-                        self._target[i] = 0.0
-                        self.quick_stop_delay[i] = now - self._last_rpdo[i]
-                    else:
-                        wait = min(wait, left + 1e-4)
-
-    def states(self) -> list:
-        return [d.state for d in self.drives]
+        for i, d in enumerate(self.drives):
+            timeout = self._rpdo_timeout[i]
+            if not (d.enabled and timeout > 0):
+                continue
+            left = self._last_rpdo[i] + timeout - now
+            if left < 0:
+                d.quick_stop()
+                self._target[i] = 0.0
+                self.quick_stop_delay[i] = now - self._last_rpdo[i]
+            else:
+                wait = min(wait, left + 1e-4)
+        return wait

@@ -95,7 +95,11 @@ def run(run_file, out="out/boards", stop: threading.Event | None = None) -> int:
     rig = Rig(params)
     log = TruthLog(pathlib.Path(out) / "timeseries.csv", params.n_cables, params.plant.pretension_s,
                    params.plant.control_period_s)
-    boards = EmulatedBoards(rig, net, node_ids=ids)
+    if rf.link.profile == "epos4":   # the run file's drives: EPOS4s, or this project's boards
+        from firmware_sim.epos4 import EmulatedEpos4
+        boards = EmulatedEpos4(rig, net, node_ids=ids)
+    else:
+        boards = EmulatedBoards(rig, net, node_ids=ids)
     boards.on_sample = log
     boards.start()
     gc.collect()

@@ -10,6 +10,10 @@ paper's myRIO rig (sensing and output in the same 10 ms tick: the command comput
 acts over [k, k+1]); 1 is a SYNC-based drive (it samples at SYNC k and applies the command that
 arrived before it, so the command computed from SYNC k's sample acts from SYNC k+1, and the period
 [k, k+1] runs on the command before). The samples are always current; the commands queue.
+
+`drive` names what drives each motor: "hbridge" (the paper's PWM H-bridge, duties), or a servo
+drive with its own loops (the plant's [servo] table, firmware_sim.board_loop.ServoDrives) in
+cyclic synchronous velocity ("csv") or torque ("cst") mode, commanded by the host's force loop.
 """
 from __future__ import annotations
 
@@ -17,16 +21,27 @@ from collections import deque
 
 import numpy as np
 
-from caic.drivers import DUTY, FORCE_LOOPS, Feedback, Link
+from caic.drivers import DUTY, FORCE_LOOPS, TORQUE, VELOCITY, Feedback, Link
 from caic.protocol import check_loop_gains
 from firmware_sim.board_loop import Boards
 from firmware_sim.rig import Rig
 
 
+DRIVES = {"hbridge": DUTY, "csv": VELOCITY, "cst": TORQUE}   # what drives a motor -> the host's command
+
+
 class DirectLink(Link):
     def __init__(self, rig: Rig, io_delay_cycles: int = 0, force_loop: str = "host",
-                 board_gains: dict | None = None):
-        """board_gains: {kind: {gain: value}} for the boards' loops (firmware_sim.board_loop.LOOPS)."""
+                 board_gains: dict | None = None, drive: str = "hbridge"):
+        """board_gains: {kind: {gain: value}} for the boards' loops (firmware_sim.board_loop.LOOPS);
+        drive: one of DRIVES."""
+        if drive not in DRIVES:
+            raise ValueError(f"drive: one of {', '.join(DRIVES)}, got {drive!r}")
+        if drive != "hbridge" and force_loop != "host":
+            raise ValueError(f"drive {drive!r}: a servo drive's own loops take velocity or torque; the force "
+                             f"loop runs on the host (force_loop 'host')")
+        if drive != "hbridge" and rig.p.servo is None:
+            raise ValueError(f"drive {drive!r}: the rig file has no [servo] table")
         if isinstance(io_delay_cycles, bool) or not isinstance(io_delay_cycles, int) or io_delay_cycles < 0:
             raise ValueError(f"io_delay_cycles: an integer >= 0, got {io_delay_cycles!r}")
         if force_loop not in FORCE_LOOPS:
@@ -34,6 +49,7 @@ class DirectLink(Link):
         self.rig, self.n = rig, rig.p.n_cables
         self.io_delay_cycles = io_delay_cycles
         self.force_loop = force_loop
+        self.drive, self.command = drive, DRIVES[drive]
         self.boards = Boards(rig)
         # what a host's bring-up writes to each board
         self.boards.configure(check_loop_gains(board_gains) if force_loop == "board" else {})
@@ -41,7 +57,7 @@ class DirectLink(Link):
         self._N_per_code = rig.p.tension_N_per_code
         self._states = ("OPERATION ENABLED",) * self.n
         # the commands received and not yet applied (a drive applies zero duty before its first)
-        self._queued = deque((np.zeros(self.n), DUTY) for _ in range(io_delay_cycles))
+        self._queued = deque((np.zeros(self.n), self.command) for _ in range(io_delay_cycles))
 
     def open(self) -> None:
         pass

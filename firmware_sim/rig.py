@@ -116,6 +116,24 @@ class Plant:
 
 
 @dataclass(frozen=True)
+class Servo:
+    """A servo drive on each motor instead of the H-bridge (an EPOS4-like drive: `caic sim rig
+    --drive csv|cst`, run_epos4.toml): its current loop, its velocity loop around it, its analog
+    input for the tension amplifier. Used by firmware_sim.board_loop.ServoDrives and
+    firmware_sim.epos4."""
+    type: str                                                        # what the drive is
+    loop_period_s: float = field(metadata=check(positive))           # the velocity loop's sample time
+    velocity_kp_A_s_per_rad: float = field(metadata=check(nonneg))   # PI on motor speed, current out
+    velocity_ki_A_per_rad: float = field(metadata=check(nonneg))
+    velocity_filter_s: float = field(metadata=check(nonneg))         # the speed estimate's low-pass
+    current_loop_tau_s: float = field(metadata=check(positive))      # the current loop's first-order lag
+    rated_torque_Nm: float = field(metadata=check(positive))         # the motor's, 0x6076 (per mille base)
+    analog_N_per_V: float = field(metadata=check(positive))          # the tension amplifier's output scale
+    analog_range_V: float = field(metadata=check(positive))          # the analog input: +-range,
+    analog_bits: int = field(metadata=check(lambda v: None if 1 <= v <= 24 else "must be 1..24"))
+
+
+@dataclass(frozen=True)
 class RigParams:
     """Every plant parameter of a rig file, table by table ([mechanism] .. [plant]): the true
     rig. The controller's own view (its period, preloads, kinematic model) is another reader's."""
@@ -127,6 +145,7 @@ class RigParams:
     friction: Friction
     sensors: Sensors
     plant: Plant
+    servo: Servo | None = None   # [servo]: only for a servo drive (--drive csv/cst, run_epos4.toml)
 
     def __post_init__(self):
         sub = self.plant.control_period_s / self.plant.step_s
@@ -211,6 +230,18 @@ class RigParams:
         the middle of the band of duties that hold a tension at standstill."""
         m = self.motor
         return m.terminal_resistance_ohm / (self.screw_ratio_rad_per_m * m.torque_constant_Nm_per_A * m.supply_voltage_V)
+
+    @property
+    def no_load_speed_rad_s(self) -> float:
+        """The unloaded motor's speed on full supply voltage, V / Ke: a servo drive's normalised
+        velocity command 1.0 (caic.drivers.VELOCITY)."""
+        return self.motor.supply_voltage_V / self.motor.torque_constant_Nm_per_A
+
+    @property
+    def stall_current_A(self) -> float:
+        """The stalled motor's current on full supply voltage, V / R: a servo drive's normalised
+        torque command 1.0 (caic.drivers.TORQUE), before the drive's current limit."""
+        return self.motor.supply_voltage_V / self.motor.terminal_resistance_ohm
 
     @property
     def encoder_m_per_count(self) -> float:
@@ -438,26 +469,42 @@ class Rig:
 
     def read(self):
         """(encoder counts, tension ADC codes): integer arrays of 3, as the board reads them."""
-        q = self.data.qpos[self._nut_q]
-        counts = np.floor(q / self._m_per_count).astype(np.int64)
-        return counts, self.read_tension()
+        return self.counts(), self.read_tension()
+
+    def counts(self) -> np.ndarray:
+        """The motor encoders' counts (a drive's position input, read at its own rate too)."""
+        return np.floor(self.data.qpos[self._nut_q] / self._m_per_count).astype(np.int64)
+
+    def nut_velocity(self) -> np.ndarray:
+        """The nuts' true velocities [m/s] (positive winds the cable in): what a servo drive's
+        current loop acts against (the back-EMF), not a sensor."""
+        return self.data.qvel[self._nut_dof]
 
     def read_tension(self):
         """The tension ADC codes alone (a board's force loop reads them at its own rate): the
         load cell's terminal-based non-linearity (a bow, zero at 0 and full scale, largest at
         mid-range) and hysteresis (a play of the bow's shape: the reading lags the load's
         direction), the amplifier's noise, the ADC's range and resolution."""
+        top, per_code = self._top, self._n_per_code
+        return np.array([min(max(round(r / per_code), 0.0), top) for r in self._cell_output()], dtype=np.int64)
+
+    def tension_reading(self) -> np.ndarray:
+        """The load cells' outputs in newtons before any ADC (error budget and noise as in
+        `read_tension`): what a drive's own analog input digitises (firmware_sim.epos4)."""
+        return np.array(self._cell_output())
+
+    def _cell_output(self) -> list:
         s = self.p.sensors
-        fs, top, per_code = self._fs, self._top, self._n_per_code
+        fs = self._fs
         nl, hy = s.tension_nonlinearity_FS * fs, 0.5 * s.tension_hysteresis_FS * fs
         noise = self._rng.normal(0.0, s.tension_noise_N, 3).tolist()
-        codes = []
+        out = []
         for i, T in enumerate(self.tension().tolist()):   # plain floats: 3 values
             x = min(1.0, max(0.0, T / fs))
             bow = 4.0 * x * (1.0 - x)
             self._hyst[i] = min(max(self._hyst[i], T - hy * bow), T + hy * bow)
-            codes.append(min(max(round((self._hyst[i] + nl * bow + noise[i]) / per_code), 0.0), top))
-        return np.array(codes, dtype=np.int64)
+            out.append(self._hyst[i] + nl * bow + noise[i])
+        return out
 
     def sample(self):
         """The sensors read at a sample instant (a SYNC, a command frame, the myRIO tick), and

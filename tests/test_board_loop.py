@@ -187,15 +187,19 @@ def test_the_gain_sweep_finds_the_onset_and_states_the_margin(tmp_path):
     from caic.cli import main
     from caic.experiments import sweeps
     ball = str(DEFAULT_RIG.with_name("caic2dof_ballscrew.toml"))
-    doc = sweeps.gain(ball, "pid", (125.0, 600.0), 8.0, tmp_path, workers=2)
+    paths = (*sweeps.DEFAULT_PATHS, "host loop + CSV drive")
+    doc = sweeps.gain(ball, "pid", (125.0, 600.0), 8.0, tmp_path, paths=paths, workers=2)
     assert doc["rig_value"] == 125.0 and doc["key"] == "[controller.pid] kp_duty_per_m"
+    assert doc["rig_value_per_path"]["host loop + CSV drive"] == 125.0
     rows = {(r["path"], r["value"]): r for r in doc["rows"]}
-    assert not any(rows[(p, 125.0)]["oscillates"] for p in sweeps.PATHS)
-    for p in ("board loop + SYNC", "host loop + SYNC"):
+    assert not any(rows[(p, 125.0)]["oscillates"] for p in paths)
+    for p in ("board loop + SYNC", "host loop + SYNC", "host loop + CSV drive"):
         assert rows[(p, 600.0)]["oscillates"] and doc["onset"][p] == 600.0
         assert doc["margin"][p] == pytest.approx(600.0 / 125.0)
     assert (tmp_path / "gain.json").exists() and (tmp_path / "gain.png").exists()
     assert main(["sweep", "gain", "--mode", "pid", "--values", "0", "--out", str(tmp_path)]) == 2
+    assert main(["sweep", "gain", "--mode", "pid", "--values", "1", "--paths", "csv,nope",
+                 "--out", str(tmp_path)]) == 2
 
 
 def test_caic_sim_rig_with_the_boards_loop_sits_behind_a_sync_unless_told(tmp_path):
@@ -206,4 +210,4 @@ def test_caic_sim_rig_with_the_boards_loop_sits_behind_a_sync_unless_told(tmp_pa
         assert main(["sim", "rig", "--mode", "tension", "--force-loop", "board", "--duration", "6",
                      "--out", str(out), *extra]) == 0
         link = json.loads((out / "metrics.json").read_text())["link"]
-        assert link == {"type": "direct", "io_delay_cycles": delay, "force_loop": "board"}
+        assert link == {"type": "direct", "io_delay_cycles": delay, "force_loop": "board", "drive": "hbridge"}

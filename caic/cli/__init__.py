@@ -103,6 +103,13 @@ def build_parser() -> argparse.ArgumentParser:
                           "the control period, default, the paper's rig) or board (each motor board's "
                           "own 1 kHz tension loop with the preset's force PID and feedforward, behind "
                           "a SYNC period; the host sends tension set-points)")
+    rig.add_argument("--drive", choices=("hbridge", "csv", "cst"), default="hbridge",
+                     help="what drives each motor: hbridge (the paper's PWM H-bridge, duties, default), "
+                          "or a servo drive (the rig file's [servo], an EPOS4-like drive) commanded by "
+                          "the host's force loop in cyclic synchronous velocity (csv: the drive's own "
+                          "velocity loop) or torque (cst: a current source) mode, behind a SYNC period "
+                          "unless --io-delay says otherwise; presets from [controller.velocity] / "
+                          "[controller.torque]")
     rig.add_argument("--out", metavar="DIR", help="output directory (default out/rig-MODE)")
     run = sub.add_parser(
         "run", help="the rig controller through a real link (CANopen drives, emulated or not)",
@@ -163,6 +170,10 @@ def build_parser() -> argparse.ArgumentParser:
     gn.add_argument("--values", required=True, metavar="V,...", help="gain values to run")
     gn.add_argument("--duration", type=_positive("--duration"), default=30.0, metavar="S",
                     help="per run (default 30)")
+    gn.add_argument("--paths", metavar="P,...", default=None,
+                    help="which force-loop paths, comma-separated: myrio, board, host, csv (the host's "
+                         "loop through a servo drive in CSV, its [controller.velocity] value), cst "
+                         "(default myrio,board,host)")
     _sweep_common(gn, "out/sweep-gain")
     st = swsub.add_parser(
         "stiffness", help="output stiffness under a push against Kbar",

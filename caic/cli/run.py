@@ -34,7 +34,8 @@ def run(args) -> int:
     except (ConfigFileError, ValueError) as exc:
         say(f"caic run: error: {exc}")
         return 2
-    if mode == "tension" and getattr(rf.link, "force_loop", "host") == "host":
+    if (mode == "tension" and getattr(rf.link, "force_loop", "host") == "host"
+            and getattr(rf.link, "profile", "caic") != "epos4"):   # an EPOS4's velocity loop is the fast loop
         say(f"run: warning: tension-based CAIC with the force loop on the host, one sample period behind "
             f"the boards' samples ({rf.link.type}): on the emulated rig this goes slack within seconds "
             f"(README, 'Where the force loop runs'); the boards can run it ([link] force_loop = \"board\")")

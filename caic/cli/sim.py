@@ -76,11 +76,13 @@ def rig(args) -> int:
     say(f"rig: mode {sc.mode}, {sc.duration:g} s after {setup.config.controller.pretension.duration_s:g} s "
         f"of pretension; model error: {err.describe()}; "
         f"{'calibrated' if sc.calibrate else 'no straight-pose calibration'}")
-    # the boards' loop sits behind a SYNC-based board's period unless told otherwise
-    delay = args.io_delay if args.io_delay is not None else (1 if args.force_loop == "board" else 0)
+    # the boards' loop and a servo drive sit behind a SYNC-based drive's period unless told otherwise
+    synced = args.force_loop == "board" or args.drive != "hbridge"
+    delay = args.io_delay if args.io_delay is not None else (1 if synced else 0)
     title = (f"caic sim rig --mode {sc.mode}" + (f" --io-delay {delay}" if delay else "")
-             + (f" --force-loop {args.force_loop}" if args.force_loop != "host" else ""))
-    link = {"io_delay_cycles": delay, "force_loop": args.force_loop}
+             + (f" --force-loop {args.force_loop}" if args.force_loop != "host" else "")
+             + (f" --drive {args.drive}" if args.drive != "hbridge" else ""))
+    link = {"io_delay_cycles": delay, "force_loop": args.force_loop, "drive": args.drive}
     extra = {}
     status = None
     try:

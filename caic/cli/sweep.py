@@ -47,13 +47,22 @@ def main(args) -> int:
             say(f"sweep: wrote {out}/model-error.json, model-error.png")
         elif args.grid == "gain":
             values = numbers(args.values, "--values")
-            say(f"sweep: {args.mode}'s loop gain over {values} on {', '.join(sweeps.PATHS)}")
-            doc = sweeps.gain(config, args.mode, values, args.duration, out, workers=args.jobs,
+            paths = sweeps.DEFAULT_PATHS
+            if args.paths is not None:
+                names = [x.strip() for x in args.paths.split(",") if x.strip()]
+                bad = [x for x in names if x not in sweeps.PATH_NAMES]
+                if bad or not names:
+                    raise ValueError(f"--paths: {', '.join(bad) or 'none given'}: one or more of "
+                                     f"{', '.join(sweeps.PATH_NAMES)}")
+                paths = tuple(sweeps.PATH_NAMES[x] for x in names)
+            say(f"sweep: {args.mode}'s loop gain over {values} on {', '.join(paths)}")
+            doc = sweeps.gain(config, args.mode, values, args.duration, out, paths=paths, workers=args.jobs,
                               progress=bar("sweep gain"))
-            say(f"{doc['key']} (the rig file's: {doc['rig_value']:g}):")
-            say(f"{'path':>18} {'value':>9} {'tracking m':>11} {'T min':>7} {'T max':>7} {'viol':>5} {'oscillates':>10}")
+            say(f"{doc['key']} (the rig file's: " + ", ".join(f"{v:g} ({p})" for p, v in
+                                                           doc["rig_value_per_path"].items()) + "):")
+            say(f"{'path':>21} {'value':>9} {'tracking m':>11} {'T min':>7} {'T max':>7} {'viol':>5} {'oscillates':>10}")
             for r in doc["rows"]:
-                say(f"{r['path']:>18} {r['value']:>9g} {section6.fmt(r['tracking_error_max_m']):>11} "
+                say(f"{r['path']:>21} {r['value']:>9g} {section6.fmt(r['tracking_error_max_m']):>11} "
                     f"{r['tension_min_N']:>7.1f} {r['tension_max_N']:>7.1f} {r['constraint_violations']:>5} "
                     f"{'YES' if r['oscillates'] else 'no':>10}")
             for p, o in doc["onset"].items():

@@ -16,10 +16,16 @@ from caic.protocol import TENSION_LOOPS
 
 # what a command is (Link.write's kind): the motor's duty, or a tension set-point [N] for a board
 # that runs the force loop itself (force_loop "board"), with one of its two loops: the tracking
-# loop (TENSION, the preset's force PID) or the calibration loop (PRETENSION)
+# loop (TENSION, the preset's force PID) or the calibration loop (PRETENSION). Through a servo
+# drive (an EPOS4) the host's force loop commands the drive's own loop instead of a duty, in the
+# same normalised unit so that one preset's structure serves every drive: VELOCITY (CSV) 1.0 is
+# the speed the unloaded motor reaches on full supply voltage (V / Ke), TORQUE (CST) 1.0 the
+# torque the stalled motor gives on it (Kt V / R): what a duty of 1.0 gives at those two extremes.
 DUTY = "duty"
+VELOCITY, TORQUE = "velocity", "torque"
 TENSION, PRETENSION = TENSION_LOOPS
-COMMANDS = (DUTY, TENSION, PRETENSION)
+COMMANDS = (DUTY, VELOCITY, TORQUE, TENSION, PRETENSION)
+HOST_COMMANDS = (DUTY, VELOCITY, TORQUE)   # what a host-side force loop can write (Link.command)
 FORCE_LOOPS = ("host", "board")   # where the force loop runs: the host (duty out) or each board
 
 
@@ -60,6 +66,9 @@ class Link(ABC):
     # "host": write takes duties only; "board": the boards run the force loop and write takes
     # tension set-points too (kind TENSION), the pid mode's duties still go through
     force_loop: str = "host"
+    # what the host's own loops write: DUTY (an H-bridge), VELOCITY or TORQUE (a servo drive in
+    # CSV or CST, normalised as above)
+    command: str = DUTY
 
     @abstractmethod
     def open(self) -> None: ...
@@ -88,15 +97,16 @@ class Link(ABC):
 
     @abstractmethod
     def write(self, cmd, kind: str = DUTY) -> None:
-        """This cycle's commands: duties in [-1, 1] (kind DUTY) or, with force_loop "board",
-        tension set-points [N] (kind TENSION)."""
+        """This cycle's commands: duties in [-1, 1] (kind DUTY; a servo drive's normalised velocity
+        or torque, the link's `command`) or, with force_loop "board", tension set-points [N]
+        (kind TENSION)."""
 
     def _kind(self, kind: str) -> str:
         """kind, checked against what this link takes (ValueError otherwise)."""
-        if kind == DUTY or (kind in (TENSION, PRETENSION) and self.force_loop == "board"):
+        if kind == self.command or (kind in (TENSION, PRETENSION) and self.force_loop == "board"):
             return kind
         raise ValueError(f"command kind {kind!r}: this link takes "
-                         f"{'duty or tension' if self.force_loop == 'board' else 'duty'} commands")
+                         f"{self.command}{' or tension' if self.force_loop == 'board' else ''} commands")
 
     @abstractmethod
     def close(self) -> None: ...

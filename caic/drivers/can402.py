@@ -70,7 +70,7 @@ class CanLink(Link):
         # thread feeds canopen (Feed -> Network.notify); per cycle the cycle's own thread does.
         self.network = canopen.Network(bus)
         self._reader = None
-        self.nodes = [BaseNode402(nid, canopen.import_od(str(eds), nid)) for nid in self.ids]
+        self.nodes = [BaseNode402(nid, self._object_dictionary(eds, nid)) for nid in self.ids]
         for node in self.nodes:
             self.network.add_node(node)
         self.heartbeat_timeout = heartbeat_timeout
@@ -88,11 +88,25 @@ class CanLink(Link):
         self._rpdo_cob = []  # the drives' RPDO1 COB-IDs, once read from the EDS
         self.pump = None  # lock-step with the drives in this thread: read() runs them first
 
+    def _object_dictionary(self, eds, nid: int):
+        """The drive's object dictionary as this host knows it (its EDS)."""
+        return canopen.import_od(str(eds), nid)
+
+    # the frames of this drive profile: TPDO1 (statusword, position, tension reading), the quick stop
+    TPDO1 = TPDO1
+
+    def _quick_stop_frame(self) -> bytes:
+        return RPDO1.pack(CW_QUICK_STOP, CST, 0, 0)
+
+    def _tension_N(self, readings: np.ndarray) -> np.ndarray:
+        """TPDO1's tension readings (ADC codes here) in newtons."""
+        return readings * self.N_per_code
+
     # --- callbacks (the bring-up reader's thread, then the cycle's) ------------------------------
     def _on_tpdo1(self, nid, data):
-        # the layout of the EDS's 1A00 (caic.protocol.cia402.TPDO1); a cycle waits for every drive's
+        # the layout of the drive's TPDO1 (caic.protocol.cia402.TPDO1); a cycle waits for every drive's
         with self._lock:
-            self._tpdo1[nid] = TPDO1.unpack_from(data)
+            self._tpdo1[nid] = self.TPDO1.unpack_from(data)
             self._got.add(nid)
 
     def _on_emcy(self, nid, err):
@@ -157,6 +171,10 @@ class CanLink(Link):
             node.rpdo[1]["Modes of operation"].raw = CST
             node.rpdo[1]["Target torque"].raw = 0
             node.rpdo[1]["Target tension"].raw = 0
+        self._enable()
+
+    def _enable(self) -> None:
+        """NMT to OPERATIONAL, every drive to OPERATION ENABLED, then the cycle's own routing."""
         self._rpdo_cob = [node.rpdo[1].cob_id for node in self.nodes]
         self._step = "switching the network to OPERATIONAL"
         self.network.nmt.state = "OPERATIONAL"
@@ -187,7 +205,7 @@ class CanLink(Link):
         self._stop_reader()
         self.opened = True
         self._step = "the first exchange"
-        self.write(np.zeros(self.n))  # one exchange, so the first read has feedback
+        self.write(np.zeros(self.n), self.command)  # one exchange, so the first read has feedback
 
     def _check_mapping(self, node) -> None:
         """The PDO communication and mapping objects read back from the drive by SDO, against the
@@ -203,14 +221,17 @@ class CanLink(Link):
                         raise LinkError(f"node {node.id}: 0x{index:04X}:{sub:02X} reads 0x{got & 0xFFFFFFFF:X} "
                                         f"after the PDO download, 0x{want:X} expected")
 
+    def _frames(self, cmd, kind: str) -> list:
+        """RPDO1 of every drive for this cycle's commands."""
+        if kind == DUTY:
+            return [RPDO1.pack(CW_ENABLE, CST, int(round(c * 1000)), 0)
+                    for c in np.clip(np.asarray(cmd, dtype=float), -1.0, 1.0)]
+        mode = TENSION_MODES[kind]   # a tension set-point for the boards' loop of this kind
+        return [RPDO1.pack(CW_ENABLE, mode, 0, int(round(c / TENSION_UNIT_N)))
+                for c in np.clip(np.asarray(cmd, dtype=float), 0.0, TENSION_MAX_N)]
+
     def write(self, cmd, kind: str = DUTY) -> None:
-        if self._kind(kind) == DUTY:
-            frames = [RPDO1.pack(CW_ENABLE, CST, int(round(c * 1000)), 0)
-                      for c in np.clip(np.asarray(cmd, dtype=float), -1.0, 1.0)]
-        else:   # a tension set-point for the boards' loop of this kind
-            mode = TENSION_MODES[kind]
-            frames = [RPDO1.pack(CW_ENABLE, mode, 0, int(round(c / TENSION_UNIT_N)))
-                      for c in np.clip(np.asarray(cmd, dtype=float), 0.0, TENSION_MAX_N)]
+        frames = self._frames(cmd, self._kind(kind))
         with self._lock:
             self._got.clear()
         try:
@@ -243,8 +264,8 @@ class CanLink(Link):
             if not sw & SW_FOLLOWS:
                 raise self._fail(f"node {nid}: does not follow the command value (statusword 0x{sw:04X}, bit 12 clear)")
         counts = np.array([v[1] for v in values], dtype=np.int64)
-        codes = np.array([v[2] for v in values], dtype=float)
-        return Feedback(counts, codes * self.N_per_code, tuple(states))
+        readings = np.array([v[2] for v in values], dtype=float)
+        return Feedback(counts, self._tension_N(readings), tuple(states))
 
     def _check_faults(self) -> None:
         """Raises LinkError (after the quick stop) for an EMCY or a heartbeat older than the
@@ -302,7 +323,7 @@ class CanLink(Link):
             return
         try:
             for cob in self._rpdo_cob:
-                self.network.send_message(cob, RPDO1.pack(CW_QUICK_STOP, CST, 0, 0))
+                self.network.send_message(cob, self._quick_stop_frame())
             self.network.sync.transmit()
         except (can.CanError, OSError) as exc:  # the bus itself may be what failed
             self._bus_ok = False

@@ -52,11 +52,14 @@ def connect(rf: RunFile, setup: section6.Setup, can_log=None, mode: str | None =
             if cfg.emulate:
                 import canopen
 
-                from firmware_sim.boards import EmulatedBoards
                 from firmware_sim.rig import Rig
                 conn.rig = Rig(setup.plant())
                 net = canopen.Network(open_bus(cfg.bus))
-                conn.boards = EmulatedBoards(conn.rig, net, node_ids=cfg.node_ids)
+                if cfg.profile == "epos4":
+                    from firmware_sim.epos4 import EmulatedEpos4 as Drives
+                else:
+                    from firmware_sim.boards import EmulatedBoards as Drives
+                conn.boards = Drives(conn.rig, net, node_ids=cfg.node_ids)
                 conn.boards.start()
                 cleanup.callback(net.disconnect)
                 cleanup.callback(conn.boards.stop)
@@ -69,12 +72,22 @@ def connect(rf: RunFile, setup: section6.Setup, can_log=None, mode: str | None =
                 except (OSError, ValueError) as exc:
                     raise LinkError(f"cannot write the CAN log {can_log}: {describe(exc)}") from exc
                 cleanup.callback(_close_log, can.Notifier(tap, [_Forward(logger)]), tap, logger)
-            conn.link = CanLink(open_bus(cfg.bus), node_ids=cfg.node_ids,
-                                heartbeat_timeout=cfg.heartbeat_timeout_s,
-                                rpdo_timeout_ms=int(cfg.rpdo_timeout_ms), force_loop=cfg.force_loop,
-                                period_s=setup.config.controller.period_s,
-                                quick_stop_option=cfg.quick_stop_option,
-                                board_gains=gains)
+            common = {"node_ids": cfg.node_ids, "heartbeat_timeout": cfg.heartbeat_timeout_s,
+                      "period_s": setup.config.controller.period_s,
+                      "quick_stop_option": cfg.quick_stop_option}
+            if cfg.profile == "epos4":
+                from caic.drivers.epos4 import Epos4Link
+                e = cfg.epos4
+                conn.where = f"EPOS4 {e.mode.upper()} over CANopen ({cfg.bus or 'can.conf'})"
+                conn.link = Epos4Link(open_bus(cfg.bus), mode=e.mode, m_per_count=e.m_per_count,
+                                      tension_N_per_mV=e.tension_N_per_mV, tension_offset_mV=e.tension_offset_mV,
+                                      full_scale_rpm=e.full_scale_rpm, torque_full_scale_mNm=e.torque_full_scale_mNm,
+                                      host_node_id=e.host_node_id, host_heartbeat_ms=e.host_heartbeat_ms,
+                                      consumer_heartbeat_ms=e.consumer_heartbeat_ms, abort_option=e.abort_option,
+                                      **common)
+            else:
+                conn.link = CanLink(open_bus(cfg.bus), rpdo_timeout_ms=int(cfg.rpdo_timeout_ms),
+                                    force_loop=cfg.force_loop, board_gains=gains, **common)
         else:
             import serial
 

@@ -33,10 +33,10 @@ from typing import NamedTuple
 import numpy as np
 
 from caic import CAIC, AICParams, Chain, ForcePID, LengthPID, PIDParams, Segment
-from caic.config import MODES, RigConfig, load_rig
+from caic.config import MODES, RigConfig, for_command, load_rig
 from caic.schema import ConfigFileError
 from caic.coord import LOAD_SUM, TENSION_LOW, TORQUE
-from caic.drivers import DUTY, PRETENSION, TENSION, Feedback, Link, LinkError
+from caic.drivers import DUTY, PRETENSION, TENSION, VELOCITY, Feedback, Link, LinkError
 from caic.errors import CaicError
 from caic.runtime import Observer, Pacer, Recorder, RunEnd, Runtime, Step, Terminated, ending
 
@@ -200,10 +200,19 @@ def force_pid_params(preset, dt: float) -> PIDParams:
                      out_min=-1.0, out_max=1.0)
 
 
-def law(setup: Setup, sc: Scenario, chain: Chain, force_loop: str = "host"):
+def feedforward(per_N: float, command: str = DUTY) -> float:
+    """The force loop's feedforward on T_nom for a host loop that writes `command`: the preset's
+    (a duty, or a CST drive's torque in the same normalised unit, holds a tension at standstill
+    in proportion to it), none for a CSV drive's velocity (holding a tension needs no speed: the
+    drive's velocity loop integrates the current that holds it)."""
+    return 0.0 if command == VELOCITY else per_N
+
+
+def law(setup: Setup, sc: Scenario, chain: Chain, force_loop: str = "host", command: str = DUTY):
     """The law of the scenario's mode (a LengthPID for pid, else a CAIC with the preset and the
     impedance overrides applied): one C call per cycle for all m cables. With force_loop "board"
-    the CAIC's own force PID has no gains (its T_nom goes to the boards, whose loops follow it)."""
+    the CAIC's own force PID has no gains (its T_nom goes to the boards, whose loops follow it);
+    command: what the host's loop writes (the link's `command`)."""
     c = setup.config.controller
     dt, m = c.period_s, chain.n_cables
     if sc.mode == "pid":
@@ -217,7 +226,8 @@ def law(setup: Setup, sc: Scenario, chain: Chain, force_loop: str = "host"):
     host = force_loop == "host"
     return CAIC(AICParams(k=pr.k, Kbar=kbar, Dbar=dbar, gamma1=pr.gamma1, gamma2=pr.gamma2),
                 force_pid_params(pr, dt) if host else PIDParams(kp=0.0), n=m, dt=dt,
-                preload=c.preload_N, w0=pr.w0, ff=pr.feedforward_duty_per_N if host else 0.0,
+                preload=c.preload_N, w0=pr.w0,
+                ff=feedforward(pr.feedforward_duty_per_N, command) if host else 0.0,
                 **monitor_bounds(setup, chain))
 
 
@@ -249,11 +259,12 @@ class Pretension:
     from the tensions found to the preload over ramp_s (the paper's motors "driven synchronously
     to increase the tension"; a step holds a lead screw's drive at its current limit)."""
 
-    def __init__(self, setup: Setup, m: int, force_loop: str = "host"):
+    def __init__(self, setup: Setup, m: int, force_loop: str = "host", command: str = DUTY):
         c = setup.config.controller
         self.preload = np.full(m, c.preload_N)
         self.ramp = c.pretension.ramp_s
-        self.ff = c.pretension.feedforward_duty_per_N
+        self.command = command
+        self.ff = feedforward(c.pretension.feedforward_duty_per_N, command)
         self.start = None   # (t, tensions) when the loop began
         self.pid = ForcePID(PIDParams(kp=c.pretension.kp_duty_per_N, ki=c.pretension.ki_duty_per_Ns,
                                       out_min=-1.0, out_max=1.0), n=m, dt=c.period_s) \
@@ -270,14 +281,15 @@ class Pretension:
         sp = self.setpoint(t, fb.tension_N)
         if self.pid is None:
             return Step(sp, PRETENSION)
-        return Step(self.pid.step(sp, fb.tension_N, ff=self.ff * sp))
+        return Step(self.pid.step(sp, fb.tension_N, ff=self.ff * sp), self.command)
 
 
 class Cycle(NamedTuple):
     """What the tracking controller read and decided in one cycle (the recorded fields)."""
-    cmd: np.ndarray      # what is written: duties (positive winds in), or tension set-points [N]
-    kind: str            # caic.drivers.DUTY or TENSION
-    duty: np.ndarray     # the motor duties the host computed (NaN where the boards' loops do)
+    cmd: np.ndarray      # what is written: duties (positive winds in; a servo drive's normalised
+                         # velocity or torque), or tension set-points [N]
+    kind: str            # caic.drivers.DUTY (VELOCITY, TORQUE) or TENSION
+    duty: np.ndarray     # the motor commands the host computed (NaN where the boards' loops do)
     theta_d: np.ndarray  # [rad] desired joint angles
     ld: np.ndarray       # [m] desired cable lengths (inverse kinematics)
     l: np.ndarray        # [m] measured cable lengths (encoders)  # noqa: E741
@@ -291,12 +303,13 @@ class Tracking:
     lengths from the encoders zeroed at calibration, then the law (one C call)."""
 
     def __init__(self, setup: Setup, sc: Scenario, chain: Chain, offsets, l_cal, counts0, m_per_count,
-                 force_loop: str = "host"):
+                 force_loop: str = "host", command: str = DUTY):
         self.tr, self.hold, self.mode = setup.config.trajectory, sc.hold, sc.mode
         self.chain, self.offsets = chain, offsets
         self.l_cal, self.counts0, self.m_per_count = l_cal, counts0, m_per_count
         self.board = force_loop == "board" and sc.mode != "pid"   # T_nom to the boards' loops
-        self.law = law(setup, sc, chain, force_loop)
+        self.law = law(setup, sc, chain, force_loop, command)
+        self.command = command
         m = chain.n_cables
         self._u0 = np.zeros(m)
         self._no_duty = np.full(m, np.nan)
@@ -313,11 +326,11 @@ class Tracking:
         T = fb.tension_N
         if self.monitor is not None:
             cmd = self.law.step(l, ld)
-            return Cycle(cmd, DUTY, cmd, th_d, ld, l, T, self._u0, self.monitor.monitor(T, cmd))
+            return Cycle(cmd, self.command, cmd, th_d, ld, l, T, self._u0, self.monitor.monitor(T, cmd))
         out = self.law.step(l, T, ld, ld_dot)
         if self.board:
             return Cycle(out.T_nom, TENSION, self._no_duty, th_d, ld, l, T, out.u, out.flags)
-        return Cycle(out.cmd, DUTY, out.cmd, th_d, ld, l, T, out.u, out.flags)
+        return Cycle(out.cmd, self.command, out.cmd, th_d, ld, l, T, out.u, out.flags)
 
 
 class PlantTruth(Observer):
@@ -369,15 +382,16 @@ class Run:
 
 
 def simulate(setup: Setup, sc: Scenario, progress=None, io_delay_cycles: int = 0,
-             force_loop: str = "host") -> Run:
+             force_loop: str = "host", drive: str = "hbridge") -> Run:
     """One experiment on the plant in this process, driven through DirectLink as a board would;
     io_delay_cycles 0 is the paper's myRIO tick, 1 a SYNC-based drive (see firmware_sim.direct);
-    force_loop "board": the boards' own 1 kHz tension loops ([controller.board_loop])."""
+    force_loop "board": the boards' own 1 kHz tension loops ([controller.board_loop]); drive
+    "csv"/"cst": a servo drive on each motor (the rig's [servo]) instead of the H-bridge."""
     from firmware_sim.direct import DirectLink
     from firmware_sim.rig import Rig
     gains = board_gains(setup, sc.mode) if force_loop == "board" else None
     rig = Rig(setup.plant())
-    return experiment(setup, sc, DirectLink(rig, io_delay_cycles, force_loop, gains), rig, progress)
+    return experiment(setup, sc, DirectLink(rig, io_delay_cycles, force_loop, gains, drive), rig, progress)
 
 
 def experiment(setup: Setup, sc: Scenario, link: Link, rig=None, progress=None,
@@ -390,6 +404,8 @@ def experiment(setup: Setup, sc: Scenario, link: Link, rig=None, progress=None,
         raise ValueError(f"mode: must be one of {', '.join(MODES)}, got {sc.mode!r}")
     if not (math.isfinite(sc.duration) and sc.duration > 0):
         raise ValueError(f"duration: must be > 0 s, got {sc.duration}")
+    # the presets for what the link's drives take ([controller.velocity] for a CSV servo drive)
+    setup = replace(setup, config=for_command(setup.config, link.command, str(setup.path)))
     c = setup.config.controller
     dt = c.period_s
     err = setup.model_error if sc.model_error is None else sc.model_error
@@ -414,7 +430,7 @@ def experiment(setup: Setup, sc: Scenario, link: Link, rig=None, progress=None,
     try:
         # calibration steps 1-3: the support holds the straight pose while a tension loop brings
         # the cables to their preload; the encoders are zeroed; the support comes out
-        pre = Pretension(setup, m, link.force_loop)
+        pre = Pretension(setup, m, link.force_loop, link.command)
         for k in range(n_pre):
             rt.cycle(k * dt, pre)
         counts0 = rt.read().counts
@@ -425,7 +441,8 @@ def experiment(setup: Setup, sc: Scenario, link: Link, rig=None, progress=None,
             # no calibration: the encoder zero is the rig's nominal length (the model without the
             # error), so the model never meets the rig at a common pose
             l_cal = setup.chain().cable_lengths(np.zeros(chain.n_joints))
-        ctl = Tracking(setup, sc, chain, offsets, l_cal, counts0, link.m_per_count, link.force_loop)
+        ctl = Tracking(setup, sc, chain, offsets, l_cal, counts0, link.m_per_count, link.force_loop,
+                       link.command)
         for k in range(n):
             t = k * dt
             rt.cycle(t, ctl, observers)

@@ -23,6 +23,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
 
+from caic.config import for_command
 from caic.experiments.section6 import (SETTLE_S, ModelError, Scenario, load, metrics, model_error_share,
                                        push_response, push_window, simulate)
 
@@ -64,13 +65,26 @@ def _stiffness_job(config: str, mode: str, kbar: float, push: tuple, duration: f
 
 PATHS = {"myRIO tick": {"io_delay_cycles": 0, "force_loop": "host"},
          "board loop + SYNC": {"io_delay_cycles": 1, "force_loop": "board"},
-         "host loop + SYNC": {"io_delay_cycles": 1, "force_loop": "host"}}
+         "host loop + SYNC": {"io_delay_cycles": 1, "force_loop": "host"},
+         "host loop + CSV drive": {"io_delay_cycles": 1, "force_loop": "host", "drive": "csv"},
+         "host loop + CST drive": {"io_delay_cycles": 1, "force_loop": "host", "drive": "cst"}}
+PATH_NAMES = {"myrio": "myRIO tick", "board": "board loop + SYNC", "host": "host loop + SYNC",
+              "csv": "host loop + CSV drive", "cst": "host loop + CST drive"}   # --paths
+DEFAULT_PATHS = ("myRIO tick", "board loop + SYNC", "host loop + SYNC")
+_COMMAND = {"hbridge": "duty", "csv": "velocity", "cst": "torque"}
+
+
+def _for_path(setup, path: str):
+    """The setup whose presets a path's drive takes ([controller.velocity] for CSV), with the
+    overrides folded in (so that a swept value is not overridden again)."""
+    c = for_command(setup.config, _COMMAND[PATHS[path].get("drive", "hbridge")], str(setup.path))
+    return replace(setup, config=replace(c, controller=replace(c.controller, velocity={}, torque={})))
 GAIN_KEY = {"pid": ("pid", "kp_duty_per_m"), "position": ("position", "output_scale_duty_per_unit"),
             "tension": ("tension", "output_scale_duty_per_unit")}
 
 
 def _gain_job(config: str, mode: str, value: float, path: str, duration: float) -> dict:
-    setup = load(config)
+    setup = _for_path(load(config), path)
     table, key = GAIN_KEY[mode]
     c = setup.config
     preset = replace(getattr(c.controller, table), **{key: value})
@@ -83,7 +97,7 @@ def _gain_job(config: str, mode: str, value: float, path: str, duration: float) 
             "oscillates": bool(m["constraint_violations"] > 0 or m["tension_min_N"] < 10.0)}
 
 
-def gain(config: str, mode: str, values, duration: float, out: pathlib.Path, paths=tuple(PATHS),
+def gain(config: str, mode: str, values, duration: float, out: pathlib.Path, paths=DEFAULT_PATHS,
          workers: int = 0, progress=None) -> dict:
     """The mode's loop gain over values on each path; writes gain.json and gain.png, returns the
     table with, per path, the lowest value that oscillates (the onset) and the margin of the
@@ -98,16 +112,17 @@ def gain(config: str, mode: str, values, duration: float, out: pathlib.Path, pat
         raise ValueError(f"paths: unknown {unknown}; one of {', '.join(PATHS)}")
     setup = load(config)
     table, key = GAIN_KEY[mode]
-    current = getattr(getattr(setup.config.controller, table), key)
+    current = {p: getattr(getattr(_for_path(setup, p).config.controller, table), key) for p in paths}
     workers = workers or os.cpu_count() or 1
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(_gain_job, (config, mode, v, p, duration)) for p in paths for v in sorted(values)]
     rows = _run_pool(jobs, workers, progress)
     onset = {p: min((r["value"] for r in rows if r["path"] == p and r["oscillates"]), default=None)
              for p in paths}
-    doc = {"mode": mode, "key": f"[controller.{table}] {key}", "rig_value": current,
+    doc = {"mode": mode, "key": f"[controller.{table}] {key}", "rig_value": current[paths[0]],
            "duration_s": duration, "config": config, "onset": onset,
-           "margin": {p: (o / current if o else None) for p, o in onset.items()},
+           "rig_value_per_path": current,
+           "margin": {p: (o / current[p] if o else None) for p, o in onset.items()},
            "definition": "oscillates: an eq. (36) violation or a cable below 10 N; onset: the lowest "
                          "value swept that oscillates; margin: onset / the rig file's value",
            "rows": rows}
@@ -121,7 +136,8 @@ def gain(config: str, mode: str, values, duration: float, out: pathlib.Path, pat
         ax.loglog([r["value"] for r in rs], [r["tracking_error_max_m"] for r in rs], "o-", color=f"C{k}", label=p)
         bad = [r for r in rs if r["oscillates"]]
         ax.loglog([r["value"] for r in bad], [r["tracking_error_max_m"] for r in bad], "x", color="k", ms=9)
-    ax.axvline(current, color="0.5", ls="--", label="rig file's value")
+    for k, p in enumerate(paths):
+        ax.axvline(current[p], color=f"C{k}", ls="--", lw=0.8, label=f"rig file's value ({p})")
     _finish(fig, ax, out / "gain.png", doc["key"], "tracking_error_max_m",
             f"{mode}: the loop gain swept (x: oscillates)")
     return doc

@@ -1,0 +1,184 @@
+"""A maxon EPOS4 per cable over CAN, the host running AIC and force loop (force_loop "host"): the
+drive's own loops do the rest, cyclic synchronous velocity (CSV, the drive's velocity PI around its
+current loop: the host's force loop commands motor speed) or torque (CST, a current source).
+
+Only objects an EPOS4 has (caic.protocol.epos4, its object list with the source): in
+PRE-OPERATIONAL the host downloads its PDO mapping (disable, map, enable; caic.protocol.epos4's
+layouts) and reads every entry back, writes 0x1005 (SYNC COB-ID), 0x60C2 (the control period),
+0x605A (quick stop option), 0x6007 (what the drive does when this host falls silent) and 0x1016:01
+(it consumes this host's heartbeat, which the link produces from open to close: that replaces the
+project board's RPDO watchdog), sets 0x6060 and reads 0x6061 back, and reads 0x6076 (the rated
+torque, the base of 0x6071). The drive's tuning (current and velocity loops, current limit) is
+the drive's own, as its commissioning left it; the host reads 0x3001:02 for the record.
+
+The host's commands are normalised (caic.drivers.VELOCITY, TORQUE): 1.0 is `full_scale_rpm` in
+CSV and `torque_full_scale_mNm` in CST, from the run file with their derivation. The feedback's
+units come from the run file too: `m_per_count` (the position's increments), `tension_N_per_mV`
+and `tension_offset_mV` (the amplifier on analog input 1).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from caic.drivers import LinkError, TORQUE, VELOCITY
+from caic.drivers.can402 import CanLink
+from caic.protocol import epos4
+from caic.protocol.cia402 import CW_ENABLE, CW_QUICK_STOP, SYNC_COB
+
+HEARTBEAT_COB = 0x700   # + node id (CiA 301)
+NMT_OPERATIONAL = 0x05
+
+
+class Epos4Link(CanLink):
+    TPDO1 = epos4.TPDO1
+
+    def __init__(self, bus=None, node_ids=(1, 2, 3), eds=None, mode: str = "csv", *,
+                 m_per_count: float, tension_N_per_mV: float, tension_offset_mV: float = 0.0,
+                 full_scale_rpm: float, torque_full_scale_mNm: float, host_node_id: int = 127,
+                 host_heartbeat_ms: int = 50, consumer_heartbeat_ms: int = 150, abort_option: int = 3,
+                 **kwargs):
+        """eds: maxon's EDS of the drive, or None for the project's object list (the same objects).
+        mode "csv" or "cst"; the heartbeat this host produces every host_heartbeat_ms (COB-ID
+        0x700 + host_node_id), which each drive expects within consumer_heartbeat_ms, reacting
+        per abort_option (0x6007: 1 fault, 2 disable voltage, 3 quick stop) when it does not come."""
+        if mode not in epos4.MODES:
+            raise ValueError(f"mode: one of {', '.join(epos4.MODES)}, got {mode!r}")
+        if kwargs.get("force_loop", "host") != "host":
+            raise ValueError("force_loop: an EPOS4 runs no tension loop of its own; the force loop runs on the "
+                             "host (force_loop 'host')")
+        if abort_option not in epos4.ABORT_OPTIONS:
+            raise ValueError(f"abort_option: one of {sorted(epos4.ABORT_OPTIONS)} (0x6007), got {abort_option!r}")
+        if not 1 <= host_node_id <= 127 or host_node_id in node_ids:
+            raise ValueError(f"host_node_id: 1..127 and not a drive's, got {host_node_id!r}")
+        if not 0 < host_heartbeat_ms < consumer_heartbeat_ms <= 0xFFFF:
+            raise ValueError(f"heartbeat: the host's period ({host_heartbeat_ms} ms) must be shorter than the "
+                             f"drives' consumer time ({consumer_heartbeat_ms} ms)")
+        for name, v in (("m_per_count", m_per_count), ("tension_N_per_mV", tension_N_per_mV),
+                        ("full_scale_rpm", full_scale_rpm), ("torque_full_scale_mNm", torque_full_scale_mNm)):
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: must be > 0, got {v!r}")
+        self.mode = mode
+        self.command = VELOCITY if mode == "csv" else TORQUE
+        self._mode_code = epos4.MODES[mode]
+        self._eds = eds
+        super().__init__(bus, node_ids, eds=eds, **kwargs)
+        self.m_per_count = m_per_count
+        self._N_per_mV, self._offset_mV = tension_N_per_mV, tension_offset_mV
+        self._rpm, self._torque_mNm = full_scale_rpm, torque_full_scale_mNm
+        self._per_mille = None   # per mille of 0x6076 per unit command, once 0x6076 is read
+        self.host_node_id, self._hb_ms, self._consumer_ms = host_node_id, host_heartbeat_ms, consumer_heartbeat_ms
+        self.abort_option = abort_option
+        self._heartbeat = None
+        self.current_limit_mA = None   # 0x3001:02 as read at bring-up, per drive
+
+    def _object_dictionary(self, eds, nid: int):
+        return epos4.object_dictionary(nid) if eds is None else super()._object_dictionary(eds, nid)
+
+    def _quick_stop_frame(self) -> bytes:
+        return epos4.RPDO1.pack(CW_QUICK_STOP, 0, 0)
+
+    def _tension_N(self, readings: np.ndarray) -> np.ndarray:
+        return (readings - self._offset_mV) * self._N_per_mV
+
+    def _frames(self, cmd, kind: str) -> list:
+        c = np.clip(np.asarray(cmd, dtype=float), -1.0, 1.0)
+        if kind == VELOCITY:
+            return [epos4.RPDO1.pack(CW_ENABLE, int(round(x * self._rpm)), 0) for x in c]
+        return [epos4.RPDO1.pack(CW_ENABLE, 0, int(np.clip(round(x * self._per_mille), -32768, 32767)))
+                for x in c]
+
+    def _map(self, pdo, layout, trans_type: int) -> None:
+        pdo.clear()
+        for index, sub, _ in layout:
+            pdo.add_variable(index, sub)
+        pdo.trans_type = trans_type
+        pdo.enabled = True
+
+    def _bring_up(self) -> None:
+        for node in self.nodes:
+            nid = node.id
+            # the PDO layouts this host speaks; the other PDOs off
+            node.rpdo.read(from_od=True)
+            node.tpdo.read(from_od=True)
+            for k, pdo in node.rpdo.map.items():
+                if k > 1:
+                    pdo.clear()
+                    pdo.enabled = False
+            for k, pdo in node.tpdo.map.items():
+                if k > 2:
+                    pdo.clear()
+                    pdo.enabled = False
+            self._map(node.rpdo[1], epos4.RPDO1_MAP, 1)
+            self._map(node.tpdo[1], epos4.TPDO1_MAP, 1)
+            self._map(node.tpdo[2], epos4.TPDO2_MAP, epos4.TPDO2_EVERY)
+            node.setup_402_state_machine(read_pdos=False)
+            node.emcy.add_callback(lambda e, nid=nid: self._on_emcy(nid, e))
+            node.nmt.add_heartbeat_callback(lambda s, nid=nid: self._on_heartbeat(nid, s))
+        # the host's heartbeat, consumed by every drive from here on (CiA 301: a consumer starts
+        # watching with the first heartbeat it receives)
+        self._step = "starting this host's heartbeat"
+        self._heartbeat = self.network.send_periodic(HEARTBEAT_COB + self.host_node_id, [NMT_OPERATIONAL],
+                                                     self._hb_ms / 1000.0)
+        limits = []
+        for node in self.nodes:
+            self._step = f"at node {node.id}: waiting 2 s for its heartbeat (is it powered, on the bus, id {node.id}?)"
+            node.nmt.wait_for_heartbeat(timeout=2.0)
+            self._step = f"at node {node.id}: downloading its PDO mapping (RPDO 1-4, TPDO 1-4)"
+            node.rpdo.save()
+            node.tpdo.save()
+            self._step = f"at node {node.id}: reading its PDO mapping back"
+            self._read_back(node)
+            self._step = (f"at node {node.id}: SDO set-up (0x1005 SYNC, 0x60C2 period, 0x605A quick stop, "
+                          f"0x6007 abort connection, 0x1016 heartbeat consumer, 0x6060 mode)")
+            node.sdo[0x1005].raw = SYNC_COB
+            node.sdo[0x60C2][1].raw, node.sdo[0x60C2][2].raw = self._interpolation
+            node.sdo[0x605A].raw = self.quick_stop_option
+            node.sdo[0x6007].raw = self.abort_option
+            node.sdo[0x1016][1].raw = (self.host_node_id << 16) | self._consumer_ms
+            node.sdo[0x6060].raw = self._mode_code
+            if node.sdo[0x6061].raw != self._mode_code:
+                raise LinkError(f"node {node.id}: 0x6061 reads mode {node.sdo[0x6061].raw} after 0x6060 = "
+                                f"{self._mode_code} ({self.mode.upper()})")
+            self._step = f"at node {node.id}: reading 0x6076 (motor rated torque) and 0x3001:02 (current limit)"
+            rated = node.sdo[0x6076].raw
+            if rated <= 0:
+                raise LinkError(f"node {node.id}: 0x6076 (motor rated torque) reads {rated}: the drive's motor "
+                                f"data are not set")
+            per_mille = self._torque_mNm * 1e6 / rated   # [uNm] / [uNm] * 1000
+            if self._per_mille is not None and abs(per_mille - self._per_mille) > 1e-9 * per_mille:
+                raise LinkError(f"node {node.id}: 0x6076 = {rated} uNm differs from the other drives'")
+            self._per_mille = per_mille
+            limits.append(node.sdo[0x3001][2].raw)
+        self.current_limit_mA = limits
+        for node in self.nodes:
+            node.rpdo[1]["Controlword"].raw = 0
+        self._enable()
+
+    def _read_back(self, node) -> None:
+        """Every entry of the PDOs this host uses, read back by SDO (LinkError naming the first that
+        differs from what was downloaded)."""
+        for comm, mapping, layout, trans in ((0x1400, 0x1600, epos4.RPDO1_MAP, 1),
+                                            (0x1800, 0x1A00, epos4.TPDO1_MAP, 1),
+                                            (0x1801, 0x1A01, epos4.TPDO2_MAP, epos4.TPDO2_EVERY)):
+            want = {(mapping, 0): len(layout), (comm, 2): trans,
+                    **{(mapping, k): epos4.mapping_entry(*e) for k, e in enumerate(layout, 1)}}
+            for (index, sub), value in want.items():
+                got = node.sdo[index][sub].raw
+                if got != value:
+                    raise LinkError(f"node {node.id}: 0x{index:04X}:{sub:02X} reads 0x{got:X} after the PDO "
+                                    f"download, 0x{value:X} expected")
+            cob = node.sdo[comm][1].raw
+            if cob & 0x80000000:
+                raise LinkError(f"node {node.id}: 0x{comm:04X}:01 reads 0x{cob:08X}: the PDO is not enabled")
+
+    def close(self) -> None:
+        if self.opened:
+            self._stop_all()
+            self.opened = False
+        if self._heartbeat is not None:   # after the quick stop: the drives saw this host to the end
+            try:
+                self._heartbeat.stop()
+            except Exception:   # noqa: BLE001 - a bus already gone has no task to stop
+                pass
+            self._heartbeat = None
+        super().close()

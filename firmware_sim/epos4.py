@@ -1,0 +1,271 @@
+"""Emulated maxon EPOS4 drives on canopen.LocalNode, one per cable, sharing one rig plant: the drive
+the host reaches through caic.drivers.epos4 (force loop on the host, the drive's own loops below).
+
+Each drive's object dictionary is the EPOS4 object list (caic.protocol.epos4, with its source),
+and it behaves as the EPOS4 firmware specification describes, as far as this project uses it:
+- PDOs as the host maps them: communication and mapping objects written by SDO only in
+  PRE-OPERATIONAL (abort 0x08000022 otherwise), only objects the list marks mappable in that
+  direction (0x06040041), at most 64 bits (0x06040042); a PDO is received or sent as its mapping
+  says once it is enabled. SYNC COB-ID 0x80 only; 0x60C2 must state the plant's control period.
+- On every SYNC (transmission type 1): the RPDO received before it is latched, the 402 state
+  machine runs on its controlword (firmware_sim.boards.Drive402, with 0x605A), the inputs are
+  sampled at the SYNC (position in increments, velocity in rpm, torque actual in per mille of
+  0x6076, analog input 1: the tension amplifier's voltage on a +-10 V 12-bit input, in mV) and
+  sent, then the plant runs one control period under the latched target: CSV (9) 0x60FF [rpm] for
+  the drive's velocity loop, CST (10) 0x6071 [per mille] as its current demand
+  (firmware_sim.board_loop.ServoDrives: the plant's [servo] table). A quick stop brakes on the
+  velocity loop (target 0), then per 0x605A; a power stage that is off free-wheels.
+- The host's heartbeat is consumed (0x1016:01, node id and time; watching starts with the first
+  heartbeat, CiA 301): when it is late the drive acts per 0x6007 (1: fault, EMCY 0x8130;
+  2: disable voltage; 3: quick stop). Over-current for longer than 0.5 s (EMCY 0x2310) and a nut
+  outside its travel (0x8611) fault the drive.
+"""
+from __future__ import annotations
+
+import math
+import struct
+import time
+
+import canopen
+import canopen.sdo
+from canopen.objectdictionary import ODRecord
+
+from caic.drivers import TORQUE, VELOCITY
+from caic.protocol import epos4
+from caic.protocol.cia402 import SW_FOLLOWS, SYNC_COB, interpolation_period
+from firmware_sim.board_loop import Boards
+from firmware_sim.boards import (NMT_COB, SDO_DEVICE_STATE, SDO_INCOMPATIBLE, SDO_NOT_MAPPABLE,
+                                 SDO_VALUE_RANGE, BusDrives, Drive402)
+from firmware_sim.rig import Rig
+
+SDO_PDO_LENGTH = 0x06040042    # the number and length of the objects to be mapped exceeds the PDO length
+_FORMAT = {"INTEGER8": "b", "INTEGER16": "h", "INTEGER32": "i", "UNSIGNED8": "B", "UNSIGNED16": "H",
+           "UNSIGNED32": "I"}
+_KIND_OF_MODE = {epos4.CSV: VELOCITY, epos4.CST: TORQUE}
+_COMM = {**{0x1400 + k: ("rx", k + 1) for k in range(4)}, **{0x1800 + k: ("tx", k + 1) for k in range(4)}}
+_MAPPING = {**{0x1600 + k: ("rx", k + 1) for k in range(4)}, **{0x1A00 + k: ("tx", k + 1) for k in range(4)}}
+
+
+class _Pdo:
+    """One PDO of a drive as its objects configure it: COB-ID, valid, transmission type, mapping."""
+
+    def __init__(self, cob: int, trans: int):
+        self.cob, self.valid, self.trans = cob & 0x7FF, not cob & 0x80000000, trans
+        self.entries = []   # (index, sub) in order
+        self.struct = struct.Struct("<")
+
+    def remap(self, entries) -> None:
+        objs = epos4.objects()
+        self.entries = list(entries)
+        self.struct = struct.Struct("<" + "".join(_FORMAT[objs[e].type] for e in self.entries))
+
+
+class EmulatedEpos4(BusDrives):
+    """The EPOS4 drives of one rig on a canopen network (node ids 1..3 by default)."""
+
+    def __init__(self, rig: Rig, network: canopen.Network, node_ids=(1, 2, 3),
+                 over_current_s: float = 0.5, travel_m: float = 0.02):
+        if rig.p.servo is None:
+            raise ValueError("the rig file has no [servo] table: no EPOS4 parameters to emulate")
+        super().__init__(rig, network, node_ids, over_current_s, travel_m)
+        p, sv = rig.p, rig.p.servo
+        self.boards = Boards(rig)
+        self.values = []   # per drive: (index, sub) -> value, the objects the firmware itself keeps
+        for nid in self.ids:
+            node = canopen.LocalNode(nid, epos4.object_dictionary(nid))
+            network.add_node(node)
+            self.nodes.append(node)
+            od = node.object_dictionary
+            v = {(index, sub): (od[index][sub] if isinstance(od[index], ODRecord) else od[index]).default
+                 for index, sub in epos4.objects()}
+            # the drive as commissioned for this motor (EPOS Studio's start-up and tuning)
+            v[(0x3001, 1)] = int(round(sv.rated_torque_Nm / p.motor.torque_constant_Nm_per_A * 1000))
+            v[(0x3001, 2)] = int(round(p.motor.current_limit_A * 1000))
+            v[(0x3001, 5)] = int(round(p.motor.torque_constant_Nm_per_A * 1e6))
+            v[(0x30A2, 1)] = int(round(sv.velocity_kp_A_s_per_rad * 1e6))
+            v[(0x30A2, 2)] = int(round(sv.velocity_ki_A_per_rad * 1e6))
+            v[(0x6076, 0)] = int(round(sv.rated_torque_Nm * 1e6))
+            v[(0x6080, 0)] = int(round(p.no_load_speed_rad_s * 60 / (2 * math.pi)))
+            self.values.append(v)
+        self.drives = [Drive402(v[(0x605A, 0)]) for v in self.values]
+        self._rx = [{k: _Pdo(v[(0x1400 + k - 1, 1)], v[(0x1400 + k - 1, 2)]) for k in range(1, 5)}
+                    for v in self.values]
+        self._tx = [{k: _Pdo(v[(0x1800 + k - 1, 1)], v[(0x1800 + k - 1, 2)]) for k in range(1, 5)}
+                    for v in self.values]
+        self._subscribed = {}   # cob -> (drive, pdo number)
+        self._latched = [dict() for _ in self.ids]   # the RPDO values received since the last SYNC
+        self._rpm_to_cmd = 2 * math.pi / 60 / p.no_load_speed_rad_s   # rpm -> normalised velocity
+        self._pm_to_cmd = sv.rated_torque_Nm / 1000 / p.motor.torque_constant_Nm_per_A / p.stall_current_A
+        self._N_per_mV = sv.analog_N_per_V / 1000.0
+        self._mV_per_code = 2 * sv.analog_range_V * 1000 / (2 ** sv.analog_bits)
+        self._range_mV = sv.analog_range_V * 1000
+        self._period = p.plant.control_period_s
+        self._period_obj = interpolation_period(self._period)
+        self._hb_last = [None] * len(self.ids)   # the consumed heartbeat: when it last came
+        self.heartbeat_reaction = [None] * len(self.ids)   # (what, seconds after the last heartbeat)
+        self._hb_cobs = set()   # the heartbeat COB-IDs listened to
+        for i, node in enumerate(self.nodes):
+            node.add_write_callback(lambda index, subindex, od, data, i=i: self._on_write(i, index, subindex, od, data))
+            node.add_read_callback(lambda index, subindex, od, i=i: self._on_read(i, index, subindex))
+        network.subscribe(SYNC_COB, self._on_sync)
+        network.subscribe(NMT_COB, self._on_nmt)
+
+    # --- SDO ---------------------------------------------------------------------------------
+    def _on_read(self, i: int, index: int, sub: int):
+        return self.values[i].get((index, sub))
+
+    def _on_write(self, i: int, index: int, sub: int, od, data: bytes) -> None:
+        value = od.decode_raw(data)
+        v, node = self.values[i], self.nodes[i]
+        objs = epos4.objects()
+        if index in _COMM or index in _MAPPING:
+            if node.nmt.state != "PRE-OPERATIONAL":
+                raise canopen.sdo.SdoAbortedError(SDO_DEVICE_STATE)
+            if index in _MAPPING and sub >= 1:
+                key = ((value >> 16) & 0xFFFF, (value >> 8) & 0xFF)
+                e = objs.get(key)
+                direction = _MAPPING[index][0]
+                if e is None or e.pdo != direction or epos4.BITS[epos4._TYPES[e.type]] != value & 0xFF:
+                    raise canopen.sdo.SdoAbortedError(SDO_NOT_MAPPABLE)
+            if index in _MAPPING and sub == 0 and value:
+                entries = [v.get((index, k), 0) for k in range(1, value + 1)]
+                if any(not e for e in entries):
+                    raise canopen.sdo.SdoAbortedError(SDO_INCOMPATIBLE)
+                if sum(e & 0xFF for e in entries) > 64:
+                    raise canopen.sdo.SdoAbortedError(SDO_PDO_LENGTH)
+        elif index == 0x1005 and value & 0x7FF != SYNC_COB:
+            raise canopen.sdo.SdoAbortedError(SDO_INCOMPATIBLE)
+        elif index == 0x60C2 and value != self._period_obj[sub - 1]:
+            raise canopen.sdo.SdoAbortedError(SDO_VALUE_RANGE)
+        elif index == 0x6060 and value not in _KIND_OF_MODE:
+            raise canopen.sdo.SdoAbortedError(SDO_VALUE_RANGE)   # the emulation has CSV and CST only
+        elif index == 0x605A and not 0 <= value <= 8:
+            raise canopen.sdo.SdoAbortedError(SDO_VALUE_RANGE)
+        elif index == 0x6007 and value not in epos4.ABORT_OPTIONS:
+            raise canopen.sdo.SdoAbortedError(SDO_VALUE_RANGE)
+        elif (index, sub) in objs and objs[(index, sub)].access != "rw":
+            raise canopen.sdo.SdoAbortedError(0x06010002)   # attempt to write a read only object
+        with self._lock:
+            v[(index, sub)] = value
+            if index == 0x6060:
+                v[(0x6061, 0)] = value
+            elif index == 0x605A:
+                self.drives[i].quick_stop_option = value
+            elif index == 0x1016 and sub == 1:   # the producer to watch: listen to its heartbeat
+                self._hb_last[i] = None
+                cob = 0x700 + ((value >> 16) & 0x7F)
+                if value and cob not in self._hb_cobs:
+                    self._hb_cobs.add(cob)
+                    self.network.subscribe(cob, self._on_heartbeat)
+            if index in _COMM or (index in _MAPPING and sub == 0):
+                self._configure(i)
+
+    def _configure(self, i: int) -> None:
+        """The drive's PDOs from its objects (after a write to them)."""
+        v = self.values[i]
+        for table, comm, mapping in ((self._rx[i], 0x1400, 0x1600), (self._tx[i], 0x1800, 0x1A00)):
+            for k, pdo in table.items():
+                cob = v[(comm + k - 1, 1)]
+                pdo.cob, pdo.valid, pdo.trans = cob & 0x7FF, not cob & 0x80000000, v[(comm + k - 1, 2)]
+                n = v[(mapping + k - 1, 0)]
+                pdo.remap([((e >> 16) & 0xFFFF, (e >> 8) & 0xFF)
+                           for e in (v[(mapping + k - 1, s)] for s in range(1, n + 1))])
+        for cob, (j, _) in list(self._subscribed.items()):
+            if j == i:
+                self.network.unsubscribe(cob)
+                del self._subscribed[cob]
+        for k, pdo in self._rx[i].items():
+            if pdo.valid and pdo.entries:
+                self._subscribed[pdo.cob] = (i, k)
+                self.network.subscribe(pdo.cob, self._on_rpdo)
+
+    # --- the bus -----------------------------------------------------------------------------
+    def _on_rpdo(self, can_id, data, timestamp) -> None:
+        i, k = self._subscribed.get(can_id, (None, None))
+        if i is None:
+            return
+        pdo = self._rx[i][k]
+        if len(data) < pdo.struct.size:
+            return
+        with self._lock:
+            self._latched[i].update(zip(pdo.entries, pdo.struct.unpack_from(bytes(data))))
+
+    def _on_heartbeat(self, can_id, data, timestamp) -> None:
+        now = time.monotonic()
+        with self._lock:
+            for i, v in enumerate(self.values):
+                consumer = v[(0x1016, 1)]
+                if consumer and 0x700 + ((consumer >> 16) & 0x7F) == can_id:
+                    self._hb_last[i] = now
+
+    def _on_sync(self, can_id, data, timestamp) -> None:
+        with self._lock:
+            if any(n.nmt.state != "OPERATIONAL" for n in self.nodes):
+                return
+            self._new_session()
+            for i, d in enumerate(self.drives):   # 1. the RPDO latched with this SYNC
+                v = self.values[i]
+                received = bool(self._latched[i])
+                v.update(self._latched[i])
+                self._latched[i].clear()
+                d.tick(self.rig.time)
+                if received:   # a controlword is a command when it arrives (none: the state holds)
+                    d.command(v[(0x6040, 0)])
+            counts, _ = self.rig.sample()           # 2. the inputs, sampled at the SYNC
+            self.cycles += 1
+            if self.on_sample is not None:
+                self.on_sample(self.rig)
+            counts = counts.tolist()
+            servo = self.boards.servo
+            reading = self.rig.tension_reading().tolist()
+            for i, (node, d) in enumerate(zip(self.nodes, self.drives)):
+                v = self.values[i]
+                current = servo.current[i] if servo else 0.0
+                self._check_faults(i, node, d, abs(current) >= 0.999 * v[(0x3001, 2)] / 1000.0, counts[i])
+                mV = reading[i] / self._N_per_mV
+                code = min(max(round(mV / self._mV_per_code), -2 ** 11), 2 ** 11 - 1)
+                v[(0x3160, 1)] = int(round(code * self._mV_per_code))
+                v[(0x6041, 0)] = d.statusword & ~(0 if d.enabled else SW_FOLLOWS)
+                v[(0x6064, 0)] = counts[i]
+                v[(0x606C, 0)] = int(round((servo.speed[i] if servo else 0.0) * 60 / (2 * math.pi)))
+                v[(0x6077, 0)] = int(max(-32768, min(32767, round(
+                    current * self.rig.p.motor.torque_constant_Nm_per_A / self.rig.p.servo.rated_torque_Nm * 1000))))
+                for pdo in self._tx[i].values():
+                    if pdo.valid and pdo.entries and pdo.trans and self.cycles % pdo.trans == 0:
+                        self.network.send_message(pdo.cob, pdo.struct.pack(*(v[e] for e in pdo.entries)))
+            for i, d in enumerate(self.drives):   # 3. the coming period under the latched targets
+                v = self.values[i]
+                if d.enabled:
+                    kind = _KIND_OF_MODE.get(v[(0x6060, 0)])
+                    target = (v[(0x60FF, 0)] * self._rpm_to_cmd if kind == VELOCITY
+                              else v[(0x6071, 0)] * self._pm_to_cmd)
+                    self.boards.latch(i, kind, target)
+                else:   # a quick stop or fault reaction brakes on the velocity loop; off: free-wheel
+                    braking = d.state in ("QUICK STOP ACTIVE", "FAULT REACTION ACTIVE")
+                    self.boards.latch(i, VELOCITY if braking else None, 0.0)
+            self.boards.run_period()
+
+    def _watch_once(self, now: float) -> float:
+        """The heartbeat consumer: a drive whose host heartbeat is older than its consumer time
+        acts per 0x6007. Returns how long to sleep until the next check could matter."""
+        wait = self.WATCH_S
+        for i, (node, d) in enumerate(zip(self.nodes, self.drives)):
+            consumer = self.values[i][(0x1016, 1)]
+            timeout, last = (consumer & 0xFFFF) / 1000.0, self._hb_last[i]
+            if not (d.enabled and timeout > 0 and last is not None):
+                continue
+            left = last + timeout - now
+            if left >= 0:
+                wait = min(wait, left + 1e-4)
+                continue
+            option = self.values[i][(0x6007, 0)]
+            self.heartbeat_reaction[i] = (epos4.ABORT_OPTIONS[option], now - last)
+            self._hb_last[i] = None
+            if option == 1:
+                d.fault()
+                node.emcy.send(epos4.EMCY_HEARTBEAT, 0x10)
+            elif option == 2:
+                d.state = "SWITCH ON DISABLED"
+            elif option == 3:
+                d.quick_stop()
+        return wait

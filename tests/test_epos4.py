@@ -1,0 +1,249 @@
+"""The EPOS4 path: the host's force loop through a maxon EPOS4 per cable (caic.drivers.epos4) on
+the emulated drives (firmware_sim.epos4), the real canopen stack on python-can's virtual bus, and
+the servo drive's own loops (firmware_sim.board_loop.ServoDrives) in process."""
+import itertools
+import time
+
+import can
+import canopen
+import numpy as np
+import pytest
+
+from caic.config import load_run
+from caic.drivers import LinkError, TORQUE, VELOCITY
+from caic.drivers.epos4 import Epos4Link
+from caic.experiments import hardware
+from caic.experiments.section6 import DEFAULT_RIG, RIGS, Scenario, load, metrics, simulate
+from caic.protocol import epos4
+from firmware_sim.board_loop import Boards
+from firmware_sim.epos4 import EmulatedEpos4
+from firmware_sim.rig import Rig
+
+SETUP = load(DEFAULT_RIG)
+PLANT = SETUP.plant()
+_channels = itertools.count()
+RUN_FILE = RIGS / "run_epos4.toml"
+
+
+def _link(channel, **kw):
+    rf = load_run(RUN_FILE)
+    e = rf.link.epos4
+    args = dict(mode=e.mode, m_per_count=e.m_per_count, tension_N_per_mV=e.tension_N_per_mV,
+                full_scale_rpm=e.full_scale_rpm, torque_full_scale_mNm=e.torque_full_scale_mNm,
+                quick_stop_option=2, abort_option=3)
+    args.update(kw)
+    return Epos4Link(can.Bus(interface="virtual", channel=channel), **args)
+
+
+@pytest.fixture
+def bench():
+    """Emulated EPOS4s and the plant on one virtual bus, a sniffer on it, the host's link."""
+    channel = f"caic-epos4-test-{next(_channels)}"
+    rig = Rig(PLANT)
+    net = canopen.Network(can.Bus(interface="virtual", channel=channel))
+    drives = EmulatedEpos4(rig, net)
+    drives.start()
+    sniffer = can.Bus(interface="virtual", channel=channel)
+    made = []
+
+    def link(**kw):
+        made.append(_link(channel, **kw))
+        return made[-1]
+    yield rig, drives, link, sniffer
+    for x in made:
+        try:
+            x.close()
+        except Exception:
+            pass
+    drives.stop()
+    net.disconnect()
+    sniffer.shutdown()
+
+
+def _frames(bus):
+    out = []
+    while (msg := bus.recv(0)) is not None:
+        out.append(msg)
+    return out
+
+
+def _sdo_requests(frames, node_ids=(1, 2, 3)):
+    """(node, index, sub, 'read'|'write', value) of every SDO request the host sent (expedited)."""
+    out = []
+    for f in frames:
+        nid = f.arbitration_id - 0x600
+        if nid not in node_ids or len(f.data) < 4:
+            continue
+        ccs = f.data[0] >> 5
+        index, sub = f.data[1] | f.data[2] << 8, f.data[3]
+        if ccs == 1:   # initiate download
+            n = 4 - ((f.data[0] >> 2) & 3) if f.data[0] & 0x01 else 4
+            out.append((nid, index, sub, "write", int.from_bytes(f.data[4:4 + n], "little")))
+        elif ccs == 2:
+            out.append((nid, index, sub, "read", None))
+    return out
+
+
+def test_every_object_the_host_touches_is_in_the_epos4_object_list(bench):
+    """Bring-up and a few cycles, the bus sniffed: every SDO read and write, and every object the
+    host maps into a PDO, checked against the object list (index, sub-index, access, type,
+    direction); none of this project's own board objects (0x2100-0x21FF) is touched."""
+    rig, drives, link, sniffer = bench
+    host = link()
+    host.open()
+    for _ in range(12):
+        host.write(np.zeros(3), VELOCITY)
+        host.read(0.5)
+    frames = _frames(sniffer)
+    requests = _sdo_requests(frames)
+    objs = epos4.objects()
+    touched = {(i, s) for _, i, s, _, _ in requests}
+    assert len(touched) >= 20
+    for nid, index, sub, op, value in requests:
+        entry = objs.get((index, sub))
+        assert entry is not None, f"0x{index:04X}:{sub:02X} is not an EPOS4 object"
+        if op == "write":
+            assert entry.access == "rw", f"0x{index:04X}:{sub:02X} written, but it is {entry.access}"
+        if (0x1600 <= index <= 0x1603 or 0x1A00 <= index <= 0x1A03) and sub >= 1 and op == "write":
+            mapped = objs.get(((value >> 16) & 0xFFFF, (value >> 8) & 0xFF))
+            assert mapped is not None and mapped.pdo == ("rx" if index < 0x1A00 else "tx")
+            assert epos4.BITS[epos4._TYPES[mapped.type]] == value & 0xFF
+    assert not any(0x2100 <= i <= 0x21FF for i, _ in touched)
+    for must in ((0x1005, 0), (0x60C2, 1), (0x60C2, 2), (0x605A, 0), (0x6007, 0), (0x1016, 1),
+                 (0x6060, 0), (0x6061, 0), (0x6076, 0), (0x3001, 2)):
+        assert must in touched, f"0x{must[0]:04X}:{must[1]:02X} never set or read"
+    # the host's heartbeat on the bus, and TPDO2's velocity in rpm
+    assert any(f.arbitration_id == 0x77F and bytes(f.data) == b"\x05" for f in frames)
+    assert drives.values[0][(0x1016, 1)] == (127 << 16) | 150
+    assert drives.values[0][(0x6060, 0)] == epos4.CSV == drives.values[0][(0x6061, 0)]
+
+
+def test_the_drive_refuses_what_an_epos4_would(bench):
+    """By SDO from a plain canopen master: objects that are not mappable, or not in that
+    direction, or a mapping changed outside PRE-OPERATIONAL; a mode the emulation does not have;
+    a period that is not the plant's; a read-only object written."""
+    rig, drives, link, sniffer = bench
+    net = canopen.Network()
+    net.connect(interface="virtual", channel=drives.network.bus.channel_id)
+    try:
+        node = canopen.RemoteNode(1, epos4.object_dictionary(1))
+        net.add_node(node)
+        refusals = ((lambda: setattr(node.sdo[0x1A00][1], "raw", epos4.mapping_entry(0x6076, 0, 32)), 0x06040041),
+                    (lambda: setattr(node.sdo[0x1600][1], "raw", epos4.mapping_entry(0x6064, 0, 32)), 0x06040041),
+                    (lambda: setattr(node.sdo[0x6060], "raw", 8), 0x06090030),
+                    (lambda: setattr(node.sdo[0x60C2][1], "raw", 5), 0x06090030),
+                    (lambda: setattr(node.sdo[0x6041], "raw", 0), 0x06010002))
+        for write, code in refusals:
+            with pytest.raises(canopen.SdoAbortedError) as e:
+                write()
+            assert e.value.code == code
+        node.sdo[0x1A00][1].raw = epos4.mapping_entry(0x6064, 0, 32)   # allowed in PRE-OPERATIONAL
+        node.nmt.state = "OPERATIONAL"
+        time.sleep(0.05)
+        with pytest.raises(canopen.SdoAbortedError) as e:
+            node.sdo[0x1A00][1].raw = epos4.mapping_entry(0x6064, 0, 32)
+        assert e.value.code == 0x08000022
+    finally:
+        net.disconnect()
+
+
+@pytest.mark.parametrize("option, state", [(3, "QUICK STOP ACTIVE"), (2, "SWITCH ON DISABLED"),
+                                           (1, "FAULT")])
+def test_a_host_that_dies_is_caught_by_the_drives_heartbeat_consumer(bench, option, state):
+    """The host falls silent (no heartbeat, no RPDO): within the consumer time (150 ms, plus the
+    watchdog's wake-up) every drive acts per 0x6007; the state machine finishes on the drives'
+    next SYNCs (a quick stop with 0x605A = 6 stays in QUICK STOP ACTIVE; a fault passes its
+    reaction) and with 1 (fault) the host sees EMCY 0x8130."""
+    rig, drives, link, _ = bench
+    host = link(abort_option=option, quick_stop_option=6)
+    host.open()
+    host._start_reader()   # the EMCY to the host's callbacks while the cycle is not reading
+    host._heartbeat.stop()
+    deadline = time.monotonic() + 1.0
+    while not all(drives.heartbeat_reaction) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    for what, late in drives.heartbeat_reaction:
+        assert what == epos4.ABORT_OPTIONS[option]
+        assert 0.15 <= late < 0.15 + drives.WATCH_S + 0.1
+    for _ in range(15):   # SYNCs, no RPDO: the fault reaction's 0.1 s on the plant's clock
+        host.network.sync.transmit()
+        time.sleep(0.012)
+    assert drives.states() == [state] * 3
+    if option == 1:
+        with pytest.raises(LinkError, match="EMCY 0x8130"):
+            host._check_faults()
+
+
+def test_csv_through_the_can_stack_agrees_with_the_in_process_servo_drive():
+    """tension-based CAIC, 4 s after the pretension, lock-step: the CAN run's metrics within 5%
+    of `caic sim rig --drive csv` (one SYNC period of delay), which is what tunes the presets."""
+    rf = load_run(RUN_FILE)
+    can_run, doc = hardware.run(rf, Scenario("tension", 4.0), lockstep=True)
+    sim = metrics(simulate(SETUP, Scenario("tension", 4.0), io_delay_cycles=1, drive="csv"))
+    assert can_run.ended.how == "completed" and doc["link"]["force_loop"] == "host"
+    for key in ("tension_min_N", "tension_max_N"):
+        assert doc[key] == pytest.approx(sim[key], rel=0.05)
+    assert doc["tension_min_N"] > 85.0 and doc["constraint_violations"] == 0
+
+
+def test_a_current_source_has_no_back_emf_brake_and_free_wheels_when_off():
+    """CST: the force on the nut is (2 pi/lead) Kt I whatever its speed (the H-bridge's duty would
+    lose Ke w / R of current to it); the current follows its demand within the current limit;
+    the power stage off, no force at all."""
+    rig = Rig(PLANT)
+    rig.support(True)
+    boards = Boards(rig)
+    boards.latch(0, TORQUE, 0.02)     # 0.02 * V/R = 0.79 A
+    boards.latch(1, TORQUE, 1.0)      # 39 A asked, the drive's 4 A limit given
+    boards.latch(2, None, 0.0)
+    for _ in range(20):
+        boards.run_period()
+    servo = boards.servo
+    assert servo.current[0] == pytest.approx(0.02 * PLANT.stall_current_A, rel=1e-3)
+    assert abs(servo.current[1]) <= PLANT.motor.current_limit_A + 1e-9
+    F = rig.data.actuator_force[:3]
+    k = PLANT.screw_ratio_rad_per_m * PLANT.motor.torque_constant_Nm_per_A
+    assert F[0] == pytest.approx(k * servo.current[0], rel=0.05, abs=1.0)
+    assert abs(F[2]) < 1e-9 and servo.current[2] == 0.0
+
+
+def test_csv_follows_the_commanded_speed_and_its_integrator_is_what_holds_a_load():
+    """CSV: a nut speed commanded (normalised to the no-load speed) is what the nut does once it
+    has broken away: unwinding a slack cable, 1 mm/s for half a second moves it 0.5 mm within 10%.
+    Winding in against the cable, the tension (and the screw's friction with it) rises, and the
+    PI's integrator lags by load / ((2 pi/lead)^2 Kt Ki), so the nut falls behind by that much."""
+    for sign in (-1.0, 1.0):
+        rig = Rig(PLANT)
+        boards = Boards(rig)
+        v_nut = sign * 1e-3
+        target = v_nut * PLANT.screw_ratio_rad_per_m / PLANT.no_load_speed_rad_s
+        q0 = rig.counts()[0] * PLANT.encoder_m_per_count
+        for _ in range(50):
+            for i in range(3):
+                boards.latch(i, VELOCITY, target)
+            boards.run_period()
+        travel = rig.counts()[0] * PLANT.encoder_m_per_count - q0
+        if sign < 0:
+            assert travel == pytest.approx(v_nut * 0.5, rel=0.1)
+        else:
+            sv = PLANT.servo
+            stiffness = PLANT.screw_ratio_rad_per_m ** 2 * PLANT.motor.torque_constant_Nm_per_A * sv.velocity_ki_A_per_rad
+            load = rig.tension()[0] * (1 + PLANT.thread_friction_per_N) + PLANT.motor_friction_N + PLANT.friction.coulomb_N
+            assert v_nut * 0.5 - travel == pytest.approx(load / stiffness, rel=0.3)
+
+
+def test_a_run_file_for_an_epos4_is_checked(tmp_path, capsys):
+    from caic.cli import main
+    text = RUN_FILE.read_text().replace('rig = "caic2dof.toml"', f'rig = "{DEFAULT_RIG}"')
+    for old, new, needle in (('force_loop = "host"', 'force_loop = "board"', "force_loop"),
+                             ('mode = "csv"', 'mode = "csp"', "[link.epos4] mode"),
+                             ("host_node_id = 127", "host_node_id = 2", "host_node_id"),
+                             ("consumer_heartbeat_ms = 150", "consumer_heartbeat_ms = 20",
+                              "consumer_heartbeat_ms"),
+                             ("[link.epos4]", "[link.other]", "unknown table 'other'"),
+                             ('profile = "epos4"', 'profile = "caic"', "[link.epos4]: only with")):
+        path = tmp_path / "run.toml"
+        path.write_text(text.replace(old, new))
+        assert main(["run", "--config", str(path), "--lockstep", "--duration", "1",
+                     "--out", str(tmp_path / "o")]) == 2
+        assert needle in capsys.readouterr().err
