@@ -94,3 +94,91 @@ class Chain:
     def tip_position(self, theta) -> np.ndarray:
         """The last disc's centre in the base frame [m], (3,)."""
         return self.disc_poses(theta)[-1, :3, 3].copy()
+
+    # numerical step [rad] of the Hessians below: central differences of the analytic Jacobian
+    # (error ~h^2 times the third derivative: ~1e-9 of the result at 1e-5 rad)
+    HESSIAN_STEP_RAD = 1e-5
+
+    def length_hessians(self, theta) -> np.ndarray:
+        """d2 l_c / dtheta2 [m/rad^2] of every cable, shape (3*n_seg, 2*n_seg, 2*n_seg), from
+        central differences of the analytic Jacobian."""
+        th = self._joints("theta", theta)
+        h = self.HESSIAN_STEP_RAD
+        H = np.empty((self.n_cables, self.n_joints, self.n_joints))
+        for k in range(self.n_joints):
+            e = np.zeros(self.n_joints)
+            e[k] = h
+            H[:, :, k] = (self.jacobian(th + e) - self.jacobian(th - e)) / (2 * h)
+        return 0.5 * (H + H.transpose(0, 2, 1))
+
+    def geometric_stiffness(self, theta, tension) -> np.ndarray:
+        """The joint stiffness [N m/rad] the cables' tensions add, (2*n_seg, 2*n_seg): with every
+        cable held at its tension T_c [N] (the nut does not move), the joint torque is -J^T T and
+        its stiffness sum_c T_c d2 l_c / dtheta2. Negative where a tension destabilises: at the
+        straight pose of a segment with R = 33.5 mm, L = 15 mm the three lengths' sum has
+        d2/dtheta2 = -0.0225 m/rad^2 about each axis, so each newton on every cable through a
+        joint takes 0.0075 N m/rad from it."""
+        T = np.asarray(tension, dtype=float)
+        if T.shape != (self.n_cables,):
+            raise ValueError(f"tension: expected shape ({self.n_cables},), got {T.shape}")
+        return np.einsum("c,cij->ij", T, self.length_hessians(theta))
+
+    def segment_margins(self, theta, tension, support_Nm_per_rad) -> np.ndarray:
+        """Each segment's stability margin [N m/rad], (n_seg,): the smallest eigenvalue of its own
+        2x2 block of support stiffness (a number, or one per segment) plus the geometric stiffness
+        of every tension through it. Below zero that segment buckles with the others held; the
+        whole chain's margin is `chain_margin`."""
+        K = self.geometric_stiffness(theta, tension) + np.diag(self._support(support_Nm_per_rad))
+        return np.array([np.linalg.eigvalsh(K[2 * j:2 * j + 2, 2 * j:2 * j + 2])[0] for j in range(self.n_seg)])
+
+    def chain_margin(self, theta, tension, support_Nm_per_rad) -> float:
+        """The smallest eigenvalue [N m/rad] of the whole chain's stiffness (supports plus the
+        tensions' geometric term): below zero the chain does not stand, whatever holds one joint."""
+        K = self.geometric_stiffness(theta, tension) + np.diag(self._support(support_Nm_per_rad))
+        return float(np.linalg.eigvalsh(K)[0])
+
+    def _support(self, k) -> np.ndarray:
+        k = np.broadcast_to(np.asarray(k, dtype=float), (self.n_seg,)) if np.ndim(k) == 0 else np.asarray(k, float)
+        if k.shape != (self.n_seg,):
+            raise ValueError(f"support stiffness: a number or {self.n_seg} values, got shape {k.shape}")
+        return np.repeat(k, 2)
+
+    def tip_jacobian(self, theta) -> np.ndarray:
+        """d(tip position)/dtheta [m/rad], (3, 2*n_seg), by central differences of the poses."""
+        th = self._joints("theta", theta)
+        h = self.HESSIAN_STEP_RAD
+        Jt = np.empty((3, self.n_joints))
+        for k in range(self.n_joints):
+            e = np.zeros(self.n_joints)
+            e[k] = h
+            Jt[:, k] = (self.tip_position(th + e) - self.tip_position(th - e)) / (2 * h)
+        return Jt
+
+    def tip_ik(self, targets, theta0=None, damping: float = 1e-3, iterations: int = 50,
+               tol_m: float = 1e-7) -> np.ndarray:
+        """Damped least-squares inverse kinematics of the tip: for each target tip position
+        (K, 3) [m], in order, joint angles (K, 2*n_seg) [rad], each solve starting from the last
+        (theta0 for the first, default straight) so that a path gives a smooth joint trajectory.
+        Each step is dtheta = J^T (J J^T + damping^2 I)^-1 e. ValueError naming the target for one
+        not reached within tol_m (out of reach, or too few iterations)."""
+        P = np.asarray(targets, dtype=float)
+        if P.ndim != 2 or P.shape[1] != 3 or not np.isfinite(P).all():
+            raise ValueError(f"targets: expected finite (K, 3) tip positions, got shape {P.shape}")
+        if not (math.isfinite(damping) and damping >= 0):
+            raise ValueError(f"damping: must be >= 0, got {damping!r}")
+        th = np.zeros(self.n_joints) if theta0 is None else self._joints("theta0", theta0).copy()
+        out = np.empty((len(P), self.n_joints))
+        for k, p in enumerate(P):
+            for _ in range(iterations):
+                e = p - self.tip_position(th)
+                if np.linalg.norm(e) < tol_m:
+                    break
+                J = self.tip_jacobian(th)
+                th = th + J.T @ np.linalg.solve(J @ J.T + damping ** 2 * np.eye(3), e)
+            err = np.linalg.norm(p - self.tip_position(th))
+            if err >= tol_m:
+                raise ValueError(f"targets[{k}] = {p.tolist()}: not reached ({err:.2e} m off after "
+                                 f"{iterations} iterations; out of reach?)")
+            out[k] = th
+        return out
+

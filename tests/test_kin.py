@@ -118,3 +118,52 @@ def test_the_straight_tip_is_twice_the_half_hinges_up_and_a_bad_theta_is_named()
     np.testing.assert_allclose(chain.tip_position(np.zeros(4)), [0.0, 0.0, 2 * (0.015 + 0.012)], atol=1e-15)
     with pytest.raises(ValueError, match=r"theta: expected shape \(4,\)"):
         chain.disc_poses(np.zeros(3))
+
+
+def test_the_tensions_geometric_stiffness_matches_the_closed_form_and_the_lengths():
+    """Issue 11's figure: at the straight pose of the 2-DOF segment (R 33.5 mm, L 15 mm) the sum
+    of the three lengths has d2/dtheta2 = -0.0225 m/rad^2 about each axis, so 100 N on each cable
+    is -2.25 N m/rad; and at a bent pose the matrix is sum T_c d2 l_c/dtheta2 from second
+    differences of the lengths alone (not the Jacobian the method uses)."""
+    ch = Chain([Segment(0.0335, 0.015)])
+    K = ch.geometric_stiffness(np.zeros(2), np.full(3, 100.0))
+    np.testing.assert_allclose(K, [[-2.25, 0.0], [0.0, -2.25]], atol=1e-6)
+    th, T, h = np.array([0.2, -0.1]), np.array([80.0, 120.0, 95.0]), 1e-4
+    V = lambda x: T @ ch.cable_lengths(x)   # noqa: E731 - the tensions' "potential" at fixed T
+    ref = np.empty((2, 2))
+    for i in range(2):
+        for j in range(2):
+            ei, ej = np.eye(2)[i] * h, np.eye(2)[j] * h
+            ref[i, j] = (V(th + ei + ej) - V(th + ei - ej) - V(th - ei + ej) + V(th - ei - ej)) / (4 * h * h)
+    np.testing.assert_allclose(ch.geometric_stiffness(th, T), ref, rtol=1e-5, atol=1e-7)
+
+
+def test_every_cable_through_a_joint_takes_its_share_of_the_joints_stiffness():
+    """Ten segments, 100 N on all 30 cables: the base segment carries all 30 (-22.5 N m/rad about
+    each axis, issue 11's -22), the tip only its own 3 (-2.25); with 3 N m/rad supports the base
+    segment's margin is -19.5 and the chain does not stand."""
+    sn = Chain([Segment(0.0335, 0.015, phi=0.2 * j) for j in range(10)])
+    th, T = np.zeros(20), np.full(30, 100.0)
+    d = np.diag(sn.geometric_stiffness(th, T))
+    np.testing.assert_allclose(d[:2], -22.5, rtol=1e-6)
+    np.testing.assert_allclose(d[-2:], -2.25, rtol=1e-6)
+    m = sn.segment_margins(th, T, 3.0)
+    assert m[0] == pytest.approx(-19.5, rel=1e-6) and m[-1] == pytest.approx(0.75, rel=1e-6)
+    assert sn.chain_margin(th, T, 3.0) <= m.min() + 1e-9
+    graded = np.repeat(np.linspace(100.0, 10.0, 10), 3)   # preloads graded from base to tip
+    assert sn.chain_margin(th, graded, np.linspace(60.0, 5.0, 10)) > 0
+    with pytest.raises(ValueError, match="support stiffness"):
+        sn.segment_margins(th, T, [3.0, 3.0])
+
+
+def test_tip_ik_follows_a_circle_and_names_a_target_out_of_reach():
+    sn = Chain([Segment(0.0335, 0.015) for _ in range(4)])
+    top = sn.tip_position(np.zeros(8))[2]
+    t = np.linspace(0.0, 2 * np.pi, 13)[:-1]
+    P = np.stack([0.015 * np.cos(t), 0.015 * np.sin(t), np.full_like(t, top - 0.005)], axis=1)
+    th = sn.tip_ik(P)
+    for x, p in zip(th, P):
+        np.testing.assert_allclose(sn.tip_position(x), p, atol=1e-7)
+    assert np.abs(np.diff(th, axis=0)).max() < 0.2   # each solve starts from the last: a smooth path
+    with pytest.raises(ValueError, match=r"targets\[1\]"):
+        sn.tip_ik([P[0], [0.0, 0.0, 1.0]])
