@@ -20,10 +20,14 @@ MODES = ("pid", "position", "tension")
 
 @dataclass(frozen=True)
 class Trajectory:
-    """eq. (32) (PAPER_NOTES 5): theta1 = a1 sin(2 pi t/T), theta2 = a2 sin(4 pi t/T)."""
+    """eq. (32) (PAPER_NOTES 5): theta1 = a1 sin(2 pi t/T), theta2 = a2 sin(4 pi t/T); on a chain
+    of segments a travelling wave: segment j (0 at the base) scaled by segment_scale[j] (none
+    given: 1) and lagging j * phase_lag_rad (its theta2, at twice the frequency, 2 j times)."""
     amplitude1_rad: float
     amplitude2_rad: float
     period_s: float = field(metadata=check(positive))
+    phase_lag_rad: float = 0.0
+    segment_scale: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -157,6 +161,10 @@ def for_command(cfg: RigConfig, command: str, source: str = "rig file") -> RigCo
 
 def load_rig(path) -> RigConfig:
     cfg = schema.load(RigConfig, path)
+    n_seg = len(cfg.controller.segment)
+    if cfg.trajectory.segment_scale and len(cfg.trajectory.segment_scale) != n_seg:
+        raise ConfigFileError(f"{path}: [trajectory] segment_scale: needs {n_seg} values (one per "
+                              f"[[controller.segment]]), got {len(cfg.trajectory.segment_scale)}")
     for command in ("velocity", "torque"):
         for_command(cfg, command, str(path))   # a bad change is the file's error, at load time
     if cfg.model_error is not None and len(cfg.model_error.attachment_offset_m) != cfg.n_cables:

@@ -137,3 +137,35 @@ def test_the_force_loop_feedforward_holds_the_tensions_the_back_drivable_screw_l
     assert out["ff"][0] >= 85.0                        # every measured tension, from 1 s after release
     assert out["ff"][1]["constraint_violations"] == 0
     assert out["ff"][1]["aic_output_range_N"] < out["paper"][1]["aic_output_range_N"]
+
+
+def test_eq32_on_a_chain_is_a_travelling_wave_and_one_segment_is_the_paper_s():
+    """One segment: eq. (32) exactly. Three: each segment scaled and lagging j * phase_lag (theta2
+    2 j times), rates the time derivative of the angles; a scale per segment of the wrong count
+    is the rig file's error, named."""
+    import dataclasses
+    import math
+
+    from caic.experiments.section6 import DEFAULT_RIG, load, trajectory
+    tr = load(DEFAULT_RIG).config.trajectory
+    th, thd = trajectory(tr, 7.3)
+    w = 2 * math.pi / tr.period_s
+    np.testing.assert_allclose(th, [tr.amplitude1_rad * math.sin(w * 7.3), tr.amplitude2_rad * math.sin(2 * w * 7.3)])
+    wave = dataclasses.replace(tr, phase_lag_rad=0.4, segment_scale=(1.0, 0.5, 0.25))
+    t, h = 11.0, 1e-6
+    th3, thd3 = trajectory(wave, t, n_seg=3)
+    np.testing.assert_allclose(th3[4], 0.25 * tr.amplitude1_rad * math.sin(w * t - 0.8))
+    np.testing.assert_allclose(th3[5], 0.25 * tr.amplitude2_rad * math.sin(2 * w * t - 1.6))
+    np.testing.assert_allclose(thd3, (trajectory(wave, t + h, n_seg=3)[0] - trajectory(wave, t - h, n_seg=3)[0]) / (2 * h),
+                               rtol=1e-6, atol=1e-9)
+    assert not trajectory(wave, t, hold=True, n_seg=3)[0].any()
+
+
+def test_a_segment_scale_of_the_wrong_length_is_named(tmp_path):
+    from caic.config import load_rig
+    from caic.experiments.section6 import DEFAULT_RIG
+    from caic.schema import ConfigFileError
+    bad = tmp_path / "rig.toml"
+    bad.write_text(DEFAULT_RIG.read_text().replace("period_s = 50.0", "period_s = 50.0\nsegment_scale = [1.0, 0.5]", 1))
+    with pytest.raises(ConfigFileError, match=r"\[trajectory\] segment_scale: needs 1 values"):
+        load_rig(bad)

@@ -181,12 +181,18 @@ def load(path) -> Setup:
     return Setup(load_rig(path), path)
 
 
-def trajectory(tr, t: float, hold: bool = False):
-    """eq. (32): joint angles and rates at t (all zero with hold)."""
+def trajectory(tr, t: float, hold: bool = False, n_seg: int = 1):
+    """eq. (32): joint angles and rates at t for n_seg segments, (2*n_seg,) each (all zero with
+    hold); segment j scaled and lagging as [trajectory] says (caic.config.Trajectory)."""
     w1, w2 = 2 * math.pi / tr.period_s, 4 * math.pi / tr.period_s
     a1, a2 = (0.0, 0.0) if hold else (tr.amplitude1_rad, tr.amplitude2_rad)
-    return (np.array([a1 * math.sin(w1 * t), a2 * math.sin(w2 * t)]),
-            np.array([a1 * w1 * math.cos(w1 * t), a2 * w2 * math.cos(w2 * t)]))
+    th, thd = np.empty(2 * n_seg), np.empty(2 * n_seg)
+    for j in range(n_seg):
+        k = tr.segment_scale[j] if tr.segment_scale else 1.0
+        p1, p2 = w1 * t - j * tr.phase_lag_rad, w2 * t - 2 * j * tr.phase_lag_rad
+        th[2 * j], th[2 * j + 1] = k * a1 * math.sin(p1), k * a2 * math.sin(p2)
+        thd[2 * j], thd[2 * j + 1] = k * a1 * w1 * math.cos(p1), k * a2 * w2 * math.cos(p2)
+    return th, thd
 
 
 def force_pid_params(preset, dt: float) -> PIDParams:
@@ -319,7 +325,7 @@ class Tracking:
                             **monitor_bounds(setup, chain)) if sc.mode == "pid" else None
 
     def update(self, t: float, fb: Feedback) -> Cycle:
-        th_d, thd_d = trajectory(self.tr, t, self.hold)
+        th_d, thd_d = trajectory(self.tr, t, self.hold, self.chain.n_seg)
         ld, ld_dot = self.chain.lengths_and_rates(th_d, thd_d)
         ld += self.offsets
         l = self.l_cal - (fb.counts - self.counts0) * self.m_per_count  # noqa: E741
