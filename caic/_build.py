@@ -73,7 +73,7 @@ caic_status caic_kin_poses(const caic_kin_chain *c, const caic_real *theta, caic
 #define CAIC_COORD_CMD_SAT 8
 typedef struct {
     caic_aic_cfg aic; caic_pid_cfg pid; caic_real tau_v_s, tension_min_N, load_sum_max_N,
-    torque_arm_m, torque_tol_Nm, ff_cmd_per_N;
+    torque_arm_m, torque_tol_Nm, ff_cmd_per_N; size_t group;
 } caic_coord_cfg;
 typedef struct { caic_real l_prev, v; } caic_coord_rate;
 typedef struct {

@@ -32,10 +32,12 @@ class Trajectory:
 
 @dataclass(frozen=True)
 class SegmentModel:
-    """One 2-DOF segment as the controller believes it is (caic.Segment's R, L, phi)."""
+    """One 2-DOF segment as the controller believes it is (caic.Segment's R, L, phi), and the
+    preload of its three cables (none: [controller] preload_N): a snake grades them base to tip."""
     disc_radius_m: float = field(metadata=check(positive))
     half_hinge_m: float = field(metadata=check(positive))
     cable_offset_rad: float
+    preload_N: float | None = field(default=None, metadata=check(lambda v: None if v is None or v > 0 else "must be > 0"))
 
 
 @dataclass(frozen=True)
@@ -129,6 +131,11 @@ class RigConfig:
     @property
     def n_cables(self) -> int:
         return 3 * len(self.controller.segment)
+
+    @property
+    def preloads_N(self) -> tuple:
+        """Every cable's preload [N], segment by segment (three per segment)."""
+        return tuple(s.preload_N or self.controller.preload_N for s in self.controller.segment for _ in range(3))
 
     @property
     def n_joints(self) -> int:

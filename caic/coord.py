@@ -37,7 +37,7 @@ class CAIC:
     def __init__(self, aic: AICParams, pid: PIDParams, n: int, dt: float, preload,
                  w0=(0.0, 0.0, 0.0, 0.0), tau_v: float = 0.02, tension_min: float = 10.0,
                  load_sum_max: float = 500.0, torque_arm: float = 0.0, torque_tol: float = 0.0,
-                 ff: float = 0.0):
+                 ff: float = 0.0, group: int = 0):
         self.n = count(n)
         if self.n > lib.CAIC_COORD_MAX:
             raise ConfigError(f"n: at most {lib.CAIC_COORD_MAX} actuators, got {n}")
@@ -46,12 +46,15 @@ class CAIC:
             ("dt", dt), ("tau_v", tau_v), ("tension_min", tension_min), ("load_sum_max", load_sum_max),
             ("torque_arm", torque_arm), ("torque_tol", torque_tol), ("ff", ff))}
         self.dt = extra["dt"]
+        if isinstance(group, bool) or not isinstance(group, (int, np.integer)) or group < 0 \
+                or (group and self.n % group):
+            raise ConfigError(f"group: 0 (one group) or a divisor of n = {self.n}, got {group!r}")
         self._cfg = ffi.new("caic_coord_cfg *", {
             "aic": {**a, "dt_s": self.dt},
             "pid": pid_cfg(pid, self.dt),
             "tau_v_s": extra["tau_v"], "tension_min_N": extra["tension_min"],
             "load_sum_max_N": extra["load_sum_max"], "torque_arm_m": extra["torque_arm"],
-            "torque_tol_Nm": extra["torque_tol"], "ff_cmd_per_N": extra["ff"]})
+            "torque_tol_Nm": extra["torque_tol"], "ff_cmd_per_N": extra["ff"], "group": int(group)})
         pre = np.empty(self.n)
         try:
             pre[...] = np.asarray(preload, dtype=np.float64)

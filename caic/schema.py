@@ -57,17 +57,40 @@ def length(n: int):
     return rule
 
 
-def load_toml(path) -> dict:
+def load_toml(path, _seen=()) -> dict:
+    """A TOML file's document. A top-level `extends = "other.toml"` (relative to this file) starts
+    from that file's document: this file's tables change its keys, table by table; a key or an
+    array of tables ([[name]]) given here replaces the other file's whole."""
     path = pathlib.Path(path)
     try:
         with path.open("rb") as fh:
-            return tomllib.load(fh)
+            doc = tomllib.load(fh)
     except FileNotFoundError:
         raise ConfigFileError(f"{path}: no such file") from None
     except IsADirectoryError:
         raise ConfigFileError(f"{path}: is a directory, not a TOML file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigFileError(f"{path}: not valid TOML: {exc}") from None
+    base = doc.pop("extends", None)
+    if base is None:
+        return doc
+    if not isinstance(base, str):
+        raise ConfigFileError(f"{path}: extends: expected a file name, got {base!r}")
+    target = (path.parent / base).resolve()
+    if target in _seen or target == path.resolve():
+        raise ConfigFileError(f"{path}: extends: {base} extends this file again (a loop)")
+    try:
+        parent = load_toml(target, (*_seen, path.resolve()))
+    except ConfigFileError as exc:
+        raise ConfigFileError(f"{path}: extends: {exc}") from None
+    return _merge(parent, doc)
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(base[k], v) if isinstance(v, dict) and isinstance(base.get(k), dict) else v
+    return out
 
 
 def load(cls, path):

@@ -34,6 +34,7 @@ sees (for metrics and plots).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -55,6 +56,23 @@ class Mechanism:
     support_stiffness_Nm_per_rad: float = field(metadata=check(nonneg))
     support_damping_Nms_per_rad: float = field(metadata=check(nonneg))
     gravity_mps2: float = field(metadata=check(nonneg))
+
+
+@dataclass(frozen=True)
+class SegmentPlant:
+    """[[segment]]: one 2-DOF segment of a chain, base to tip; a key left out is [mechanism]'s.
+    (gravity and the cable, motor, screw and sensor tables are shared by every segment.)"""
+    disc_radius_m: float | None = field(default=None, metadata=check(lambda v: None if v is None or v > 0 else "must be > 0"))
+    half_hinge_m: float | None = field(default=None, metadata=check(lambda v: None if v is None or v > 0 else "must be > 0"))
+    cable_offset_rad: float | None = None
+    disc_mass_kg: float | None = field(default=None, metadata=check(lambda v: None if v is None or v > 0 else "must be > 0"))
+    disc_thickness_m: float | None = field(default=None, metadata=check(lambda v: None if v is None or v > 0 else "must be > 0"))
+    cross_mass_kg: float | None = field(default=None, metadata=check(lambda v: None if v is None or v > 0 else "must be > 0"))
+    support_stiffness_Nm_per_rad: float | None = field(default=None, metadata=check(lambda v: None if v is None or v >= 0 else "must be >= 0"))
+    support_damping_Nms_per_rad: float | None = field(default=None, metadata=check(lambda v: None if v is None or v >= 0 else "must be >= 0"))
+
+
+MAX_SEGMENTS = 12   # caic_kin's CAIC_KIN_MAX_SEG: the controller's chain takes no more
 
 
 @dataclass(frozen=True)
@@ -146,8 +164,12 @@ class RigParams:
     sensors: Sensors
     plant: Plant
     servo: Servo | None = None   # [servo]: only for a servo drive (--drive csv/cst, run_epos4.toml)
+    segment: tuple[SegmentPlant, ...] = ()   # [[segment]], base to tip; none: one, [mechanism]
 
     def __post_init__(self):
+        if len(self.segment) > MAX_SEGMENTS:
+            raise schema.ConfigFileError(f"[[segment]]: {len(self.segment)} segments, the controller's chain "
+                                         f"(caic_kin, CAIC_KIN_MAX_SEG) takes at most {MAX_SEGMENTS}")
         sub = self.plant.control_period_s / self.plant.step_s
         if abs(sub - round(sub)) > 1e-9:
             raise schema.ConfigFileError("[plant] step_s: must divide control_period_s")
@@ -175,8 +197,42 @@ class RigParams:
 
     # derived quantities, in one place
     @property
+    def segments(self) -> tuple:
+        """Every segment, base to tip, as a full Mechanism ([mechanism] with its [[segment]] keys)."""
+        if not self.segment:
+            return (self.mechanism,)
+        return tuple(dataclasses.replace(self.mechanism, **{k: v for k, v in dataclasses.asdict(sg).items()
+                                                            if v is not None}) for sg in self.segment)
+
+    @property
+    def n_seg(self) -> int:
+        return max(1, len(self.segment))
+
+    @property
     def n_cables(self) -> int:
-        return 3   # this plant is one 2-DOF segment on three cables
+        return 3 * self.n_seg
+
+    @property
+    def n_joints(self) -> int:
+        return 2 * self.n_seg
+
+    def cable_segment(self, c: int) -> int:
+        """The segment (0-based) cable c ends on: three per segment, base to tip."""
+        return c // 3
+
+    @property
+    def rest_lengths_m(self) -> np.ndarray:
+        """Each cable's rest length [m]: the wire from its nut to its disc, straight. Cable 1's of the
+        base segment is [cable] length_m; every nut sits as far below the base, so a cable of
+        segment j is longer by the joints below it (and softer: EA / length)."""
+        segs = self.segments
+        drop = self.cable.length_m - 2 * segs[0].half_hinge_m
+        return np.array([drop + sum(2 * s.half_hinge_m for s in segs[:j + 1])
+                         for j in range(len(segs)) for _ in range(3)])
+
+    @property
+    def cable_stiffnesses_N_per_m(self) -> np.ndarray:
+        return self.cable.youngs_modulus_Pa * math.pi * self.cable.diameter_m ** 2 / 4 / self.rest_lengths_m
 
     @property
     def cable_stiffness_N_per_m(self) -> float:
@@ -278,61 +334,89 @@ def antagonistic_force(J: np.ndarray, tension: np.ndarray) -> np.ndarray:
     return out.reshape(lead) if lead else out[0]
 
 
+def cable_angle(p: RigParams, c: int) -> float:
+    """The angle [rad] from x of cable c: its segment's cable_offset_rad plus 120 deg steps."""
+    return p.segments[c // 3].cable_offset_rad + 2 * math.pi * (c % 3) / 3
+
+
 def mjcf(p: RigParams) -> str:
-    """The MJCF of the rig: base at z = 0, the joint at z = L, the moving disc's plane L above it."""
-    R, L, phi = p.mechanism.disc_radius_m, p.mechanism.half_hinge_m, p.mechanism.cable_offset_rad
-    drop = p.cable.length_m - 2 * L  # nut to base hole: the rest of the wire
+    """The MJCF of the rig, as caic.Chain routes it: the base disc at z = 0; segment j's joint L_j
+    above disc j-1's cable plane and its disc's plane L_j above the joint; cable c of segment j
+    from its nut below the base through the guide hole at its angle in the base disc (radius R_1)
+    and in every disc k below disc j (radius R_k), ending on disc j at radius R_j."""
+    segs = p.segments
+    n, m = len(segs), 3 * len(segs)
+    rest = p.rest_lengths_m
+    k_cable = p.cable_stiffnesses_N_per_m
+    drop = p.cable.length_m - 2 * segs[0].half_hinge_m  # nut to base hole: the rest of the wire
     ratio = p.screw_ratio_rad_per_m
     kt, res = p.motor.torque_constant_Nm_per_A, p.motor.terminal_resistance_ohm
     gain = ratio * kt / res                    # [N/V]  (the screw's losses: its friction, below)
     back_emf = ratio * ratio * kt * kt / res   # [N s/m]  (Ke = Kt in SI units)
     fmax = ratio * kt * p.motor.current_limit_A
     armature = (p.motor.rotor_inertia_kgm2 + p.screw.inertia_kgm2) * ratio * ratio
-    ks, ds = p.mechanism.support_stiffness_Nm_per_rad, p.mechanism.support_damping_Nms_per_rad
     V = p.motor.supply_voltage_V
-    angles = [phi + 2 * math.pi * i / 3 for i in range(3)]
+    ang = [cable_angle(p, c) for c in range(m)]
+    R0 = segs[0].disc_radius_m
     out = ['<mujoco model="caic-rig">',
            f'  <option timestep="{p.plant.step_s!r}" gravity="0 0 {-p.mechanism.gravity_mps2!r}" '
            f'integrator="implicitfast" jacobian="dense">',
            '    <flag contact="disable" island="disable" energy="disable"/>',
            '  </option>',
            '  <worldbody>',
-           f'    <geom name="base" type="cylinder" size="{R + 0.004!r} 0.0025" pos="0 0 -0.0025" '
+           f'    <geom name="base" type="cylinder" size="{R0 + 0.004!r} 0.0025" pos="0 0 -0.0025" '
            'contype="0" conaffinity="0" rgba=".5 .5 .5 1"/>']
-    for i, a in enumerate(angles):
-        x, y = R * math.cos(a), R * math.sin(a)
-        out.append(f'    <site name="hole{i}" pos="{x!r} {y!r} 0"/>')
-        out.append(f'    <body name="nut{i}" pos="{x!r} {y!r} {-drop!r}">'
-                   f'<joint name="nut{i}" type="slide" axis="0 0 -1" armature="{armature!r}" '
+    for c, a in enumerate(ang):
+        x, y = R0 * math.cos(a), R0 * math.sin(a)
+        out.append(f'    <site name="hole{c}_0" pos="{x!r} {y!r} 0"/>')
+        out.append(f'    <body name="nut{c}" pos="{x!r} {y!r} {-drop!r}">'
+                   f'<joint name="nut{c}" type="slide" axis="0 0 -1" armature="{armature!r}" '
                    f'frictionloss="{p.friction.coulomb_N + p.motor_friction_N!r}" damping="{p.friction.viscous_Ns_per_m!r}" '
                    f'solreffriction="{2 * p.plant.step_s!r} 1" '
                    f'solimpfriction="{p.friction.solimp!r} {p.friction.solimp!r} 0.001"/>'
                    f'<geom type="box" size="0.004 0.004 0.004" mass="{p.screw.nut_mass_kg!r}" '
-                   f'contype="0" conaffinity="0"/><site name="nut{i}" pos="0 0 0"/></body>')
-    out.append(f'    <body name="cross" pos="0 0 {L!r}">')
-    out.append(f'      <joint name="theta1" type="hinge" axis="0 -1 0" stiffness="{ks!r}" damping="{ds!r}"/>')
-    out.append(f'      <geom type="sphere" size="0.003" mass="{p.mechanism.cross_mass_kg!r}" contype="0" conaffinity="0"/>')
-    out.append('      <body name="disc">')
-    out.append(f'        <joint name="theta2" type="hinge" axis="1 0 0" stiffness="{ks!r}" damping="{ds!r}"/>')
-    out.append(f'        <geom name="disc" type="cylinder" size="{R + 0.004!r} {p.mechanism.disc_thickness_m / 2!r}" '
-               f'pos="0 0 {L + p.mechanism.disc_thickness_m / 2!r}" mass="{p.mechanism.disc_mass_kg!r}" '
-               'contype="0" conaffinity="0" rgba=".8 .6 .3 1"/>')
-    for i, a in enumerate(angles):
-        out.append(f'        <site name="att{i}" pos="{R * math.cos(a)!r} {R * math.sin(a)!r} {L!r}"/>')
-    out += ['      </body>', '    </body>', '  </worldbody>', '  <tendon>']
-    for i in range(3):
-        out.append(f'    <spatial name="cable{i}" stiffness="{p.cable_stiffness_N_per_m!r}" '
-                   f'springlength="0 {p.cable.length_m!r}">'
-                   f'<site site="nut{i}"/><site site="hole{i}"/><site site="att{i}"/></spatial>')
-    out += ['  </tendon>', '  <equality>',
-            f'    <joint name="support1" joint1="theta1" solref="{4 * p.plant.step_s!r} 1"/>',
-            f'    <joint name="support2" joint1="theta2" solref="{4 * p.plant.step_s!r} 1"/>']
-    for i in range(3):   # the nut held where it stuck (Rig._stick_or_slip switches these)
-        out.append(f'    <joint name="lock{i}" joint1="nut{i}" polycoef="0 0 0 0 0" active="false" '
+                   f'contype="0" conaffinity="0"/><site name="nut{c}" pos="0 0 0"/></body>')
+    depth = 2
+    z_prev = 0.0   # the joint's height in the enclosing body's frame
+    for j, sg in enumerate(segs):
+        R, L = sg.disc_radius_m, sg.half_hinge_m
+        ks, ds = sg.support_stiffness_Nm_per_rad, sg.support_damping_Nms_per_rad
+        pad = "  " * depth
+        out.append(f'{pad}<body name="cross{j}" pos="0 0 {z_prev + L!r}">')
+        out.append(f'{pad}  <joint name="theta1_{j}" type="hinge" axis="0 -1 0" stiffness="{ks!r}" damping="{ds!r}"/>')
+        out.append(f'{pad}  <geom type="sphere" size="0.003" mass="{sg.cross_mass_kg!r}" contype="0" conaffinity="0"/>')
+        out.append(f'{pad}  <body name="disc{j}">')
+        out.append(f'{pad}    <joint name="theta2_{j}" type="hinge" axis="1 0 0" stiffness="{ks!r}" damping="{ds!r}"/>')
+        out.append(f'{pad}    <geom name="disc{j}" type="cylinder" size="{R + 0.004!r} {sg.disc_thickness_m / 2!r}" '
+                   f'pos="0 0 {L + sg.disc_thickness_m / 2!r}" mass="{sg.disc_mass_kg!r}" '
+                   'contype="0" conaffinity="0" rgba=".8 .6 .3 1"/>')
+        for c, a in enumerate(ang):
+            seg_c = c // 3
+            if seg_c == j:     # the cable ends here
+                out.append(f'{pad}    <site name="att{c}" pos="{R * math.cos(a)!r} {R * math.sin(a)!r} {L!r}"/>')
+            elif seg_c > j:    # it passes through this disc's guide hole
+                out.append(f'{pad}    <site name="hole{c}_{j + 1}" pos="{R * math.cos(a)!r} {R * math.sin(a)!r} {L!r}"/>')
+        depth += 2
+        z_prev = L
+    for j in reversed(range(n)):
+        depth -= 2
+        pad = "  " * depth
+        out += [f'{pad}  </body>', f'{pad}</body>']
+    out += ['  </worldbody>', '  <tendon>']
+    for c in range(m):
+        holes = "".join(f'<site site="hole{c}_{k}"/>' for k in range(c // 3 + 1))
+        out.append(f'    <spatial name="cable{c}" stiffness="{float(k_cable[c])!r}" springlength="0 {float(rest[c])!r}">'
+                   f'<site site="nut{c}"/>{holes}<site site="att{c}"/></spatial>')
+    out += ['  </tendon>', '  <equality>']
+    for j in range(n):
+        for q in (1, 2):
+            out.append(f'    <joint name="support{q}_{j}" joint1="theta{q}_{j}" solref="{4 * p.plant.step_s!r} 1"/>')
+    for c in range(m):   # the nut held where it stuck (Rig._stick_or_slip switches these)
+        out.append(f'    <joint name="lock{c}" joint1="nut{c}" polycoef="0 0 0 0 0" active="false" '
                    f'solref="{2 * p.plant.step_s!r} 1" solimp="0.9999 0.9999 0.001"/>')
     out += ['  </equality>', '  <actuator>']
-    for i in range(3):
-        out.append(f'    <general name="motor{i}" joint="nut{i}" gainprm="{gain!r}" biastype="affine" '
+    for c in range(m):
+        out.append(f'    <general name="motor{c}" joint="nut{c}" gainprm="{gain!r}" biastype="affine" '
                    f'biasprm="0 0 {-back_emf!r}" forcelimited="true" forcerange="{-fmax!r} {fmax!r}" '
                    f'ctrllimited="true" ctrlrange="{-V!r} {V!r}"/>')
     out += ['  </actuator>', '</mujoco>']
@@ -348,38 +432,43 @@ class Rig:
         self.data = mujoco.MjData(self.model)
         self.substeps = int(round(p.plant.control_period_s / p.plant.step_s))
         m = self.model
-        self._nut_q = np.array([m.jnt_qposadr[m.joint(f"nut{i}").id] for i in range(3)])
-        self._theta_q = np.array([m.jnt_qposadr[m.joint(n).id] for n in ("theta1", "theta2")])
-        self._disc = m.body("disc").id
-        self._hole = np.array([m.site(f"hole{i}").id for i in range(3)])
-        self._att = np.array([m.site(f"att{i}").id for i in range(3)])
+        self.n = n = p.n_cables
+        joints = [f"theta{q}_{j}" for j in range(p.n_seg) for q in (1, 2)]
+        self._nut_q = np.array([m.jnt_qposadr[m.joint(f"nut{i}").id] for i in range(n)])
+        self._theta_q = np.array([m.jnt_qposadr[m.joint(x).id] for x in joints])
+        self._disc = m.body(f"disc{p.n_seg - 1}").id   # the tip disc: what a push pushes
+        self._hole = np.array([m.site(f"hole{i}_0").id for i in range(n)])   # in the base disc
+        self._att = np.array([m.site(f"att{i}").id for i in range(n)])
         self._rng = np.random.default_rng(p.sensors.seed)
-        self._k = p.cable_stiffness_N_per_m
+        self._k = p.cable_stiffnesses_N_per_m
+        self._rest = p.rest_lengths_m
         self._volts = p.motor.supply_voltage_V
         self._m_per_count = p.encoder_m_per_count
         self._n_per_code = p.tension_N_per_code
         self._top = float(2 ** p.sensors.tension_adc_bits - 1)
-        self._theta_dof = np.array([m.jnt_dofadr[m.joint(n).id] for n in ("theta1", "theta2")])
+        self._theta_dof = np.array([m.jnt_dofadr[m.joint(x).id] for x in joints])
         self._ten_J = np.zeros((m.ntendon, m.nv))
-        self._nut_site = np.array([m.site(f"nut{i}").id for i in range(3)])
-        self._nut_dof = np.array([m.jnt_dofadr[m.joint(f"nut{i}").id] for i in range(3)])
+        self._nut_site = np.array([m.site(f"nut{i}").id for i in range(n)])
+        self._nut_dof = np.array([m.jnt_dofadr[m.joint(f"nut{i}").id] for i in range(n)])
         self._back_emf = float(-m.actuator_biasprm[0, 2])
-        self._powered = (True, True, True)
+        self._powered = (True,) * n
         self._f0 = p.friction.coulomb_N + p.motor_friction_N
         self._thread = p.thread_friction_per_N
         self._friction_chunk = max(1, int(round(self.FRICTION_UPDATE_S / p.plant.step_s)))
         self._fs = p.sensors.tension_range_N
-        self._hyst = [0.0] * 3   # the load cell's hysteresis (play) state [N]
-        self._support_eq = np.array([m.equality(f"support{j}").id for j in (1, 2)])
-        self._lock_eq = np.array([m.equality(f"lock{i}").id for i in range(3)])
-        self._held = [False] * 3   # nuts held by static friction (see _stick_or_slip)
-        self._static = [0.0] * 3   # their friction levels [N] (see _friction_levels)
-        self._friction_pts = np.array([[self._nut_site[i], self._hole[i], self._att[i]] for i in range(3)]).ravel()
+        self._hyst = [0.0] * n   # the load cell's hysteresis (play) state [N]
+        self._support_eq = np.array([m.equality(f"support{q}_{j}").id for j in range(p.n_seg) for q in (1, 2)])
+        self._lock_eq = np.array([m.equality(f"lock{i}").id for i in range(n)])
+        self._held = [False] * n   # nuts held by static friction (see _stick_or_slip)
+        self._static = [0.0] * n   # their friction levels [N] (see _friction_levels)
+        # each cable's path: nut, the guide holes (base disc first), its attachment
+        self._paths = [[int(self._nut_site[i])] + [m.site(f"hole{i}_{k}").id for k in range(i // 3 + 1)]
+                       + [int(self._att[i])] for i in range(n)]
         self._friction_sites = [(int(self._nut_site[i]), int(self._hole[i]), int(self._att[i]),
-                                 int(self._nut_dof[i]), int(self._lock_eq[i])) for i in range(3)]
+                                 int(self._nut_dof[i]), int(self._lock_eq[i])) for i in range(n)]
         self.time = 0.0
         self._steps = 0
-        self._duty_sum, self._duty_steps = np.zeros(3), 0
+        self._duty_sum, self._duty_steps = np.zeros(n), 0
         self.sampled = None   # the truth at the last sample (see `sample`)
         self.support_until = p.plant.pretension_s
         self._ramp = None   # (start time, start angles) of the support bringing the disc straight
@@ -393,14 +482,14 @@ class Rig:
     FRICTION_UPDATE_S = 0.002
 
     def advance(self, duty, nstep: int | None = None, powered=None) -> None:
-        """Hold duty (3 values in [-1, 1], positive winds the cable in) for one control period, or
+        """Hold duty (one per cable in [-1, 1], positive winds the cable in) for one control period, or
         for nstep plant steps (a board's faster loop). powered[i] False: that motor's power stage
         is off (no voltage, no back-EMF braking: the motor free-wheels)."""
         d = np.asarray(duty, dtype=float).clip(-1.0, 1.0)
         nstep = self.substeps if nstep is None else nstep
-        on = (True, True, True) if powered is None else tuple(bool(x) for x in powered)
+        on = (True,) * self.n if powered is None else tuple(bool(x) for x in powered)
         if on != self._powered:
-            self.model.actuator_biasprm[:3, 2] = [-self._back_emf if x else 0.0 for x in on]
+            self.model.actuator_biasprm[:self.n, 2] = [-self._back_emf if x else 0.0 for x in on]
             self._powered = on
         if not all(on):
             d = d * np.array(on, dtype=float)
@@ -424,19 +513,22 @@ class Rig:
         cable's tension: the screw thread's (thread_friction_per_N) and the guide hole's capstan
         loss T (e^(mu theta) - 1) over the cable's bend theta at the hole, which resists the
         cable sliding through the hole as the nut moves it (the two sides' tensions are one in
-        the plant: the loss is taken at the nut). Plain floats over the three cables: NumPy's
-        per-call cost on 3-vectors was 66 us a call."""
-        pts = self.data.site_xpos[self._friction_pts].tolist()   # nut, hole, attachment per cable
-        tl = self.data.ten_length[:3].tolist()
-        k, rest, mu, f0, thread = self._k, self.p.cable.length_m, self.p.cable.hole_friction, self._f0, self._thread
-        for i in range(3):
-            (nx, ny, nz), (hx, hy, hz), (tx, ty, tz) = pts[3 * i:3 * i + 3]
-            stretch = tl[i] - rest
-            T = k * stretch if stretch > 0.0 else 0.0
-            ax, ay, az, bx, by, bz = hx - nx, hy - ny, hz - nz, tx - hx, ty - hy, tz - hz
-            norm = math.sqrt((ax * ax + ay * ay + az * az) * (bx * bx + by * by + bz * bz)) + 1e-12
-            cos = min(1.0, max(-1.0, (ax * bx + ay * by + az * bz) / norm))
-            self._static[i] = f0 + thread * T + T * math.expm1(mu * math.acos(cos))
+        the plant: the loss is taken at the nut); a cable through several discs bends at each
+        hole, and the bends add. Plain floats: NumPy's per-call cost on 3-vectors was 66 us a call."""
+        xpos = self.data.site_xpos
+        tl = self.data.ten_length[:self.n].tolist()
+        k, rest = self._k, self._rest
+        mu, f0, thread = self.p.cable.hole_friction, self._f0, self._thread
+        for i, path in enumerate(self._paths):
+            stretch = tl[i] - rest[i]
+            T = k[i] * stretch if stretch > 0.0 else 0.0
+            pts = xpos[path].tolist()
+            bend = 0.0   # the cable's bends at its guide holes, added (capstan: e^(mu sum theta))
+            for (ax, ay, az), (hx, hy, hz), (bx, by, bz) in zip(pts, pts[1:], pts[2:]):
+                ux, uy, uz, vx, vy, vz = hx - ax, hy - ay, hz - az, bx - hx, by - hy, bz - hz
+                norm = math.sqrt((ux * ux + uy * uy + uz * uz) * (vx * vx + vy * vy + vz * vz)) + 1e-12
+                bend += math.acos(min(1.0, max(-1.0, (ux * vx + uy * vy + uz * vz) / norm)))
+            self._static[i] = f0 + thread * T + T * math.expm1(mu * bend)
 
     def _stick_or_slip(self) -> None:
         """Sliding, the friction is MuJoCo's frictionloss at its level. Sticking is a lock
@@ -468,7 +560,7 @@ class Rig:
         return np.array(self._held)
 
     def read(self):
-        """(encoder counts, tension ADC codes): integer arrays of 3, as the board reads them."""
+        """(encoder counts, tension ADC codes): integer arrays, one per cable, as the boards read them."""
         return self.counts(), self.read_tension()
 
     def counts(self) -> np.ndarray:
@@ -497,9 +589,9 @@ class Rig:
         s = self.p.sensors
         fs = self._fs
         nl, hy = s.tension_nonlinearity_FS * fs, 0.5 * s.tension_hysteresis_FS * fs
-        noise = self._rng.normal(0.0, s.tension_noise_N, 3).tolist()
+        noise = self._rng.normal(0.0, s.tension_noise_N, self.n).tolist()
         out = []
-        for i, T in enumerate(self.tension().tolist()):   # plain floats: 3 values
+        for i, T in enumerate(self.tension().tolist()):   # plain floats
             x = min(1.0, max(0.0, T / fs))
             bow = 4.0 * x * (1.0 - x)
             self._hyst[i] = min(max(self._hyst[i], T - hy * bow), T + hy * bow)
@@ -512,8 +604,8 @@ class Rig:
         applied since the last sample): what a recorder lines up with this sample."""
         counts, codes = self.read()
         truth = self.truth()
-        truth["applied"] = self._duty_sum / self._duty_steps if self._duty_steps else np.zeros(3)
-        self._duty_sum, self._duty_steps = np.zeros(3), 0
+        truth["applied"] = self._duty_sum / self._duty_steps if self._duty_steps else np.zeros(self.n)
+        self._duty_sum, self._duty_steps = np.zeros(self.n), 0
         self.sampled = truth
         return counts, codes
 
@@ -552,17 +644,19 @@ class Rig:
     # --- what no sensor sees ----------------------------------------------------------------
     def tension(self) -> np.ndarray:
         """True cable tensions [N] (zero when slack)."""
-        stretch = self.data.ten_length[:3] - self.p.cable.length_m
+        stretch = self.data.ten_length[:self.n] - self._rest
         return self._k * np.maximum(stretch, 0.0)
 
     def joint_angles(self) -> np.ndarray:
-        """True (theta1, theta2) [rad]."""
+        """True joint angles (theta1, theta2 per segment, base to tip) [rad]."""
         return self.data.qpos[self._theta_q]
 
     def cable_lengths(self) -> np.ndarray:
-        """True cable lengths between the discs [m] (base hole to disc attachment)."""
+        """True cable lengths between the discs [m]: from the base disc's guide hole through every
+        hole above it to the attachment (the tendon's length less its run below the base)."""
         d = self.data
-        return np.sqrt(np.sum((d.site_xpos[self._att] - d.site_xpos[self._hole]) ** 2, axis=1))
+        below = np.sqrt(np.sum((d.site_xpos[self._hole] - d.site_xpos[self._nut_site]) ** 2, axis=1))
+        return d.ten_length[:self.n] - below
 
     def jacobian(self) -> np.ndarray:
         """The true cable-length Jacobian over the joints dl/dtheta (cables x joints) [m/rad], from
@@ -571,6 +665,50 @@ class Rig:
         mujoco.mju_sparse2dense(self._ten_J, self.data.ten_J, m.ten_J_rownnz, m.ten_J_rowadr,
                                 m.ten_J_colind)   # MuJoCo keeps the tendon Jacobian sparse
         return self._ten_J[:, self._theta_dof]
+
+    def stiffness(self, tensions, theta=None, h: float = 1e-5) -> np.ndarray:
+        """The joints' stiffness matrix [N m/rad], (2N, 2N), at joint angles theta (default the
+        straight pose) with every cable held at its tension [N] (nuts not moving): -d f/d theta
+        of the joint torques f = -J^T T (the cables), the supports' -k theta and gravity, by
+        central differences on a copy of the plant's state (the plant itself does not move)."""
+        m, d = self.model, mujoco.MjData(self.model)
+        T = np.asarray(tensions, dtype=float)
+        th0 = np.zeros(len(self._theta_q)) if theta is None else np.asarray(theta, dtype=float)
+        k_support = m.jnt_stiffness[[m.dof_jntid[i] for i in self._theta_dof]]
+        J = np.zeros((m.ntendon, m.nv))
+
+        def torques(th):
+            d.qpos[:] = self.data.qpos
+            d.qpos[self._theta_q] = th
+            d.qvel[:] = 0.0
+            mujoco.mj_forward(m, d)
+            mujoco.mju_sparse2dense(J, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
+            gravity = -d.qfrc_bias[self._theta_dof]
+            return gravity - k_support * th - J[:self.n][:, self._theta_dof].T @ T
+        K = np.empty((len(th0), len(th0)))
+        for j in range(len(th0)):
+            e = np.zeros(len(th0))
+            e[j] = h
+            K[:, j] = -(torques(th0 + e) - torques(th0 - e)) / (2 * h)
+        return 0.5 * (K + K.T)
+
+    def stability(self, tensions) -> dict:
+        """Whether the chain stands with its cables at these tensions [N], at the straight pose:
+        each segment's margin (the smallest eigenvalue of its own 2x2 block of `stiffness`) and
+        the whole chain's (the smallest of the full matrix) [N m/rad], with the parts the
+        supports, the tensions and gravity contribute to each segment's first axis."""
+        K = self.stiffness(tensions)
+        n_seg = self.p.n_seg
+        K_support = np.diag(np.repeat([s.support_stiffness_Nm_per_rad for s in self.p.segments], 2))
+        K_cables = self.stiffness(tensions) - self.stiffness(np.zeros(self.n))   # the tensions' part
+        K_gravity = self.stiffness(np.zeros(self.n)) - K_support
+        return {"segment_margin_Nm_per_rad": [float(np.linalg.eigvalsh(K[2 * j:2 * j + 2, 2 * j:2 * j + 2])[0])
+                                              for j in range(n_seg)],
+                "chain_margin_Nm_per_rad": float(np.linalg.eigvalsh(K)[0]),
+                "support_Nm_per_rad": [float(K_support[2 * j, 2 * j]) for j in range(n_seg)],
+                "tensions_Nm_per_rad": [float(K_cables[2 * j, 2 * j]) for j in range(n_seg)],
+                "gravity_Nm_per_rad": [float(K_gravity[2 * j, 2 * j]) for j in range(n_seg)],
+                "stands": bool(np.linalg.eigvalsh(K)[0] > 0)}
 
     def truth(self) -> dict:
         """What no sensor sees, for recording: joint angles, true lengths and tensions, and the

@@ -159,6 +159,8 @@ def test_eq32_on_a_chain_is_a_travelling_wave_and_one_segment_is_the_paper_s():
     np.testing.assert_allclose(thd3, (trajectory(wave, t + h, n_seg=3)[0] - trajectory(wave, t - h, n_seg=3)[0]) / (2 * h),
                                rtol=1e-6, atol=1e-9)
     assert not trajectory(wave, t, hold=True, n_seg=3)[0].any()
+    early = trajectory(wave, 0.5 * 0.4 / w, n_seg=3)[0]   # segment 2 has not started, nor 3
+    assert early[0] != 0.0 and not early[2:].any()
 
 
 def test_a_segment_scale_of_the_wrong_length_is_named(tmp_path):
@@ -169,3 +171,19 @@ def test_a_segment_scale_of_the_wrong_length_is_named(tmp_path):
     bad.write_text(DEFAULT_RIG.read_text().replace("period_s = 50.0", "period_s = 50.0\nsegment_scale = [1.0, 0.5]", 1))
     with pytest.raises(ConfigFileError, match=r"\[trajectory\] segment_scale: needs 1 values"):
         load_rig(bad)
+
+
+@pytest.mark.parametrize("mode", ["pid", "position", "tension"])
+def test_a_two_segment_chain_and_the_ten_segment_snake_stand_and_track_in_every_mode(tmp_path, mode):
+    """10 s after the pretension, in process: the chain stands at its preloads (the plant's
+    margin), every true tension stays above the 10 N floor, no eq. (36) violation (per segment),
+    and the columns and per-segment figures run over all cables and joints."""
+    from rigs import chain_rig
+    for path, n in ((chain_rig(tmp_path, 2), 2), (DEFAULT_RIG.with_name("snake10.toml"), 10)):
+        run = simulate(load(path), Scenario(mode, 10.0))
+        m = metrics(run)
+        assert run.ended.how == "completed"
+        assert m["stability"]["stands"] and len(m["stability"]["segment_margin_Nm_per_rad"]) == n
+        assert m["tension_min_N"] > 10.0 and m["constraint_violations"] == 0, (n, m["tension_min_N"])
+        assert len(m["segments"]) == n and f"theta{2 * n}_d" in run.columns and f"Tt_{3 * n}" in run.columns
+        assert m["tracking_error_max_m"] < (1e-2 if mode == "tension" else 2e-4)

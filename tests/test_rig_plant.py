@@ -5,9 +5,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from caic.schema import RigFileError, load_toml
+from caic.schema import ConfigFileError, RigFileError, load_toml
 from caic.experiments.section6 import DEFAULT_RIG
 from firmware_sim.rig import Rig, RigParams, mjcf
+from rigs import chain_rig
 
 P = RigParams.from_file(DEFAULT_RIG)
 PRELOAD_N = 100.0   # the rig file's [controller] preload_N: the plant itself has no preload
@@ -44,7 +45,7 @@ def test_slack_cables_carry_no_load():
     mujoco.mj_forward(rig.model, rig.data)
     assert np.all(rig.tension() == 0.0)
     # the only passive torque on the joints is the support's own spring
-    dof = [rig.model.jnt_dofadr[rig.model.joint(n).id] for n in ("theta1", "theta2")]
+    dof = [rig.model.jnt_dofadr[rig.model.joint(n).id] for n in ("theta1_0", "theta2_0")]
     np.testing.assert_allclose(rig.data.qfrc_passive[dof],
                                -P.mechanism.support_stiffness_Nm_per_rad * np.array([0.05, -0.03]),
                                rtol=1e-9)
@@ -243,3 +244,54 @@ def test_the_load_cell_reads_its_bow_and_lags_the_load_direction():
     x = 0.25
     assert last == pytest.approx((nl + hy / 2) * 4 * x * (1 - x), abs=p.tension_N_per_code + 1e-3)
     assert reading(0.0) == pytest.approx(0.0, abs=p.tension_N_per_code + 1e-6)
+
+
+def test_the_plant_routes_every_cable_as_the_controllers_chain_does(tmp_path):
+    """Three segments: at random poses the plant's true lengths (base hole through every hole to
+    the attachment, from MuJoCo's tendons) are caic.Chain's, and so is the Jacobian; the plant's
+    own stiffness at the preloads (cables, supports, gravity, by finite differences of MuJoCo's
+    forces) has the Chain's geometric term in it."""
+    import caic
+    from caic.config import load_rig
+    path = chain_rig(tmp_path, 3)
+    p, cfg = RigParams.from_file(path), load_rig(path)
+    assert p.n_seg == 3 and p.n_cables == 9 and cfg.n_cables == 9
+    rig = Rig(p)
+    rig.support(False)
+    chain = caic.Chain([caic.Segment(s.disc_radius_m, s.half_hinge_m, s.cable_offset_rad) for s in p.segments])
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        th = rng.uniform(-0.3, 0.3, 6)
+        rig.data.qpos[rig._theta_q] = th
+        mujoco.mj_forward(rig.model, rig.data)
+        np.testing.assert_allclose(rig.cable_lengths(), chain.cable_lengths(th), atol=1e-12)
+        np.testing.assert_allclose(rig.jacobian(), chain.jacobian(th), atol=1e-10)
+    rig.data.qpos[rig._theta_q] = 0.0
+    mujoco.mj_forward(rig.model, rig.data)
+    T = np.array(cfg.preloads_N)
+    st = rig.stability(T)
+    np.testing.assert_allclose(st["tensions_Nm_per_rad"], np.diag(chain.geometric_stiffness(np.zeros(6), T))[::2],
+                               rtol=1e-4)
+    assert all(g < 0 for g in st["gravity_Nm_per_rad"]) and st["stands"]
+
+
+def test_one_segment_through_the_chain_code_is_the_2dof_rig():
+    """caic2dof.toml has no [[segment]]: one segment, [mechanism]'s, the rest length and stiffness
+    of [cable], the margin of its 3 N m/rad support less 2.25 N m/rad of tensions and gravity."""
+    p = RigParams.from_file(DEFAULT_RIG)
+    assert p.n_seg == 1 and p.segments == (p.mechanism,)
+    np.testing.assert_allclose(p.rest_lengths_m, p.cable.length_m)
+    st = Rig(p).stability([100.0] * 3)
+    assert st["tensions_Nm_per_rad"][0] == pytest.approx(-2.25, rel=1e-4)
+    assert st["segment_margin_Nm_per_rad"][0] == pytest.approx(3.0 - 2.25 + st["gravity_Nm_per_rad"][0], rel=1e-4)
+
+
+def test_a_chain_longer_than_the_controller_takes_is_refused_naming_the_limit(tmp_path):
+    path = tmp_path / "long.toml"
+    path.write_text(f'extends = "{DEFAULT_RIG}"\n' + "[[segment]]\n" * 13)
+    with pytest.raises(ConfigFileError, match="CAIC_KIN_MAX_SEG"):
+        RigParams.from_file(path)
+    loop = tmp_path / "loop.toml"
+    loop.write_text('extends = "loop.toml"\n')
+    with pytest.raises(ConfigFileError, match="a loop"):
+        RigParams.from_file(loop)

@@ -114,6 +114,12 @@ def rig(args) -> int:
                       "tension_min_N", "tension_max_N", "tension_std_N", "vertex_jump_N",
                       "aic_output_range_N", "constraint_violations", "model_error_share_N",
                       "realtime_factor"))
+    st = m.get("stability")
+    if isinstance(st, dict):
+        seg = st["segment_margin_Nm_per_rad"]
+        say(f"rig: stands at the preloads: {'yes' if st['stands'] else 'NO'}; chain margin "
+            f"{st['chain_margin_Nm_per_rad']:.3g} N m/rad, segment margins {min(seg):.3g}..{max(seg):.3g} "
+            f"(support + tensions + gravity; metrics.json -> stability)")
     a = m["antagonistic_force_N"]
     if a:
         say(f"rig: antagonistic force mean {a['mean']:.1f} N, range {a['min']:.1f} .. {a['max']:.1f} N")

@@ -183,11 +183,15 @@ def load(path) -> Setup:
 
 def trajectory(tr, t: float, hold: bool = False, n_seg: int = 1):
     """eq. (32): joint angles and rates at t for n_seg segments, (2*n_seg,) each (all zero with
-    hold); segment j scaled and lagging as [trajectory] says (caic.config.Trajectory)."""
+    hold); segment j scaled and lagging as [trajectory] says (caic.config.Trajectory). The wave
+    enters from the base: segment j stays straight until its phase reaches zero (t = j lag / w),
+    so every segment starts from the straight pose of the calibration, as eq. (32) does."""
     w1, w2 = 2 * math.pi / tr.period_s, 4 * math.pi / tr.period_s
     a1, a2 = (0.0, 0.0) if hold else (tr.amplitude1_rad, tr.amplitude2_rad)
-    th, thd = np.empty(2 * n_seg), np.empty(2 * n_seg)
+    th, thd = np.zeros(2 * n_seg), np.zeros(2 * n_seg)
     for j in range(n_seg):
+        if w1 * t < j * tr.phase_lag_rad:
+            continue
         k = tr.segment_scale[j] if tr.segment_scale else 1.0
         p1, p2 = w1 * t - j * tr.phase_lag_rad, w2 * t - 2 * j * tr.phase_lag_rad
         th[2 * j], th[2 * j + 1] = k * a1 * math.sin(p1), k * a2 * math.sin(p2)
@@ -232,7 +236,7 @@ def law(setup: Setup, sc: Scenario, chain: Chain, force_loop: str = "host", comm
     host = force_loop == "host"
     return CAIC(AICParams(k=pr.k, Kbar=kbar, Dbar=dbar, gamma1=pr.gamma1, gamma2=pr.gamma2),
                 force_pid_params(pr, dt) if host else PIDParams(kp=0.0), n=m, dt=dt,
-                preload=c.preload_N, w0=pr.w0,
+                preload=np.array(setup.config.preloads_N), w0=pr.w0,
                 ff=feedforward(pr.feedforward_duty_per_N, command) if host else 0.0,
                 **monitor_bounds(setup, chain))
 
@@ -256,7 +260,8 @@ def board_gains(setup: Setup, mode: str) -> dict:
 def monitor_bounds(setup: Setup, chain: Chain) -> dict:
     c = setup.config.controller
     return {"tau_v": c.rate_filter_s, "tension_min": c.tension_min_N, "load_sum_max": c.load_sum_max_N,
-            "torque_arm": chain.segments[0].R, "torque_tol": c.torque_tol_Nm}
+            "torque_arm": chain.segments[0].R, "torque_tol": c.torque_tol_Nm,
+            "group": 3}   # eq. (36) per segment: its own three cables (README, "the snake")
 
 
 class Pretension:
@@ -267,7 +272,7 @@ class Pretension:
 
     def __init__(self, setup: Setup, m: int, force_loop: str = "host", command: str = DUTY):
         c = setup.config.controller
-        self.preload = np.full(m, c.preload_N)
+        self.preload = np.array(setup.config.preloads_N)
         self.ramp = c.pretension.ramp_s
         self.command = command
         self.ff = feedforward(c.pretension.feedforward_duty_per_N, command)
@@ -321,7 +326,7 @@ class Tracking:
         self._no_duty = np.full(m, np.nan)
         # the pid mode has no coordinator: it gets the same eq. (36) monitor from a CAIC's C code
         self.monitor = CAIC(AICParams(), PIDParams(), n=m, dt=setup.config.controller.period_s,
-                            preload=setup.config.controller.preload_N,
+                            preload=np.array(setup.config.preloads_N),
                             **monitor_bounds(setup, chain)) if sc.mode == "pid" else None
 
     def update(self, t: float, fb: Feedback) -> Cycle:
@@ -369,10 +374,11 @@ class Run:
     flags: np.ndarray  # (N, m) monitor flags
     wall_s: float
     simulated_s: float
-    preload: float
+    preload: np.ndarray   # (m,) every cable's preload [N]
     ended: RunEnd = None
     link: dict = None   # the runtime's pacing figures (wall clock), {} in lock-step
     truth: bool = True  # the plant's truth was recorded (in this process)
+    stability: dict = None   # the plant's margins at the preloads (firmware_sim.rig.Rig.stability)
 
     @property
     def mode(self) -> str:
@@ -420,6 +426,8 @@ def experiment(setup: Setup, sc: Scenario, link: Link, rig=None, progress=None,
     if link.n != m:
         raise ValueError(f"the link drives {link.n} actuators, the controller's model has {m} cables")
     offsets = err.offsets(m)
+    # does the chain stand at its preloads (supports, tensions, gravity)? the plant's own answer
+    stability = rig.stability(setup.config.preloads_N) if rig is not None else None
     rt = Runtime(link, dt, pacer=pacer)
     n_pre = int(round(c.pretension.duration_s / dt))
     n = int(round(sc.duration / dt))
@@ -479,8 +487,8 @@ def experiment(setup: Setup, sc: Scenario, link: Link, rig=None, progress=None,
         from firmware_sim.rig import antagonistic_force   # the plant's truth, in this process
         columns["antag"] = antagonistic_force(r("J").reshape(-1, m, nj), r("Tt"))
     flags = r("flags").astype(np.uint16)
-    return Run(sc, columns, flags, wall, (min(rt.k, n_pre) + rec.count) * dt, c.preload_N,
-               ended, rt.stats(), rig is not None)
+    return Run(sc, columns, flags, wall, (min(rt.k, n_pre) + rec.count) * dt, np.array(setup.config.preloads_N),
+               ended, rt.stats(), rig is not None, stability)
 
 
 def vertex_jumps(t, ld, T, after=SETTLE_S, window=0.5) -> list:
@@ -550,6 +558,9 @@ def metrics(run: Run) -> dict:
                      "kbar": run.scenario.kbar, "dbar": run.scenario.dbar,
                      "push": None if run.scenario.push is None
                      else dict(zip(("tx_Nm", "ty_Nm", "start_s", "ramp_s"), run.scenario.push))},
+        "segments": [_segment_metrics(j, err, tt, theta, violated, late) for j in range(m // 3)],
+        "stability": run.stability if run.stability is not None else
+        ("no plant in this process: a real rig's margins are its builder's" if not run.truth else None),
         "realtime_factor": run.simulated_s / run.wall_s if run.wall_s > 0 else nan,
         "wall_time_s": run.wall_s,
         "ended": run.ended.as_dict() if run.ended is not None else None,
@@ -557,6 +568,17 @@ def metrics(run: Run) -> dict:
                         "not in this process: the true angles, lengths, tensions and antag are in "
                         "the plant process's own timeseries.csv (caic boards --out)"),
     }
+
+
+def _segment_metrics(j: int, err, tt, theta, violated, late) -> dict:
+    """Segment j's part of the figures (its three cables, its two joints; 0-based j, reported
+    1-based): tracking, joint error, true tension extremes, eq. (36) monitor violations."""
+    c, q = slice(3 * j, 3 * j + 3), slice(2 * j, 2 * j + 2)
+    return {"segment": j + 1,
+            "tracking_error_max_m": _stat(np.max, np.abs(err[late][:, c])) if late.any() else None,
+            "joint_error_max_rad": _stat(np.max, np.abs(theta[late][:, q])) if late.any() else None,
+            "tension_min_N": _stat(np.min, tt[:, c]), "tension_max_N": _stat(np.max, tt[:, c]),
+            "constraint_violations": int(violated[:, c].any(axis=1).sum())}
 
 
 def json_ready(doc, why_missing: str, path: str = "", missing: dict | None = None):
@@ -695,9 +717,14 @@ def plot(run: Run, path: pathlib.Path, title: str | None = None) -> None:
     m = run.n_cables
     panels = 5 if run.mode != "pid" else 4
     fig, ax = plt.subplots(panels, 1, figsize=(11, 2.6 * panels), sharex=True)
+    chain = m > 3   # a chain: one colour and one legend entry per segment, not per cable
     for j in range(1, run.n_joints + 1):
-        ax[0].plot(t, np.degrees(c[f"theta{j}_d"]), "--", color=f"C{j - 1}", label=f"theta{j} desired")
-        ax[0].plot(t, np.degrees(c[f"theta{j}"]), color=f"C{j - 1}", alpha=0.7, label=f"theta{j}")
+        col = f"C{((j - 1) // 2) % 10}" if chain else f"C{j - 1}"
+        named = not chain or j % 2 == 1
+        ax[0].plot(t, np.degrees(c[f"theta{j}_d"]), "--", color=col,
+                   label=(f"segment {(j + 1) // 2} desired" if chain else f"theta{j} desired") if named else None)
+        ax[0].plot(t, np.degrees(c[f"theta{j}"]), color=col, alpha=0.7,
+                   label=(f"segment {(j + 1) // 2}" if chain else f"theta{j}") if named else None)
     ax[0].set_ylabel("joint [deg]")
     ax[0].set_title("(a) joint space trajectory, eq. (32)" + ("" if run.truth else
                     ": true angles only in the plant's process"))
@@ -706,12 +733,14 @@ def plot(run: Run, path: pathlib.Path, title: str | None = None) -> None:
         e = (c[f"l_{i}"] - c[f"ld_{i}"]) * 1e3
         et = (c[f"lt_{i}"] - c[f"ld_{i}"]) * 1e3
         errors += [np.nanmax(np.abs(x)) for x in (e, et) if np.isfinite(x).any()]
-        ax[1].plot(t, c[f"ld_{i}"] * 1e3, label=f"cable {i}")
-        ax[2].plot(t, e, label=f"cable {i} (encoder)")
-        ax[2].plot(t, et, ":", color=f"C{i - 1}", alpha=0.7)
-        ax[3].plot(t, c[f"T_{i}"], label=f"cable {i}")
+        col = f"C{((i - 1) // 3) % 10}" if chain else f"C{i - 1}"
+        name = (f"segment {(i + 2) // 3}" if (i - 1) % 3 == 0 else None) if chain else f"cable {i}"
+        ax[1].plot(t, c[f"ld_{i}"] * 1e3, color=col, label=name)
+        ax[2].plot(t, e, color=col, label=name if chain else f"cable {i} (encoder)")
+        ax[2].plot(t, et, ":", color=col, alpha=0.7)
+        ax[3].plot(t, c[f"T_{i}"], color=col, label=name)
         if run.mode != "pid":
-            ax[4].plot(t, c[f"u_{i}"], label=f"cable {i}")
+            ax[4].plot(t, c[f"u_{i}"], color=col, label=name)
     ax[1].set_ylabel("l_d [mm]")
     ax[1].set_title("(b) actuation space trajectory, eq. (33)")
     ax[2].set_ylabel("l - l_d [mm]")

@@ -35,6 +35,7 @@ static void clear_rates(caic_coord *s)
 caic_status caic_coord_init(caic_coord *s, const caic_coord_cfg *cfg, size_t m,
                             const caic_real *preload_N, const caic_real *w0)
 {
+    if (cfg != NULL && cfg->group != 0u && (m == 0u || m % cfg->group != 0u)) return CAIC_ERR_COORD_GROUP;
     caic_status st;
     size_t i;
     caic_aic aic;
@@ -135,18 +136,22 @@ caic_status caic_coord_step(caic_coord *s, const caic_coord_in *in, caic_coord_o
 caic_status caic_coord_monitor(const caic_coord_cfg *cfg, size_t m, const caic_real *preload_N,
                                const caic_real *T_N, const caic_real *cmd, uint16_t *flags)
 {
-    caic_real sum = CAIC_R(0.0);
-    uint16_t common = 0u;
-    size_t i;
+    size_t g, i, first;
     if (cfg == NULL || preload_N == NULL || T_N == NULL || flags == NULL) return CAIC_ERR_NULL;
-    for (i = 0; i < m; ++i) sum += T_N[i] - preload_N[i];
-    if (sum > cfg->load_sum_max_N) common |= CAIC_COORD_LOAD_SUM;
-    if (cfg->torque_arm_m * (sum < CAIC_R(0.0) ? -sum : sum) > cfg->torque_tol_Nm) common |= CAIC_COORD_TORQUE;
-    for (i = 0; i < m; ++i) {
-        uint16_t f = common;
-        if (!(T_N[i] > cfg->tension_min_N)) f |= CAIC_COORD_TENSION_LOW;
-        if (cmd != NULL && (cmd[i] >= cfg->pid.out_max || cmd[i] <= cfg->pid.out_min)) f |= CAIC_COORD_CMD_SAT;
-        flags[i] = f;
+    g = cfg->group == 0u ? m : cfg->group;
+    if (g == 0u || m % g != 0u) return CAIC_ERR_COORD_GROUP;
+    for (first = 0; first < m; first += g) {   /* eq. (36) per group: a segment's own cables */
+        caic_real sum = CAIC_R(0.0);
+        uint16_t common = 0u;
+        for (i = first; i < first + g; ++i) sum += T_N[i] - preload_N[i];
+        if (sum > cfg->load_sum_max_N) common |= CAIC_COORD_LOAD_SUM;
+        if (cfg->torque_arm_m * (sum < CAIC_R(0.0) ? -sum : sum) > cfg->torque_tol_Nm) common |= CAIC_COORD_TORQUE;
+        for (i = first; i < first + g; ++i) {
+            uint16_t f = common;
+            if (!(T_N[i] > cfg->tension_min_N)) f |= CAIC_COORD_TENSION_LOW;
+            if (cmd != NULL && (cmd[i] >= cfg->pid.out_max || cmd[i] <= cfg->pid.out_min)) f |= CAIC_COORD_CMD_SAT;
+            flags[i] = f;
+        }
     }
     return CAIC_OK;
 }

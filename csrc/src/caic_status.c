@@ -33,6 +33,7 @@ const char *caic_status_str(caic_status st)
     case CAIC_ERR_COORD_TORQUE_TOL: return "torque_tol: must be finite and >= 0";
     case CAIC_ERR_COORD_PRELOAD: return "preload: every preload must be finite";
     case CAIC_ERR_COORD_FF: return "ff: the force-loop feedforward must be finite and >= 0";
+    case CAIC_ERR_COORD_GROUP: return "group: the monitor's group size must be 0 or divide the number of actuators";
     }
     return "unknown status";
 }

@@ -27,6 +27,7 @@ static caic_coord_cfg position_cfg(void)
     c.torque_arm_m = CAIC_R(0.0335);
     c.torque_tol_Nm = CAIC_R(20.0);
     c.ff_cmd_per_N = CAIC_R(0.0);
+    c.group = 0u;
     return c;
 }
 
@@ -187,7 +188,29 @@ static void the_feedforward_commands_ff_times_the_nominal_tension(ctest *t)
     }
 }
 
+static void the_monitor_sums_each_segment_of_a_chain_on_its_own(ctest *t)
+{
+    /* six cables, two segments of three: 400 N of extra load on the first segment's cables breaks
+       its eq. (36) bound (500 N) only with the second's -400 N left out of its sum */
+    caic_coord_cfg c = position_cfg();
+    const caic_real pre[6] = {CAIC_R(100.0), CAIC_R(100.0), CAIC_R(100.0), CAIC_R(100.0), CAIC_R(100.0), CAIC_R(100.0)};
+    const caic_real T[6] = {CAIC_R(300.0), CAIC_R(300.0), CAIC_R(300.0), CAIC_R(20.0), CAIC_R(20.0), CAIC_R(20.0)};
+    uint16_t f[6];
+    static caic_coord s;
+    int i;
+    CHECK(t, caic_coord_monitor(&c, 6u, pre, T, NULL, f) == CAIC_OK);   /* one group: 900 - 600 = 300 */
+    for (i = 0; i < 6; ++i) CHECK(t, !(f[i] & CAIC_COORD_LOAD_SUM));
+    c.group = 3u;
+    CHECK(t, caic_coord_monitor(&c, 6u, pre, T, NULL, f) == CAIC_OK);   /* 600 N, then -240 N */
+    for (i = 0; i < 3; ++i) CHECK(t, (f[i] & CAIC_COORD_LOAD_SUM) && (f[i] & CAIC_COORD_TORQUE));
+    for (i = 3; i < 6; ++i) CHECK(t, !(f[i] & CAIC_COORD_LOAD_SUM));
+    c.group = 4u;
+    CHECK(t, caic_coord_monitor(&c, 6u, pre, T, NULL, f) == CAIC_ERR_COORD_GROUP);
+    CHECK(t, caic_coord_init(&s, &c, 6u, pre, w0) == CAIC_ERR_COORD_GROUP);
+}
+
 const ctest_case coord_cases[] = {
+    {"the_monitor_sums_each_segment_of_a_chain_on_its_own", the_monitor_sums_each_segment_of_a_chain_on_its_own},
     {"a_long_cable_raises_its_nominal_tension_and_winds_in", a_long_cable_raises_its_nominal_tension_and_winds_in},
     {"rate_estimate_follows_a_steady_ramp", rate_estimate_follows_a_steady_ramp},
     {"constraint_flags_report_low_tension_and_load_sum", constraint_flags_report_low_tension_and_load_sum},

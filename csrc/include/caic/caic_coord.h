@@ -36,8 +36,8 @@ extern "C" {
 
 /** Status flags per actuator (bit set = condition holds this cycle). */
 #define CAIC_COORD_TENSION_LOW 0x01u  /**< T_i <= tension_min_N */
-#define CAIC_COORD_LOAD_SUM 0x02u     /**< sum of F_e over all actuators > load_sum_max_N */
-#define CAIC_COORD_TORQUE 0x04u       /**< |torque_arm_m * sum F_e| > torque_tol_Nm */
+#define CAIC_COORD_LOAD_SUM 0x02u     /**< sum of F_e over the actuator's group > load_sum_max_N */
+#define CAIC_COORD_TORQUE 0x04u       /**< |torque_arm_m * sum F_e| of its group > torque_tol_Nm */
 #define CAIC_COORD_CMD_SAT 0x08u      /**< the command is at a limit */
 
 typedef struct {
@@ -49,6 +49,8 @@ typedef struct {
     caic_real torque_arm_m;   /**< [m] R of eq. (36), >= 0 */
     caic_real torque_tol_Nm;  /**< [N m] tolerance on the torque balance of eq. (36), >= 0 */
     caic_real ff_cmd_per_N;   /**< [command/N] force-loop feedforward on T_nom, >= 0 (0: the paper's) */
+    size_t group;             /**< the eq. (36) sums run over consecutive groups of this many
+                                   actuators (3: each segment of a chain its own), 0: all m as one */
 } caic_coord_cfg;
 
 typedef struct {
@@ -101,7 +103,9 @@ caic_status caic_coord_reset(caic_coord *s, const caic_real *w0);
 
 /**
  * The constraint monitor of eqs. (31)/(36) alone, for any controller: flags[m] from tensions T_N
- * and, if cmd is not NULL, the commands against cfg->pid's limits (CAIC_COORD_CMD_SAT).
+ * and, if cmd is not NULL, the commands against cfg->pid's limits (CAIC_COORD_CMD_SAT). The load
+ * and torque sums run per group of cfg->group actuators (CAIC_ERR_COORD_GROUP if it does not
+ * divide m).
  */
 caic_status caic_coord_monitor(const caic_coord_cfg *cfg, size_t m, const caic_real *preload_N,
                                const caic_real *T_N, const caic_real *cmd, uint16_t *flags);

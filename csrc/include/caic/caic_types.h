@@ -68,7 +68,8 @@ typedef enum {
     CAIC_ERR_COORD_TORQUE_ARM = 44,   /**< torque_arm_m must be finite and >= 0 */
     CAIC_ERR_COORD_TORQUE_TOL = 45,   /**< torque_tol_Nm must be finite and >= 0 */
     CAIC_ERR_COORD_PRELOAD = 46,      /**< every preload must be finite */
-    CAIC_ERR_COORD_FF = 47            /**< ff_cmd_per_N must be finite and >= 0 */
+    CAIC_ERR_COORD_FF = 47,           /**< ff_cmd_per_N must be finite and >= 0 */
+    CAIC_ERR_COORD_GROUP = 48         /**< group must be 0 or divide the number of actuators */
 } caic_status;
 
 /** A short English description of a status (static storage, never NULL). */

@@ -1,0 +1,16 @@
+"""Rig files for tests, written next to the test's tmp_path."""
+from caic.experiments.section6 import DEFAULT_RIG
+
+
+def chain_rig(tmp_path, n: int):
+    """A rig file of n segments extending caic2dof.toml (the routing of caic.Chain)."""
+    import math
+    segs = "".join(f"[[segment]]\ncable_offset_rad = {2 * math.pi * j / (3 * n)!r}\n"
+                   f"support_stiffness_Nm_per_rad = {3.0 + 2.0 * (n - j)!r}\n\n" for j in range(n))
+    model = "".join(f"[[controller.segment]]\ndisc_radius_m = 0.0335\nhalf_hinge_m = 0.015\n"
+                    f"cable_offset_rad = {2 * math.pi * j / (3 * n)!r}\npreload_N = {60.0 - 5.0 * j!r}\n\n"
+                    for j in range(n))
+    path = tmp_path / f"chain{n}.toml"
+    path.write_text(f'extends = "{DEFAULT_RIG}"\n\n{segs}{model}[model_error]\ndisc_radius_rel = 0.0\n'
+                    f'half_hinge_rel = 0.0\ncable_offset_rad = 0.0\nattachment_offset_m = {[0.0] * (3 * n)}\n')
+    return path
