@@ -38,6 +38,9 @@ class SegmentModel:
     half_hinge_m: float = field(metadata=check(positive))
     cable_offset_rad: float
     preload_N: float | None = field(default=None, metadata=check(lambda v: None if v is None or v > 0 else "must be > 0"))
+    # this segment's impedance (none: [caic]'s or the preset's): a snake stiff at the base, soft at the tip
+    Kbar: float | None = field(default=None, metadata=check(lambda v: None if v is None or v > 0 else "must be > 0"))
+    Dbar: float | None = field(default=None, metadata=check(lambda v: None if v is None or v > 0 else "must be > 0"))
 
 
 @dataclass(frozen=True)
@@ -50,6 +53,8 @@ class Pretension:
     feedforward_duty_per_N: float = field(default=0.0, metadata=check(nonneg))
     # the set-point rises from the tensions found to the preload over this long (0: a step)
     ramp_s: float = field(default=0.0, metadata=check(nonneg))
+    # on a chain, segment by segment from base to tip: segment j's ramp starts j times this later
+    segment_delay_s: float = field(default=0.0, metadata=check(nonneg))
 
 
 @dataclass(frozen=True)
@@ -169,6 +174,11 @@ def for_command(cfg: RigConfig, command: str, source: str = "rig file") -> RigCo
 def load_rig(path) -> RigConfig:
     cfg = schema.load(RigConfig, path)
     n_seg = len(cfg.controller.segment)
+    pre = cfg.controller.pretension
+    if (n_seg - 1) * pre.segment_delay_s + pre.ramp_s > pre.duration_s:
+        raise ConfigFileError(f"{path}: [controller.pretension] duration_s: {pre.duration_s:g} s ends before the "
+                              f"last segment's ramp ({n_seg - 1} x segment_delay_s {pre.segment_delay_s:g} s + ramp_s "
+                              f"{pre.ramp_s:g} s)")
     if cfg.trajectory.segment_scale and len(cfg.trajectory.segment_scale) != n_seg:
         raise ConfigFileError(f"{path}: [trajectory] segment_scale: needs {n_seg} values (one per "
                               f"[[controller.segment]]), got {len(cfg.trajectory.segment_scale)}")

@@ -25,6 +25,35 @@ class CAICOutput(NamedTuple):
     flags: np.ndarray    # CAIC_COORD_* bits per actuator (TENSION_LOW, LOAD_SUM, TORQUE, CMD_SAT)
 
 
+class SegmentedCAIC:
+    """Several CAICs side by side, each over its own consecutive cables (a chain whose segments
+    have their own impedance: stiff at the base, compliant at the tip): `step` splits the inputs,
+    runs each (one C call per part) and joins the outputs in cable order."""
+
+    def __init__(self, parts):
+        self.parts = list(parts)
+        if not self.parts or not all(isinstance(p, CAIC) for p in self.parts):
+            raise ConfigError("parts: one or more CAIC")
+        self.n = sum(p.n for p in self.parts)
+        self._cuts = np.cumsum([0] + [p.n for p in self.parts])
+
+    def _split(self, x):
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.n,):
+            raise ValueError(f"expected shape ({self.n},), got {x.shape}")
+        return [x[a:b] for a, b in zip(self._cuts[:-1], self._cuts[1:])]
+
+    def step(self, l, T, ld, ld_dot, saturated=None) -> CAICOutput:
+        sat = [None] * len(self.parts) if saturated is None else self._split(np.asarray(saturated, dtype=float))
+        outs = [p.step(*args, saturated=s) for p, s, *args in
+                zip(self.parts, sat, self._split(l), self._split(T), self._split(ld), self._split(ld_dot))]
+        return CAICOutput(*(np.concatenate([getattr(o, f) for o in outs]) for f in CAICOutput._fields))
+
+    @property
+    def w(self) -> np.ndarray:
+        return np.vstack([p.w for p in self.parts])
+
+
 class CAIC:
     """m cable actuators under coordinated adaptive impedance control, period dt [s].
 

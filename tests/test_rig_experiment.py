@@ -187,3 +187,62 @@ def test_a_two_segment_chain_and_the_ten_segment_snake_stand_and_track_in_every_
         assert m["tension_min_N"] > 10.0 and m["constraint_violations"] == 0, (n, m["tension_min_N"])
         assert len(m["segments"]) == n and f"theta{2 * n}_d" in run.columns and f"Tt_{3 * n}" in run.columns
         assert m["tracking_error_max_m"] < (1e-2 if mode == "tension" else 2e-4)
+
+
+def test_the_snake_is_pretensioned_segment_by_segment_from_base_to_tip(tmp_path):
+    """[controller.pretension] segment_delay_s: segment j's ramp starts j delays after the loop
+    began, its cables held at the tensions found until then; a pretension too short for the
+    last segment's ramp is the rig file's error, named."""
+    from caic.config import load_rig
+    from caic.experiments.section6 import Pretension
+    from caic.schema import ConfigFileError
+    snake = load(DEFAULT_RIG.with_name("snake10.toml"))
+    pre = Pretension(snake, 30)
+    T0 = np.full(30, 5.0)
+    assert np.allclose(pre.setpoint(0.0, T0), 5.0)
+    sp = pre.setpoint(0.5, T0)   # 0.5 s in: segment 1 halfway up its 1 s ramp, segment 2 (0.4 s) 10%
+    preload = np.array(snake.config.preloads_N)
+    np.testing.assert_allclose(sp[:3], 5.0 + 0.5 * (preload[:3] - 5.0))
+    np.testing.assert_allclose(sp[3:6], 5.0 + 0.1 * (preload[3:6] - 5.0))
+    assert np.allclose(sp[6:], 5.0)
+    np.testing.assert_allclose(pre.setpoint(4.7, T0), preload)
+    bad = tmp_path / "short.toml"
+    bad.write_text(DEFAULT_RIG.with_name("snake10.toml").read_text()
+                   .replace('extends = "caic2dof.toml"', f'extends = "{DEFAULT_RIG}"')
+                   .replace("duration_s = 5.0 ", "duration_s = 3.0 "))
+    with pytest.raises(ConfigFileError, match=r"\[controller.pretension\] duration_s"):
+        load_rig(bad)
+
+
+def test_each_segment_may_have_its_own_impedance(tmp_path):
+    """[[controller.segment]] Kbar, Dbar: the law splits into one CAIC per run of segments with the
+    same impedance (base stiff, tip compliant), the scenario's --kbar still overriding all; the
+    chain runs and its outputs come back in cable order."""
+    from rigs import chain_rig
+    from caic.coord import SegmentedCAIC
+    from caic.experiments.section6 import law
+    path = chain_rig(tmp_path, 3)
+    text = path.read_text().replace("preload_N = 60.0", "preload_N = 60.0\nKbar = 400.0\nDbar = 300.0", 1)
+    path.write_text(text)
+    setup = load(path)
+    sc = Scenario("position", 6.0)
+    ctl = law(setup, sc, setup.chain())
+    assert isinstance(ctl, SegmentedCAIC) and [p.n for p in ctl.parts] == [3, 6]
+    assert ctl.parts[0]._cfg.aic.Kbar == 400.0 and ctl.parts[1]._cfg.aic.Kbar == setup.config.controller.position.Kbar
+    assert not isinstance(law(setup, Scenario("position", 6.0, kbar=50.0, dbar=50.0), setup.chain()), SegmentedCAIC)
+    run = simulate(setup, sc)
+    m = metrics(run)
+    assert m["constraint_violations"] == 0 and m["tracking_error_max_m"] < 2e-4
+
+
+def test_a_chain_run_writes_its_backbone_figures_and_animation(tmp_path):
+    from PIL import Image
+    from rigs import chain_rig
+    out = tmp_path / "out"
+    assert main(["sim", "rig", "--config", str(chain_rig(tmp_path, 2)), "--mode", "pid", "--duration", "3",
+                 "--out", str(out)]) == 0
+    for name in ("backbone.png", "segments.png", "backbone.gif"):
+        assert (out / name).stat().st_size > 1000
+    assert Image.open(out / "backbone.gif").n_frames > 10
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["stability"]["stands"] and [s["segment"] for s in doc["segments"]] == [1, 2]

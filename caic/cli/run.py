@@ -54,7 +54,7 @@ def run(args) -> int:
             f"during bring-up; the drives were stopped, nothing recorded")
         return EXIT["interrupted" if isinstance(exc, KeyboardInterrupt) else "terminated"]
     where = f"caic run --mode {mode} ({rf.link.type}, {'lock-step' if args.lockstep else 'wall clock'})"
-    written = section6.write_outputs(result, doc, out, where)
+    written = section6.write_outputs(result, doc, out, where, section6.load(rf.rig_path).chain())
     report(doc, "run", ("tracking_error_max_m", "tension_min_N", "tension_max_N",
                         "constraint_violations", "realtime_factor"))
     if not args.lockstep:

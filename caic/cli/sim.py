@@ -100,7 +100,7 @@ def rig(args) -> int:
     except (KeyboardInterrupt, Terminated) as exc:
         status = ending(exc, 0, None).exit_status
         say("rig: the comparison run was stopped; this run is written without it")
-    written = s6.write_outputs(run, m, out, title)
+    written = s6.write_outputs(run, m, out, title, setup.chain(err))
     if "without model error" in extra:
         (out / "baseline").mkdir(parents=True, exist_ok=True)
         s6.write_csv(extra["without model error"], out / "baseline" / "timeseries.csv")

@@ -33,6 +33,7 @@ from typing import NamedTuple
 import numpy as np
 
 from caic import CAIC, AICParams, Chain, ForcePID, LengthPID, PIDParams, Segment
+from caic.coord import SegmentedCAIC
 from caic.config import MODES, RigConfig, for_command, load_rig
 from caic.schema import ConfigFileError
 from caic.coord import LOAD_SUM, TENSION_LOW, TORQUE
@@ -231,14 +232,33 @@ def law(setup: Setup, sc: Scenario, chain: Chain, force_loop: str = "host", comm
                                    tau_d=g.tau_d_s, out_min=-1.0, out_max=1.0), n=m, dt=dt)
     pr = getattr(c, sc.mode)
     imp = setup.config.caic
-    kbar = sc.kbar if sc.kbar is not None else imp.Kbar if imp else pr.Kbar
-    dbar = sc.dbar if sc.dbar is not None else imp.Dbar if imp else pr.Dbar
     host = force_loop == "host"
-    return CAIC(AICParams(k=pr.k, Kbar=kbar, Dbar=dbar, gamma1=pr.gamma1, gamma2=pr.gamma2),
-                force_pid_params(pr, dt) if host else PIDParams(kp=0.0), n=m, dt=dt,
-                preload=np.array(setup.config.preloads_N), w0=pr.w0,
-                ff=feedforward(pr.feedforward_duty_per_N, command) if host else 0.0,
-                **monitor_bounds(setup, chain))
+    preloads = np.array(setup.config.preloads_N)
+
+    def impedance(seg) -> tuple:
+        """(Kbar, Dbar) of a segment: the scenario's override, the segment's, [caic]'s, the preset's."""
+        return tuple(getattr(sc, key.lower()) if getattr(sc, key.lower()) is not None else
+                     getattr(seg, key) if getattr(seg, key, None) is not None else
+                     getattr(imp, key) if imp else getattr(pr, key) for key in ("Kbar", "Dbar"))
+
+    def part(kbar, dbar, first, n):
+        return CAIC(AICParams(k=pr.k, Kbar=kbar, Dbar=dbar, gamma1=pr.gamma1, gamma2=pr.gamma2),
+                    force_pid_params(pr, dt) if host else PIDParams(kp=0.0), n=n, dt=dt,
+                    preload=preloads[first:first + n], w0=pr.w0,
+                    ff=feedforward(pr.feedforward_duty_per_N, command) if host else 0.0,
+                    **monitor_bounds(setup, chain))
+    # consecutive segments of one impedance share one CAIC (one C call); a chain of several is a
+    # SegmentedCAIC
+    groups = []
+    for j, seg in enumerate(c.segment):
+        key = impedance(seg)
+        if groups and groups[-1][0] == key:
+            groups[-1][2] += 3
+        else:
+            groups.append([key, 3 * j, 3])
+    if len(groups) == 1:
+        return part(*groups[0][0], 0, m)
+    return SegmentedCAIC([part(*key, first, n) for key, first, n in groups])
 
 
 def board_gains(setup: Setup, mode: str) -> dict:
@@ -268,12 +288,16 @@ class Pretension:
     """Calibration step 2: a tension loop brings every cable to its preload (the host's, from
     [controller.pretension], or with force_loop "board" each board's own), the set-point rising
     from the tensions found to the preload over ramp_s (the paper's motors "driven synchronously
-    to increase the tension"; a step holds a lead screw's drive at its current limit)."""
+    to increase the tension"; a step holds a lead screw's drive at its current limit). On a chain
+    segment by segment from base to tip, as the paper's procedure for the multi-DOF manipulator:
+    segment j's ramp starts segment_delay_s * j later, its cables held at the tensions found
+    until then."""
 
     def __init__(self, setup: Setup, m: int, force_loop: str = "host", command: str = DUTY):
         c = setup.config.controller
         self.preload = np.array(setup.config.preloads_N)
         self.ramp = c.pretension.ramp_s
+        self.delay = np.repeat(np.arange(m // 3) * c.pretension.segment_delay_s, 3)   # per cable
         self.command = command
         self.ff = feedforward(c.pretension.feedforward_duty_per_N, command)
         self.start = None   # (t, tensions) when the loop began
@@ -285,7 +309,8 @@ class Pretension:
         if self.start is None:
             self.start = (t, np.minimum(np.asarray(T, dtype=float), self.preload))
         t0, T0 = self.start
-        f = 1.0 if self.ramp <= 0 else min(1.0, (t - t0) / self.ramp)
+        since = t - t0 - self.delay
+        f = (since >= 0).astype(float) if self.ramp <= 0 else np.clip(since / self.ramp, 0.0, 1.0)
         return T0 + (self.preload - T0) * f
 
     def update(self, t: float, fb: Feedback) -> Step:
@@ -754,19 +779,119 @@ def plot(run: Run, path: pathlib.Path, title: str | None = None) -> None:
         ax[4].set_ylabel("u [N]")
         ax[4].set_title("(e) AIC outputs u, eq. (13)")
     ax[-1].set_xlabel("t [s]")
+    ended = "" if run.ended is None or run.ended.how == "completed" else \
+        f" (stopped: {run.ended.how} at t = {run.ended.t_s if run.ended.t_s is not None else 0:.2f} s)"
+    _finish_panels(fig, ax, (title or f"caic sim rig --mode {run.mode}") + ended, path)
+
+
+def _finish_panels(fig, ax, title: str, path) -> None:
+    """Every figure of stacked panels ends alike: grids, legends right of the panels (never over
+    the data), the title, written at 100 dpi and closed."""
+    import matplotlib.pyplot as plt
     for a in ax:
         a.grid(True, alpha=0.3)
         a.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, borderaxespad=0.0)
-    ended = "" if run.ended is None or run.ended.how == "completed" else \
-        f" (stopped: {run.ended.how} at t = {run.ended.t_s if run.ended.t_s is not None else 0:.2f} s)"
-    fig.suptitle((title or f"caic sim rig --mode {run.mode}") + ended)
+    fig.suptitle(title, wrap=True)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
-def write_outputs(run: Run, doc: dict, out: pathlib.Path, title: str) -> list:
-    """metrics.json, timeseries.csv and rig-MODE.png of a run (stopped early or not) into out."""
+def _angles(run: Run, suffix: str) -> np.ndarray:
+    return np.stack([run.columns[f"theta{j}{suffix}"] for j in range(1, run.n_joints + 1)], axis=1)
+
+
+def _backbone(chain: Chain, theta) -> np.ndarray:
+    """The base's centre and every disc's, (n_seg + 1, 3) [m]."""
+    return np.vstack([np.zeros(3), chain.disc_poses(theta)[:, :3, 3]])
+
+
+def plot_backbone(run: Run, chain: Chain, path: pathlib.Path, title: str, instants: int = 6) -> None:
+    """A chain's backbone in 3D at a few instants, desired (dashed) and true (solid, where the
+    plant's truth was recorded): the disc centres from the controller's kinematic model."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    t, want, true = run.columns["t"], _angles(run, "_d"), _angles(run, "")
+    fig = plt.figure(figsize=(8, 7))
+    ax = fig.add_subplot(projection="3d")
+    for k, i in enumerate(np.linspace(0, len(t) - 1, instants).astype(int)):
+        d = _backbone(chain, want[i]) * 1e3
+        ax.plot(d[:, 0], d[:, 1], d[:, 2], "--", color=f"C{k}", label=f"t = {t[i]:.1f} s desired")
+        if np.isfinite(true[i]).all():
+            b = _backbone(chain, true[i]) * 1e3
+            ax.plot(b[:, 0], b[:, 1], b[:, 2], "o-", ms=3, color=f"C{k}", label=f"t = {t[i]:.1f} s true")
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.set_zlabel("z [mm]")
+    ax.set_aspect("equal")   # millimetres alike on every axis: the bend as it is
+    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title(f"{title}: the backbone (disc centres)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_segments(run: Run, path: pathlib.Path, title: str) -> None:
+    """Per segment: its joint error (the larger of its two joints) and its three cables' true
+    tension envelope over the run."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    t = run.columns["t"]
+    err = np.abs(_angles(run, "") - _angles(run, "_d"))
+    tt = _cables(run.columns, "Tt", run.n_cables)
+    fig, ax = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
+    for j in range(run.n_cables // 3):
+        col = f"C{j % 10}"
+        ax[0].plot(t, np.degrees(err[:, 2 * j:2 * j + 2].max(axis=1)), color=col, label=f"segment {j + 1}")
+        seg = tt[:, 3 * j:3 * j + 3]
+        ax[1].fill_between(t, seg.min(axis=1), seg.max(axis=1), color=col, alpha=0.35, label=f"segment {j + 1}")
+    ax[0].set_ylabel("joint error [deg]")
+    ax[0].set_title("per segment: the larger joint error")
+    ax[1].set_ylabel("true tension [N]")
+    ax[1].set_title("per segment: the envelope of its three cables' true tensions")
+    ax[1].set_xlabel("t [s]")
+    _finish_panels(fig, ax, title, path)
+
+
+def animate_backbone(run: Run, chain: Chain, path: pathlib.Path, title: str, frames: int = 60) -> None:
+    """An animated GIF of the backbone over the run (matplotlib's Pillow writer), desired dashed,
+    true solid."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.animation import FuncAnimation, PillowWriter
+    t, want, true = run.columns["t"], _angles(run, "_d"), _angles(run, "")
+    idx = np.linspace(0, len(t) - 1, min(frames, len(t))).astype(int)
+    pts = [(_backbone(chain, want[i]) * 1e3, _backbone(chain, true[i]) * 1e3 if np.isfinite(true[i]).all() else None)
+           for i in idx]
+    reach = max(float(np.abs(np.vstack([p for pair in pts for p in pair if p is not None])).max()), 1.0)
+    fig = plt.figure(figsize=(5, 5))
+    ax = fig.add_subplot(projection="3d")
+    (ld,) = ax.plot([], [], [], "--", color="0.4", label="desired")
+    (lt,) = ax.plot([], [], [], "o-", ms=3, color="C3", label="true")
+    ax.set_xlim(-reach, reach)
+    ax.set_ylim(-reach, reach)
+    ax.set_zlim(0, reach)
+    ax.set_box_aspect((2, 2, 1))
+    ax.legend(fontsize=7, loc="upper left")
+
+    def frame(k):
+        d, b = pts[k]
+        ld.set_data_3d(d[:, 0], d[:, 1], d[:, 2])
+        if b is not None:
+            lt.set_data_3d(b[:, 0], b[:, 1], b[:, 2])
+        ax.set_title(f"{title}\nt = {t[idx[k]]:.1f} s", fontsize=8)
+        return ld, lt
+    FuncAnimation(fig, frame, frames=len(pts), blit=False).save(str(path), writer=PillowWriter(fps=10))
+    plt.close(fig)
+
+
+def write_outputs(run: Run, doc: dict, out: pathlib.Path, title: str, chain: Chain | None = None) -> list:
+    """metrics.json, timeseries.csv and rig-MODE.png of a run (stopped early or not) into out;
+    for a chain of segments (chain, the controller's model) also backbone.png, segments.png and
+    backbone.gif."""
     out.mkdir(parents=True, exist_ok=True)
     write_metrics(run, doc, out / "metrics.json")
     write_csv(run, out / "timeseries.csv")
@@ -774,6 +899,11 @@ def write_outputs(run: Run, doc: dict, out: pathlib.Path, title: str) -> list:
     if len(run.columns["t"]):
         plot(run, out / f"rig-{run.mode}.png", title)
         names.append(f"rig-{run.mode}.png")
+        if chain is not None and chain.n_seg > 1:
+            plot_backbone(run, chain, out / "backbone.png", title)
+            plot_segments(run, out / "segments.png", title)
+            animate_backbone(run, chain, out / "backbone.gif", title)
+            names += ["backbone.png", "segments.png", "backbone.gif"]
     return names
 
 
@@ -826,13 +956,7 @@ def plot_compare(runs: dict, path: pathlib.Path, title: str) -> None:
     ax[2].set_ylabel("deg")
     ax[2].set_title("joint error, true against desired")
     ax[2].set_xlabel("t [s]")
-    for a in ax:
-        a.grid(True, alpha=0.3)
-        a.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, borderaxespad=0.0)
-    fig.suptitle(title, wrap=True)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _finish_panels(fig, ax, title, path)
 
 
 def summary(m: dict, keys) -> str:
