@@ -28,6 +28,11 @@ class Trajectory:
     period_s: float = field(metadata=check(positive))
     phase_lag_rad: float = 0.0
     segment_scale: tuple[float, ...] = ()
+    # instead of eq. (32): the tip on a horizontal circle of this radius [m] about the base's axis,
+    # tip_circle_drop_m below the straight tip, once per period_s, reached from the straight pose
+    # over the first quarter period; joint trajectories from damped least squares (caic.Chain.tip_ik)
+    tip_circle_radius_m: float | None = field(default=None, metadata=check(lambda v: None if v is None or v > 0 else "must be > 0"))
+    tip_circle_drop_m: float = field(default=0.0, metadata=check(nonneg))
 
 
 @dataclass(frozen=True)

@@ -246,3 +246,29 @@ def test_a_chain_run_writes_its_backbone_figures_and_animation(tmp_path):
     assert Image.open(out / "backbone.gif").n_frames > 10
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["stability"]["stands"] and [s["segment"] for s in doc["segments"]] == [1, 2]
+
+
+def test_a_tip_circle_is_solved_before_the_run_and_the_tip_follows_it(tmp_path):
+    """[trajectory] tip_circle_radius_m: the tip starts at the straight pose and reaches the circle
+    over a quarter period; in pid mode the true tip (the true angles through the model) stays
+    within 0.5 mm of the path; a circle out of reach is refused naming the target."""
+    import dataclasses
+
+    from rigs import chain_rig
+    from caic.experiments.section6 import tip_circle
+    path = chain_rig(tmp_path, 3)
+    path.write_text(path.read_text() + "\n[trajectory]\ntip_circle_radius_m = 0.01\ntip_circle_drop_m = 0.003\n")
+    setup = load(path)
+    run = simulate(setup, Scenario("pid", 8.0))
+    assert run.ended.how == "completed"
+    chain = setup.chain()
+    theta = np.stack([run.columns[f"theta{j}"] for j in range(1, 7)], axis=1)
+    t = run.columns["t"]
+    top = chain.tip_position(np.zeros(6))[2]
+    want = tip_circle(setup.config.trajectory, t, top)
+    got = np.array([chain.tip_position(x) for x in theta])
+    assert np.linalg.norm(got - want, axis=1).max() < 5e-4
+    far = dataclasses.replace(setup, config=dataclasses.replace(setup.config, trajectory=dataclasses.replace(
+        setup.config.trajectory, tip_circle_radius_m=1.0)))
+    with pytest.raises(ValueError, match="not reached"):
+        simulate(far, Scenario("pid", 2.0))

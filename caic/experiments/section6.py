@@ -200,6 +200,32 @@ def trajectory(tr, t: float, hold: bool = False, n_seg: int = 1):
     return th, thd
 
 
+def tip_circle(tr, t: np.ndarray, top_m: float) -> np.ndarray:
+    """The tip path of [trajectory] tip_circle_radius_m at times t: (len(t), 3) [m], the straight
+    tip (0, 0, top_m) at t = 0, then radius and drop rising smoothly over the first quarter period
+    (a smoothstep) while the point goes round once per period."""
+    w = 2 * math.pi / tr.period_s
+    f = np.clip(t / (tr.period_s / 4), 0.0, 1.0)
+    s = f * f * (3 - 2 * f)
+    r = tr.tip_circle_radius_m * s
+    return np.stack([r * np.cos(w * t), r * np.sin(w * t), top_m - tr.tip_circle_drop_m * s], axis=1)
+
+
+def tip_trajectory(chain: Chain, tr, duration: float, dt: float):
+    """Joint angles and rates (n, 2*n_seg) at every cycle of a run whose tip follows
+    `tip_circle`, from damped least squares on the controller's chain, each solve starting from
+    the last (before the run: none in the cycle); ValueError naming the target out of reach."""
+    n = int(round(duration / dt)) + 2
+    t = np.arange(n) * dt
+    # to 1 um (the encoders resolve 1 um of cable). Near the straight pose the tip cannot drop to
+    # first order (J's z row vanishes), so the damping is 0.1 mm, not 1 mm: the first solves'
+    # micrometre drops would take hundreds of 1 mm-damped steps
+    theta = chain.tip_ik(tip_circle(tr, t, chain.tip_position(np.zeros(chain.n_joints))[2]),
+                         damping=1e-4, iterations=200, tol_m=1e-6)
+    rates = np.gradient(theta, dt, axis=0)
+    return theta, rates
+
+
 def force_pid_params(preset, dt: float) -> PIDParams:
     """The paper's force-PID gains in duty units: scaled by output_scale and, in per-sample form,
     kI per sample -> ki = kI/dt per second, kD per sample -> kd = kD*dt."""
@@ -346,6 +372,9 @@ class Tracking:
         self.board = force_loop == "board" and sc.mode != "pid"   # T_nom to the boards' loops
         self.law = law(setup, sc, chain, force_loop, command)
         self.command = command
+        self.dt = setup.config.controller.period_s
+        self.table = tip_trajectory(chain, self.tr, sc.duration, self.dt) \
+            if self.tr.tip_circle_radius_m and not sc.hold else None
         m = chain.n_cables
         self._u0 = np.zeros(m)
         self._no_duty = np.full(m, np.nan)
@@ -355,7 +384,11 @@ class Tracking:
                             **monitor_bounds(setup, chain)) if sc.mode == "pid" else None
 
     def update(self, t: float, fb: Feedback) -> Cycle:
-        th_d, thd_d = trajectory(self.tr, t, self.hold, self.chain.n_seg)
+        if self.table is None:
+            th_d, thd_d = trajectory(self.tr, t, self.hold, self.chain.n_seg)
+        else:   # the tip path's joint trajectory, solved before the run
+            k = min(int(round(t / self.dt)), len(self.table[0]) - 1)
+            th_d, thd_d = self.table[0][k], self.table[1][k]
         ld, ld_dot = self.chain.lengths_and_rates(th_d, thd_d)
         ld += self.offsets
         l = self.l_cal - (fb.counts - self.counts0) * self.m_per_count  # noqa: E741
