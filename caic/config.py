@@ -262,6 +262,11 @@ class SerialLinkConfig:
     # as CanLinkConfig's: "board" sends tension set-points to the board's own loops (gains frames
     # at bring-up), "host" duties
     force_loop: str = field(default="host", metadata=check(one_of("host", "board")))
+    # several boards (a snake: up to 16 actuators a board): the actuators of each, in cable order,
+    # and (a real rig) the port of each; empty: one board on `port` for every cable
+    board_actuators: tuple[int, ...] = field(default=(), metadata=check(
+        lambda v: None if all(1 <= k <= 16 for k in v) else "each board takes 1 to 16 actuators"))
+    ports: tuple[str, ...] = ()
 
 
 LINKS = {"can": CanLinkConfig, "serial": SerialLinkConfig}
@@ -306,6 +311,10 @@ def load_run(path) -> RunFile:
                                   f"{cfg.epos4.consumer_heartbeat_ms}")
     elif isinstance(cfg, CanLinkConfig) and cfg.epos4 is not None:
         raise ConfigFileError(f"{src}: [link.epos4]: only with profile = \"epos4\"")
+    if isinstance(cfg, SerialLinkConfig) and not cfg.emulate and cfg.board_actuators \
+            and len(cfg.ports) != len(cfg.board_actuators):
+        raise ConfigFileError(f"{src}: [link] ports: one per board of board_actuators "
+                              f"({len(cfg.board_actuators)}), got {len(cfg.ports)}")
     if isinstance(cfg, SerialLinkConfig) and not cfg.emulate:
         for key in ("m_per_count", "N_per_code"):
             if getattr(cfg, key) is None:

@@ -128,6 +128,10 @@ def _value(hint, v, where: str, source: str, name: str):
             if not isinstance(v, list) or not v or not all(isinstance(x, dict) for x in v):
                 raise ConfigFileError(f"{source}: [[{name}]] must be one or more tables")
             return tuple(table(item, x, source, f"{name}[{i}]") for i, x in enumerate(v))
+        if item is str:
+            if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+                raise ConfigFileError(f"{where}: expected a list of strings, got {v!r}")
+            return tuple(v)
         if not isinstance(v, list) or not all(_number(x) and (item is float or isinstance(x, int))
                                               for x in v):
             what = "integers" if item is int else "finite numbers"

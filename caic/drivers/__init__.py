@@ -117,3 +117,78 @@ class Link(ABC):
 
     def __exit__(self, *exc):
         self.close()
+
+
+class LinkGroup(Link):
+    """Several links side by side as one, each over its own consecutive actuators (a snake's
+    cables over several serial boards of up to 16 actuators each): `write` splits the commands,
+    `read` completes when every link's feedback of the cycle is in (the deadline is the group's),
+    `close` closes every link even if one fails."""
+
+    def __init__(self, links):
+        self.links = list(links)
+        if not self.links:
+            raise ValueError("links: one or more")
+        for attr in ("force_loop", "command"):
+            if len({getattr(x, attr) for x in self.links}) != 1:
+                raise ValueError(f"links: every link must have the same {attr}")
+        self.force_loop, self.command = self.links[0].force_loop, self.links[0].command
+        self.n = sum(x.n for x in self.links)
+        self._cuts = np.cumsum([0] + [x.n for x in self.links])
+        self._got = [None] * len(self.links)
+
+    @property
+    def m_per_count(self):
+        per = [np.broadcast_to(np.asarray(x.m_per_count, dtype=float), (x.n,)) for x in self.links]
+        allm = np.concatenate(per)
+        return float(allm[0]) if np.all(allm == allm[0]) else allm
+
+    def open(self) -> None:
+        for x in self.links:
+            x.open()
+        self._got = [None] * len(self.links)
+
+    def write(self, cmd, kind: str = DUTY) -> None:
+        kind = self._kind(kind)
+        cmd = np.asarray(cmd, dtype=float)
+        self._got = [None] * len(self.links)
+        for x, a, b in zip(self.links, self._cuts[:-1], self._cuts[1:]):
+            x.write(cmd[a:b], kind)
+
+    def _receive(self, wait_s: float) -> Feedback | None:
+        for i, x in enumerate(self.links):
+            if self._got[i] is None:
+                self._got[i] = x._receive(wait_s if all(g is None for g in self._got[:i]) else 0.0)
+        if any(g is None for g in self._got):
+            return None
+        return Feedback(np.concatenate([g.counts for g in self._got]),
+                        np.concatenate([g.tension_N for g in self._got]),
+                        tuple(s for g in self._got for s in g.status))
+
+    def _timed_out(self, timeout_s: float) -> LinkError:
+        i = next(k for k, g in enumerate(self._got) if g is None)
+        err = self.links[i]._timed_out(timeout_s)
+        return type(err)(f"link {i + 1} of {len(self.links)} (actuators {self._cuts[i] + 1}-{self._cuts[i + 1]}): {err}")
+
+    @property
+    def rx(self):
+        """The links' receive counters, summed (where they have them)."""
+        total = {}
+        for x in self.links:
+            for k, v in getattr(getattr(x, "rx", None), "counters", {}).items():
+                total[k] = total.get(k, 0) + v
+        return _Counters(total)
+
+    def close(self) -> None:
+        errors = []
+        for x in self.links:
+            try:
+                x.close()
+            except Exception as exc:   # noqa: BLE001 - every link is closed, the first failure raised
+                errors.append(exc)
+        if errors:
+            raise errors[0]
+
+
+class _Counters(NamedTuple):
+    counters: dict

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import can
 
 from caic.config import CanLinkConfig, RunFile
-from caic.drivers import Link, LinkError, describe
+from caic.drivers import Link, LinkError, LinkGroup, describe
 from caic.experiments import section6
 from caic.runtime import Pacer
 from caic.schema import ConfigFileError
@@ -94,25 +94,34 @@ def connect(rf: RunFile, setup: section6.Setup, can_log=None, mode: str | None =
             from caic.drivers.serial_link import SerialLink
             if can_log:
                 raise ValueError("--can-log: the run file's link is serial, there is no CAN bus to log")
-            m_per_count, N_per_code, port_name = cfg.m_per_count, cfg.N_per_code, cfg.port
+            m_per_count, N_per_code = cfg.m_per_count, cfg.N_per_code
+            sizes = cfg.board_actuators or (n_cables,)
+            if sum(sizes) != n_cables:
+                raise ConfigFileError(f"{rf.path}: [link] board_actuators: {list(sizes)} make {sum(sizes)} "
+                                      f"actuators, the controller's model has {n_cables} cables")
+            names = list(cfg.ports) if cfg.board_actuators else [cfg.port]
             rig = None
             if cfg.emulate:
                 from firmware_sim.rig import Rig
                 from firmware_sim.serial_board import SerialBoard
                 rig = Rig(setup.plant())
-                board = SerialBoard(rig, watchdog_s=cfg.watchdog_ms / 1000.0)
+                board = SerialBoard(rig, watchdog_s=cfg.watchdog_ms / 1000.0, sizes=sizes)
                 board.start()
                 cleanup.callback(board.stop)
-                port_name = board.path
+                names = board.paths
                 m_per_count = m_per_count or board.m_per_count   # the board's own scales
                 N_per_code = N_per_code or board.N_per_code
-            try:
-                port = serial.Serial(port_name, baudrate=cfg.baudrate, timeout=0.05)
-            except (serial.SerialException, OSError, ValueError) as exc:
-                raise LinkError(f"cannot open the serial port {port_name}: {describe(exc)}") from exc
-            conn = Connection(SerialLink(port, n=n_cables, m_per_count=m_per_count, N_per_code=N_per_code,
-                                         force_loop=cfg.force_loop, board_gains=gains),
-                              f"serial {port_name}", rig)
+            links = []
+            for name, k in zip(names, sizes):
+                try:
+                    port = serial.Serial(name, baudrate=cfg.baudrate, timeout=0.05)
+                except (serial.SerialException, OSError, ValueError) as exc:
+                    raise LinkError(f"cannot open the serial port {name}: {describe(exc)}") from exc
+                cleanup.callback(port.close)
+                links.append(SerialLink(port, n=k, m_per_count=m_per_count, N_per_code=N_per_code,
+                                        force_loop=cfg.force_loop, board_gains=gains))
+            link = links[0] if len(links) == 1 else LinkGroup(links)
+            conn = Connection(link, f"serial {', '.join(names)}", rig)
         yield conn
 
 
