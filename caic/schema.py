@@ -127,7 +127,8 @@ def _value(hint, v, where: str, source: str, name: str):
         if dataclasses.is_dataclass(item):
             if not isinstance(v, list) or not v or not all(isinstance(x, dict) for x in v):
                 raise ConfigFileError(f"{source}: [[{name}]] must be one or more tables")
-            return tuple(table(item, x, source, f"{name}[{i}]") for i, x in enumerate(v))
+            # named as a reader counts them: [segment #4] is the fourth [[segment]] table
+            return tuple(table(item, x, source, f"{name} #{i + 1}") for i, x in enumerate(v))
         if item is str:
             if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
                 raise ConfigFileError(f"{where}: expected a list of strings, got {v!r}")

@@ -295,3 +295,12 @@ def test_a_chain_longer_than_the_controller_takes_is_refused_naming_the_limit(tm
     loop.write_text('extends = "loop.toml"\n')
     with pytest.raises(ConfigFileError, match="a loop"):
         RigParams.from_file(loop)
+
+
+def test_a_bad_segment_is_named_by_its_count_and_key(tmp_path):
+    snake = DEFAULT_RIG.with_name("snake10.toml").read_text().replace('extends = "caic2dof.toml"',
+                                                                     f'extends = "{DEFAULT_RIG}"')
+    bad = tmp_path / "bad.toml"
+    bad.write_text(snake.replace("support_stiffness_Nm_per_rad = 9.4", "support_stiffness_Nm_per_rad = -9.4", 1))
+    with pytest.raises(ConfigFileError, match=r"\[segment #4\] support_stiffness_Nm_per_rad: must be >= 0"):
+        RigParams.from_file(bad)
