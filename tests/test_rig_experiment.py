@@ -186,6 +186,9 @@ def test_a_two_segment_chain_and_the_ten_segment_snake_stand_and_track_in_every_
         assert m["stability"]["stands"] and len(m["stability"]["segment_margin_Nm_per_rad"]) == n
         assert m["tension_min_N"] > 10.0 and m["constraint_violations"] == 0, (n, m["tension_min_N"])
         assert len(m["segments"]) == n and f"theta{2 * n}_d" in run.columns and f"Tt_{3 * n}" in run.columns
+        # each segment's own antagonistic force: its three cables pulling, ~sqrt(3) x its preload
+        a1 = m["segments"][0]["antagonistic_force_N"]["mean"]
+        assert f"antag_{n}" in run.columns and a1 == pytest.approx(np.sqrt(3) * load(path).config.preloads_N[0], rel=0.25)
         assert m["tracking_error_max_m"] < (1e-2 if mode == "tension" else 2e-4)
 
 

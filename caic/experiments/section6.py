@@ -543,7 +543,12 @@ def experiment(setup: Setup, sc: Scenario, link: Link, rig=None, progress=None,
     columns["antag"] = np.full(rec.count, np.nan)
     if rig is not None and rec.count:
         from firmware_sim.rig import antagonistic_force   # the plant's truth, in this process
-        columns["antag"] = antagonistic_force(r("J").reshape(-1, m, nj), r("Tt"))
+        J = r("J").reshape(-1, m, nj)
+        columns["antag"] = antagonistic_force(J, r("Tt"))
+        if m > 3:   # a chain: each segment's own, its three cables in the null space of its own
+            for j in range(m // 3):   # two joints' block of J^T (the other joints held)
+                columns[f"antag_{j + 1}"] = antagonistic_force(J[:, 3 * j:3 * j + 3, 2 * j:2 * j + 2],
+                                                               r("Tt")[:, 3 * j:3 * j + 3])
     flags = r("flags").astype(np.uint16)
     return Run(sc, columns, flags, wall, (min(rt.k, n_pre) + rec.count) * dt, np.array(setup.config.preloads_N),
                ended, rt.stats(), rig is not None, stability)
@@ -616,7 +621,8 @@ def metrics(run: Run) -> dict:
                      "kbar": run.scenario.kbar, "dbar": run.scenario.dbar,
                      "push": None if run.scenario.push is None
                      else dict(zip(("tx_Nm", "ty_Nm", "start_s", "ramp_s"), run.scenario.push))},
-        "segments": [_segment_metrics(j, err, tt, theta, violated, late) for j in range(m // 3)],
+        "segments": [_segment_metrics(j, err, tt, theta, violated, late, c.get(f"antag_{j + 1}"))
+                     for j in range(m // 3)],
         "stability": run.stability if run.stability is not None else
         ("no plant in this process: a real rig's margins are its builder's" if not run.truth else None),
         "realtime_factor": run.simulated_s / run.wall_s if run.wall_s > 0 else nan,
@@ -628,11 +634,15 @@ def metrics(run: Run) -> dict:
     }
 
 
-def _segment_metrics(j: int, err, tt, theta, violated, late) -> dict:
+def _segment_metrics(j: int, err, tt, theta, violated, late, antag=None) -> dict:
     """Segment j's part of the figures (its three cables, its two joints; 0-based j, reported
-    1-based): tracking, joint error, true tension extremes, eq. (36) monitor violations."""
+    1-based): tracking, joint error, true tension extremes, eq. (36) monitor violations and, on a
+    chain, its own antagonistic force (column antag_j)."""
     c, q = slice(3 * j, 3 * j + 3), slice(2 * j, 2 * j + 2)
+    a = None if antag is None or not late.any() else antag[late]
     return {"segment": j + 1,
+            "antagonistic_force_N": None if a is None else {"mean": float(a.mean()), "min": float(a.min()),
+                                                           "max": float(a.max())},
             "tracking_error_max_m": _stat(np.max, np.abs(err[late][:, c])) if late.any() else None,
             "joint_error_max_rad": _stat(np.max, np.abs(theta[late][:, q])) if late.any() else None,
             "tension_min_N": _stat(np.min, tt[:, c]), "tension_max_N": _stat(np.max, tt[:, c]),
