@@ -125,9 +125,9 @@ class ModelErrorTable:
 
 @dataclass(frozen=True)
 class Impedance:
-    """[caic]: Kbar and Dbar for both CAIC presets."""
-    Kbar: float = field(metadata=check(positive))
-    Dbar: float = field(metadata=check(positive))
+    """[caic]: Kbar and Dbar for both CAIC presets (either alone: the other is the preset's)."""
+    Kbar: float | None = field(default=None, metadata=check(lambda v: None if v is None or v > 0 else "must be > 0"))
+    Dbar: float | None = field(default=None, metadata=check(lambda v: None if v is None or v > 0 else "must be > 0"))
 
 
 @dataclass(frozen=True)

@@ -43,7 +43,6 @@ def test_antagonistic_force_of_known_tension_vectors():
 @pytest.mark.parametrize("text, expect", [
     ("R=+3%,L=-3%,phi=+2deg", ModelError(0.03, -0.03, math.radians(2), (0.0, 0.0, 0.0))),
     ("phi=0.01rad,a2=50um,a3=-0.1mm", ModelError(0.0, 0.0, 0.01, (0.0, 5e-5, -1e-4))),
-    ("R=0.03", ModelError(0.03, 0.0, 0.0, (0.0, 0.0, 0.0))),
 ])
 def test_model_error_specs_parse_with_units(text, expect):
     got = ModelError.parse(text)
@@ -54,8 +53,9 @@ def test_model_error_specs_parse_with_units(text, expect):
 
 @pytest.mark.parametrize("text, message", [
     ("Q=3%", "expected R=, L=, phi="), ("phi=2", "needs a unit"), ("R=abc%", "not a number"),
-    ("a1=5", "needs a unit"), ("R=-100%", "must stay > 0"), ("R=3", r"did you mean R=3% \?"),
-    ("L=150%", "within \\+-100%")])
+    ("a1=5", "needs a unit"), ("R=-100%", "within \\+-50%"), ("R=3", "needs its % sign"), ("R=0.03", "needs its % sign"),
+    ("L=150%", "within \\+-50%"), ("R=+1000%", "within \\+-50%"), ("phi=+400deg", "within \\+-60 deg"),
+    ("a1=1e6mm", "attachment offset within")])
 def test_bad_model_error_specs_are_named(text, message):
     with pytest.raises(ValueError, match=message):
         ModelError.parse(text)

@@ -131,7 +131,10 @@ def build_parser() -> argparse.ArgumentParser:
         "hub", help="a loopback CAN hub speaking socketcand, for buses across processes",
         description="Serve a CAN hub on TCP that python-can's socketcand interface connects to "
                     "(interface=socketcand, host, port, channel). Runs until interrupted.")
-    hub.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    hub.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; another than "
+                     "loopback only with --allow-remote)")
+    hub.add_argument("--allow-remote", action="store_true",
+                     help="serve on a non-loopback address: anyone who reaches it can command the drives")
     hub.add_argument("--port", type=_integer("--port", 0, 65535), default=29536, help="TCP port, 0 for any free one (default 29536)")
     boards = sub.add_parser(
         "boards", help="the emulated CiA 402 drives and the plant as their own process",
@@ -153,8 +156,8 @@ def build_parser() -> argparse.ArgumentParser:
     swsub = sweep.add_subparsers(dest="grid", required=True, metavar="GRID")
     me = swsub.add_parser(
         "model-error", help="antagonistic force and joint error against model-error level",
-        description="Each level L scales the 3%% case of the paper's central claim: R +L%%, "
-                    "L -L%%, phi +2L/3 deg. Writes model-error.json and model-error.png.")
+        description="Each level L scales the 3% case of the paper's central claim: R +L%, "
+                    "L -L%, phi +2L/3 deg. Writes model-error.json and model-error.png.")
     me.add_argument("--mode", default="all", choices=("all", "pid", "position", "tension"))
     me.add_argument("--levels", default="0,1,2,3,5", metavar="L,...", help="percent (default 0,1,2,3,5)")
     me.add_argument("--duration", type=_positive("--duration"), default=50.0, metavar="S")
@@ -180,7 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Holds the straight pose, pushes the disc with a ramped then held torque and "
                     "measures the joint stiffness for each Kbar over the run's last 2 s (deflection "
                     "against the same run unpushed, fitted as a line: its drift and scatter give "
-                    "the range; a window drifting by more than 10%% of the deflection is flagged "
+                    "the range; a window drifting by more than 10% of the deflection is flagged "
                     "NO, a transient's figure: the adaptation rejects a held load over time). "
                     "Writes stiffness.json and stiffness.png.")
     st.add_argument("--mode", default="all", choices=("all", "position", "tension"),
@@ -193,8 +196,26 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+# flags whose value may begin with '-' (a negative number, "-3,3"): argparse would take it for a flag
+_SIGNED = ("--levels", "--values", "--kbar", "--push", "--model-error")
+
+
+def _join_signed(argv):
+    """['--levels', '-3,3'] -> ['--levels=-3,3'], so that the value reaches its own check."""
+    out, i = [], 0
+    while i < len(argv):
+        a = argv[i]
+        if a in _SIGNED and i + 1 < len(argv) and argv[i + 1][:1] == "-" and argv[i + 1][1:2].isdigit():
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    args = build_parser().parse_args(_join_signed(sys.argv[1:] if argv is None else list(argv)))
     from caic.runtime import EXIT, Terminated, terminate_as_exception
     try:
         with terminate_as_exception():   # SIGTERM unwinds like Ctrl-C: drives stopped, data written

@@ -20,6 +20,24 @@ from caic.schema import ConfigFileError
 DEFAULT_RUN = pathlib.Path(find_spec("firmware_sim").submodule_search_locations[0]) / "rigs" / "run_virtual.toml"
 
 
+# python-can's writers by suffix that need nothing beyond python-can (.mf4 needs asammdf)
+CAN_LOG_SUFFIXES = (".asc", ".blf", ".csv", ".db", ".log", ".trc", ".txt")
+
+
+def check_can_log(path: str) -> None:
+    """ValueError naming --can-log for a file python-can cannot write here."""
+    suffix = pathlib.Path(path).suffix.lower()
+    if suffix == ".mf4":
+        try:
+            import asammdf  # noqa: F401
+        except ImportError:
+            raise ValueError(f"--can-log {path}: .mf4 needs python-can's [mf4] extra (asammdf), not installed; "
+                             f"use one of {', '.join(CAN_LOG_SUFFIXES)}") from None
+    elif suffix not in CAN_LOG_SUFFIXES:
+        raise ValueError(f"--can-log {path}: the suffix names the format: one of {', '.join(CAN_LOG_SUFFIXES)}"
+                         + (f", not {suffix!r}" if suffix else ""))
+
+
 def run(args) -> int:
     from caic.experiments import hardware, section6
     try:
@@ -29,11 +47,15 @@ def run(args) -> int:
         if args.can_log and rf.link.type != "can":
             raise ValueError(f"--can-log: {rf.path} has a {rf.link.type} link, there is no CAN bus to log")
         if args.can_log:
+            check_can_log(args.can_log)
             out_dir(str(pathlib.Path(args.can_log).parent), "--can-log")
+        section6.check_scenario(section6.load(rf.rig_path), sc)
         out = out_dir(args.out or f"out/run-{mode}")
     except (ConfigFileError, ValueError) as exc:
         say(f"caic run: error: {exc}")
         return 2
+    if section6.short_run_note(sc.duration):
+        say(f"run: note: {section6.short_run_note(sc.duration)}")
     if (mode == "tension" and getattr(rf.link, "force_loop", "host") == "host"
             and getattr(rf.link, "profile", "caic") != "epos4"):   # an EPOS4's velocity loop is the fast loop
         say(f"run: warning: tension-based CAIC with the force loop on the host, one sample period behind "
@@ -80,7 +102,21 @@ def boards(args) -> int:
 
 
 def hub(args) -> int:
+    import ipaddress
+    import socket
     from firmware_sim.hub import serve
+    try:
+        loopback = all(ipaddress.ip_address(a[4][0]).is_loopback
+                       for a in socket.getaddrinfo(args.host, None))
+    except (socket.gaierror, ValueError) as exc:
+        say(f"caic hub: error: --host {args.host}: {exc}")
+        return 2
+    if not loopback and not args.allow_remote:
+        say(f"caic hub: error: --host {args.host} is not a loopback address: an open CAN bus drives motors; "
+            f"give --allow-remote to serve it to the network anyway")
+        return 2
+    if not loopback:
+        say(f"hub: warning: serving on {args.host}: anyone who can reach this address can command the drives")
     try:
         serve(args.host, args.port, ready=lambda h: say(
             f"hub: socketcand protocol on {h.address[0]}:{h.address[1]}"))

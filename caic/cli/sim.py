@@ -66,6 +66,7 @@ def rig(args) -> int:
     try:
         setup = s6.load(config)
         sc = scenario(args)
+        s6.check_scenario(setup, sc)
         if sc.push is not None:
             s6.push_window(sc.push, sc.duration)   # a run too short to measure the push is refused
         out = out_dir(args.out or f"out/rig-{args.mode}")
@@ -73,6 +74,8 @@ def rig(args) -> int:
         say(f"caic sim rig: error: {exc}")
         return 2
     err = setup.model_error if sc.model_error is None else sc.model_error
+    if s6.short_run_note(sc.duration):
+        say(f"rig: note: {s6.short_run_note(sc.duration)}")
     say(f"rig: mode {sc.mode}, {sc.duration:g} s after {setup.config.controller.pretension.duration_s:g} s "
         f"of pretension; model error: {err.describe()}; "
         f"{'calibrated' if sc.calibrate else 'no straight-pose calibration'}")
@@ -125,11 +128,15 @@ def rig(args) -> int:
         say(f"rig: antagonistic force mean {a['mean']:.1f} N, range {a['min']:.1f} .. {a['max']:.1f} N")
     if "push_response" in m:
         pr = m["push_response"]
-        say(f"rig: push: stiffness {s6.fmt(pr['stiffness_Nm_per_rad'])} N m/rad (range "
-            f"{s6.fmt_range(pr['stiffness_range_Nm_per_rad'])}) over t = {pr['window_s'][0]:g}-"
-            f"{pr['window_s'][1]:g} s, deflection {[float(f'{x:.3g}') for x in pr['deflection_rad']]} rad, "
-            f"tension change {[round(x, 1) for x in pr['tension_change_N']]} N")
-        if not pr["settled"]:
+        shape = (f"deflection {[float(f'{x:.3g}') for x in pr['deflection_rad']]} rad, "
+                 f"tension change {[round(x, 1) for x in pr['tension_change_N']]} N")
+        if pr.get("overpowered"):
+            say(f"rig: push: {pr['why']}; {shape}")
+        else:
+            say(f"rig: push: stiffness {s6.fmt(pr['stiffness_Nm_per_rad'])} N m/rad (range "
+                f"{s6.fmt_range(pr['stiffness_range_Nm_per_rad'])}) over t = {pr['window_s'][0]:g}-"
+                f"{pr['window_s'][1]:g} s, {shape}")
+        if not pr.get("overpowered") and not pr["settled"]:
             say(f"rig: push: {pr['why']}: the figure is a transient's, not a stiffness; run longer "
                 f"or look at compare.png")
     say(f"rig: wrote {out}/{', '.join(written)}")

@@ -35,7 +35,16 @@ log = logging.getLogger("caic.can")
 
 def open_bus(bus_kwargs: dict) -> can.BusABC:
     """A python-can bus from keyword arguments (interface=, channel=, bitrate=, ...), or the
-    user's can.conf with none; LinkError naming them when it cannot be opened."""
+    user's can.conf with none; LinkError naming them when it cannot be opened. A socketcand server
+    is reached once first (python-can's client retries for 10 s, logging every attempt)."""
+    if bus_kwargs.get("interface") == "socketcand":
+        import socket
+        where = (bus_kwargs.get("host", "127.0.0.1"), int(bus_kwargs.get("port", 29536)))
+        try:
+            socket.create_connection(where, timeout=1.0).close()
+        except OSError as exc:
+            raise LinkError(f"cannot reach the socketcand server at {where[0]}:{where[1]} (is `caic hub` "
+                            f"running there?): {describe(exc)}") from None
     try:
         return can.Bus(**bus_kwargs)
     except (can.CanError, OSError, ValueError, ImportError) as exc:

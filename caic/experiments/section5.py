@@ -43,6 +43,9 @@ class Run:
     w: np.ndarray     # (N, 4) the estimate at t
 
 
+MAX_STEPS = 20_000_000   # plant steps a run records: 7 float64 series, ~1.1 GiB
+
+
 def simulate(period: float | None = 0.01, duration: float = 4.0, plant_step: float = 1e-4,
              plant: Section5Plant = Section5Plant(), params: AICParams = PARAMS, w0=W0,
              progress=None) -> Run:
@@ -53,6 +56,13 @@ def simulate(period: float | None = 0.01, duration: float = 4.0, plant_step: flo
     if not (math.isfinite(plant_step) and 0 < plant_step <= 1e-4):
         raise ValueError(f"plant_step: must be in (0, 1e-4] s, got {plant_step}")
     steps = int(round(duration / plant_step))
+    if steps > MAX_STEPS:
+        raise ValueError(f"duration: {duration:g} s at a {plant_step:g} s plant step is {steps:.3g} samples of "
+                         f"7 series ({steps * 72 / 2**30:.3g} GiB): at most {MAX_STEPS:.0e} "
+                         f"({MAX_STEPS * plant_step:g} s at this step)")
+    if period is not None and math.isfinite(period) and period >= duration:
+        raise ValueError(f"period: {period:g} s is not shorter than the run ({duration:g} s): the law would "
+                         f"never be sampled after its first step")
     sub = 1
     if period is not None:
         if not (math.isfinite(period) and period > 0):

@@ -46,6 +46,7 @@ from caic.runtime import Observer, Pacer, Recorder, RunEnd, Runtime, Step, Termi
 RIGS = pathlib.Path(find_spec("firmware_sim").submodule_search_locations[0]) / "rigs"
 DEFAULT_RIG = RIGS / "caic2dof.toml"
 SETTLE_S = 5.0  # metrics are taken over t >= 5 s, as the paper's "after the first 5 s"
+MAX_ATTACH_M = 0.01   # [m] the largest attachment offset a model error may state
 
 
 @dataclass(frozen=True)
@@ -88,11 +89,19 @@ class ModelError:
             if not math.isfinite(number):
                 raise ValueError(f"--model-error: {key}: must be finite")
             value = number * cls.UNITS[unit]
-            if key in ("R", "L") and not -1.0 < value < 1.0:
-                hint = f"; did you mean {key}={raw}% ?" if unit == "" else ""
-                raise ValueError(f"--model-error: {key}={raw} is a change of {value * 100:+g}%: the model's "
-                                 f"{'disc radius' if key == 'R' else 'half-hinge length'} must stay > 0 and "
-                                 f"the change within +-100%{hint}")
+            if key in ("R", "L") and unit == "":
+                raise ValueError(f"--model-error: {key}={raw}: a relative change needs its % sign "
+                                 f"(e.g. {key}=+3%)")
+            if key in ("R", "L") and not -0.5 <= value <= 0.5:
+                raise ValueError(f"--model-error: {key}={raw} is a change of {value * 100:+g}%: a model "
+                                 f"error of the {'disc radius' if key == 'R' else 'half-hinge length'} "
+                                 f"is a study within +-50%")
+            if key == "phi" and abs(value) > math.radians(60.0):
+                raise ValueError(f"--model-error: phi={raw}: within +-60 deg (half the 120 deg between a "
+                                 f"segment's cables: beyond, the model has the cables in another order)")
+            if cable and abs(value) > MAX_ATTACH_M:
+                raise ValueError(f"--model-error: {key}={raw}: an attachment offset within "
+                                 f"+-{MAX_ATTACH_M * 1e3:g} mm (a third of the 30 mm between the discs)")
             if cable:
                 attach[int(key[1:])] = value
             else:
@@ -265,7 +274,8 @@ def law(setup: Setup, sc: Scenario, chain: Chain, force_loop: str = "host", comm
         """(Kbar, Dbar) of a segment: the scenario's override, the segment's, [caic]'s, the preset's."""
         return tuple(getattr(sc, key.lower()) if getattr(sc, key.lower()) is not None else
                      getattr(seg, key) if getattr(seg, key, None) is not None else
-                     getattr(imp, key) if imp else getattr(pr, key) for key in ("Kbar", "Dbar"))
+                     getattr(imp, key) if imp and getattr(imp, key) is not None else getattr(pr, key)
+                     for key in ("Kbar", "Dbar"))
 
     def part(kbar, dbar, first, n):
         return CAIC(AICParams(k=pr.k, Kbar=kbar, Dbar=dbar, gamma1=pr.gamma1, gamma2=pr.gamma2),
@@ -464,16 +474,35 @@ def simulate(setup: Setup, sc: Scenario, progress=None, io_delay_cycles: int = 0
     return experiment(setup, sc, DirectLink(rig, io_delay_cycles, force_loop, gains, drive), rig, progress)
 
 
+def check_scenario(setup: Setup, sc: Scenario) -> None:
+    """ValueError, the flag named, for a scenario no run can serve."""
+    if sc.mode not in MODES:
+        raise ValueError(f"mode: must be one of {', '.join(MODES)}, got {sc.mode!r}")
+    if not (math.isfinite(sc.duration) and sc.duration > 0):
+        raise ValueError(f"--duration: must be > 0 s, got {sc.duration}")
+    if sc.duration < setup.config.controller.period_s:
+        raise ValueError(f"--duration: {sc.duration:g} s is shorter than one control period "
+                         f"({setup.config.controller.period_s:g} s)")
+    if sc.mode == "pid" and (sc.kbar is not None or sc.dbar is not None):
+        raise ValueError("--kbar/--dbar: the pid mode has no impedance (they set the CAIC modes' Kbar, Dbar)")
+
+
+def short_run_note(duration: float) -> str | None:
+    """What a run shorter than the settling time will not report, or None."""
+    if duration >= SETTLE_S:
+        return None
+    return (f"a {duration:g} s run reports no tracking, spread, vertex, AIC range or antagonistic figures: "
+            f"they are taken over t >= {SETTLE_S:g} s (the paper's \"after the first 5 s\"); "
+            f"metrics.json says so under missing")
+
+
 def experiment(setup: Setup, sc: Scenario, link: Link, rig=None, progress=None,
                pacer: Pacer | None = None) -> Run:
     """One experiment through `link` (opened by the caller, who also closes it: the drives stop
     there). `rig`, when the plant is in this process, supplies what no sensor sees and takes the
     push. `pacer` keeps wall-clock deadlines (None: lock-step). A run stopped by SIGINT, SIGTERM, a
     link fault or a controller error returns what it recorded, with `ended` saying how."""
-    if sc.mode not in MODES:
-        raise ValueError(f"mode: must be one of {', '.join(MODES)}, got {sc.mode!r}")
-    if not (math.isfinite(sc.duration) and sc.duration > 0):
-        raise ValueError(f"duration: must be > 0 s, got {sc.duration}")
+    check_scenario(setup, sc)
     # the presets for what the link's drives take ([controller.velocity] for a CSV servo drive)
     setup = replace(setup, config=for_command(setup.config, link.command, str(setup.path)))
     c = setup.config.controller
@@ -707,6 +736,7 @@ def references(setup: Setup, sc: Scenario, run: Run, doc: dict, baseline: bool, 
 PUSH_SETTLE_S = 1.0    # [s] after the push's ramp before its window may start
 PUSH_WINDOW_S = 2.0    # [s] the window the stiffness is measured over (the run's last)
 PUSH_DRIFT_BOUND = 0.1  # settled: drift plus twice the scatter within 10% of the mean deflection
+PUSH_OVERPOWER_RAD = 0.5   # [rad] a joint pushed further than this was overpowered, not deflected
 
 
 def push_window(push, duration: float, window: float = PUSH_WINDOW_S) -> tuple:
@@ -751,12 +781,20 @@ def push_response(pushed: Run, reference: Run, window: float = PUSH_WINDOW_S) ->
     lo = qn / (mean_abs + spread) if mean != 0 else None
     hi = qn / (mean_abs - spread) if mean_abs > spread else None
     sign = 1.0 if mean >= 0 else -1.0
-    why = None if settled else (
+    # overpowered: a joint pushed past PUSH_OVERPOWER_RAD, or a cable slack in the window (the
+    # controller has lost the mechanism): a stiffness of that is no stiffness
+    slack_min = min(float(np.min(c[f"Tt_{i}"][last])) for i in range(1, pushed.n_cables + 1))
+    overpowered = bool(len(dtheta) and (np.abs(dtheta).max() > PUSH_OVERPOWER_RAD or slack_min < 1.0))
+    if overpowered:
+        settled, k, lo, hi = False, None, None, None
+    why = (f"overpowered: the push deflects a joint by up to {np.abs(dtheta).max():.3g} rad (bound "
+           f"{PUSH_OVERPOWER_RAD:g}) with a cable down to {slack_min:.3g} N: the controller lost the mechanism, "
+           "there is no small-deflection stiffness to give") if overpowered else None if settled else (
         f"not settled: over the last {window:g} s the deflection drifts {drift:+.2e} rad with a scatter "
         f"of {scatter:.1e} rad around a mean of {mean:+.2e} rad (bound: {PUSH_DRIFT_BOUND:.0%} of the mean)")
     return {"joint_torque_Nm": q.tolist(), "deflection_rad": dtheta.mean(axis=0).tolist(),
             "window_s": [round(w0, 6), round(duration, 6)], "deflection_along_rad": float(mean),
-            "drift_rad": drift, "scatter_rad": scatter, "settled": settled, "why": why,
+            "drift_rad": drift, "scatter_rad": scatter, "settled": settled, "overpowered": overpowered, "why": why,
             "stiffness_Nm_per_rad": k,
             "stiffness_range_Nm_per_rad": [sign * lo if lo else None, sign * hi if hi else None],
             "tension_change_N": dT}

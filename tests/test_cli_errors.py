@@ -1,0 +1,35 @@
+"""Bad input as a new user types it (issue 12's list): each a one-line error and its exit status,
+never a traceback or a flood."""
+import pytest
+
+from caic.cli import main
+from caic.experiments.section6 import RIGS
+
+
+@pytest.mark.parametrize("argv, status, needle", [
+    (["sim", "rig", "--mode", "pid", "--kbar", "10", "--duration", "1"], 2, "pid mode has no impedance"),
+    (["sim", "rig", "--mode", "tension", "--duration", "0.001"], 2, "shorter than one control period"),
+    (["sim", "rig", "--mode", "tension", "--model-error", "a1=1e6mm"], 2, "attachment offset within"),
+    (["sim", "rig", "--mode", "tension", "--model-error", "phi=+400deg"], 2, "within +-60 deg"),
+    (["sim", "rig", "--mode", "tension", "--model-error", "R=+1000%"], 2, "within +-50%"),
+    (["sim", "section5", "--duration", "1e9"], 2, "at most 2e+07"),
+    (["sim", "section5", "--period", "5", "--duration", "1"], 2, "not shorter than the run"),
+    (["sweep", "model-error", "--levels", "-3,3"], 2, "--levels"),
+    (["hub", "--host", "0.0.0.0"], 2, "not a loopback address"),
+    (["run", "--lockstep", "--duration", "1", "--can-log", "x.mf4"], 2, ".mf4 needs"),
+    (["run", "--lockstep", "--duration", "1", "--can-log", "x"], 2, "the suffix names the format"),
+    (["boards", "--config", str(RIGS / "run_hub.toml")], 3, "cannot reach the socketcand server"),
+])
+def test_bad_input_is_one_line_and_its_status(argv, status, needle, tmp_path, capsys):
+    assert main([*argv, *(["--out", str(tmp_path / "o")] if argv[0] in ("sim", "run", "sweep") else [])]) == status
+    err = capsys.readouterr().err.strip().splitlines()
+    assert needle in err[-1] and not any("Traceback" in line for line in err) and len(err) <= 3
+
+
+def test_a_caic_table_with_kbar_alone_keeps_the_presets_dbar(tmp_path):
+    from caic.experiments.section6 import DEFAULT_RIG, Scenario, law, load
+    rig = tmp_path / "rig.toml"
+    rig.write_text(f'extends = "{DEFAULT_RIG}"\n\n[caic]\nKbar = 50.0\n')
+    setup = load(rig)
+    ctl = law(setup, Scenario("position", 6.0), setup.chain())
+    assert ctl._cfg.aic.Kbar == 50.0 and ctl._cfg.aic.Dbar == setup.config.controller.position.Dbar
