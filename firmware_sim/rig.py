@@ -456,7 +456,7 @@ class Rig:
         self._thread = p.thread_friction_per_N
         self._friction_chunk = max(1, int(round(self.FRICTION_UPDATE_S / p.plant.step_s)))
         self._fs = p.sensors.tension_range_N
-        self._hyst = [0.0] * n   # the load cell's hysteresis (play) state [N]
+        self._hyst = np.zeros(n)   # the load cell's hysteresis (play) state [N]
         self._support_eq = np.array([m.equality(f"support{q}_{j}").id for j in range(p.n_seg) for q in (1, 2)])
         self._lock_eq = np.array([m.equality(f"lock{i}").id for i in range(n)])
         self._held = [False] * n   # nuts held by static friction (see _stick_or_slip)
@@ -464,6 +464,13 @@ class Rig:
         # each cable's path: nut, the guide holes (base disc first), its attachment
         self._paths = [[int(self._nut_site[i])] + [m.site(f"hole{i}_{k}").id for k in range(i // 3 + 1)]
                        + [int(self._att[i])] for i in range(n)]
+        # every bend of every cable as (site before, hole, site after), and its cable
+        trip = [(path[k - 1], path[k], path[k + 1], i) for i, path in enumerate(self._paths)
+                for k in range(1, len(path) - 1)]
+        self._bends = tuple(np.array([t[q] for t in trip]) for q in range(3))
+        self._bend_cable = np.array([t[3] for t in trip])
+        self._one_bend = bool(np.array_equal(self._bend_cable, np.arange(n)))   # one bend per cable, in order
+        self._code_per_N = 1.0 / p.tension_N_per_code
         self._friction_sites = [(int(self._nut_site[i]), int(self._hole[i]), int(self._att[i]),
                                  int(self._nut_dof[i]), int(self._lock_eq[i])) for i in range(n)]
         self.time = 0.0
@@ -514,21 +521,17 @@ class Rig:
         loss T (e^(mu theta) - 1) over the cable's bend theta at the hole, which resists the
         cable sliding through the hole as the nut moves it (the two sides' tensions are one in
         the plant: the loss is taken at the nut); a cable through several discs bends at each
-        hole, and the bends add. Plain floats: NumPy's per-call cost on 3-vectors was 66 us a call."""
-        xpos = self.data.site_xpos
-        tl = self.data.ten_length[:self.n].tolist()
-        k, rest = self._k, self._rest
-        mu, f0, thread = self.p.cable.hole_friction, self._f0, self._thread
-        for i, path in enumerate(self._paths):
-            stretch = tl[i] - rest[i]
-            T = k[i] * stretch if stretch > 0.0 else 0.0
-            pts = xpos[path].tolist()
-            bend = 0.0   # the cable's bends at its guide holes, added (capstan: e^(mu sum theta))
-            for (ax, ay, az), (hx, hy, hz), (bx, by, bz) in zip(pts, pts[1:], pts[2:]):
-                ux, uy, uz, vx, vy, vz = hx - ax, hy - ay, hz - az, bx - hx, by - hy, bz - hz
-                norm = math.sqrt((ux * ux + uy * uy + uz * uz) * (vx * vx + vy * vy + vz * vz)) + 1e-12
-                bend += math.acos(min(1.0, max(-1.0, (ux * vx + uy * vy + uz * vz) / norm)))
-            self._static[i] = f0 + thread * T + T * math.expm1(mu * bend)
+        hole, and the bends add. One array pass over every bend of every cable (`_bends`): 20 us
+        a call for the 3 bends of the 2-DOF rig, 32 us for the 165 of the 10-segment snake (a loop
+        over plain floats: 20 and 370 us)."""
+        a, h, b = self._bends
+        x = self.data.site_xpos
+        u, v = x[h] - x[a], x[b] - x[h]
+        cos = np.einsum("ij,ij->i", u, v) / (np.sqrt(np.einsum("ij,ij->i", u, u) * np.einsum("ij,ij->i", v, v)) + 1e-12)
+        angle = np.arccos(np.minimum(np.maximum(cos, -1.0, out=cos), 1.0, out=cos))
+        bend = angle if self._one_bend else np.bincount(self._bend_cable, weights=angle, minlength=self.n)
+        T = self._k * np.maximum(self.data.ten_length[:self.n] - self._rest, 0.0)
+        self._static = (self._f0 + self._thread * T + T * np.expm1(self.p.cable.hole_friction * bend)).tolist()
 
     def _stick_or_slip(self) -> None:
         """Sliding, the friction is MuJoCo's frictionloss at its level. Sticking is a lock
@@ -577,26 +580,24 @@ class Rig:
         load cell's terminal-based non-linearity (a bow, zero at 0 and full scale, largest at
         mid-range) and hysteresis (a play of the bow's shape: the reading lags the load's
         direction), the amplifier's noise, the ADC's range and resolution."""
-        top, per_code = self._top, self._n_per_code
-        return np.array([min(max(round(r / per_code), 0.0), top) for r in self._cell_output()], dtype=np.int64)
+        codes = np.rint(self._cell_output() * self._code_per_N)
+        return np.minimum(np.maximum(codes, 0.0, out=codes), self._top, out=codes).astype(np.int64)
 
     def tension_reading(self) -> np.ndarray:
         """The load cells' outputs in newtons before any ADC (error budget and noise as in
         `read_tension`): what a drive's own analog input digitises (firmware_sim.epos4)."""
-        return np.array(self._cell_output())
+        return self._cell_output()
 
-    def _cell_output(self) -> list:
+    def _cell_output(self) -> np.ndarray:
         s = self.p.sensors
         fs = self._fs
         nl, hy = s.tension_nonlinearity_FS * fs, 0.5 * s.tension_hysteresis_FS * fs
-        noise = self._rng.normal(0.0, s.tension_noise_N, self.n).tolist()
-        out = []
-        for i, T in enumerate(self.tension().tolist()):   # plain floats
-            x = min(1.0, max(0.0, T / fs))
-            bow = 4.0 * x * (1.0 - x)
-            self._hyst[i] = min(max(self._hyst[i], T - hy * bow), T + hy * bow)
-            out.append(self._hyst[i] + nl * bow + noise[i])
-        return out
+        noise = self._rng.normal(0.0, s.tension_noise_N, self.n)
+        T = self.tension()
+        x = np.minimum(np.maximum(T * (1.0 / fs), 0.0), 1.0)
+        bow = 4.0 * x * (1.0 - x)
+        self._hyst = np.minimum(np.maximum(self._hyst, T - hy * bow), T + hy * bow)
+        return self._hyst + nl * bow + noise
 
     def sample(self):
         """The sensors read at a sample instant (a SYNC, a command frame, the myRIO tick), and
