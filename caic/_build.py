@@ -24,7 +24,7 @@ typedef double caic_real;
 
 typedef enum {
     CAIC_OK, CAIC_ERR_NULL, CAIC_ERR_COUNT, CAIC_ERR_NONFINITE, CAIC_ERR_OVERFLOW, CAIC_ERR_DT,
-    CAIC_ERR_STATE,
+    CAIC_ERR_STATE, CAIC_ERR_SUP_CAUSE,
     CAIC_ERR_AIC_K, CAIC_ERR_AIC_KBAR, CAIC_ERR_AIC_DBAR, CAIC_ERR_AIC_GAMMA1, CAIC_ERR_AIC_GAMMA2,
     CAIC_ERR_AIC_W0, CAIC_ERR_PID_KP, CAIC_ERR_PID_KI, CAIC_ERR_PID_KD, CAIC_ERR_PID_TAU_D,
     CAIC_ERR_PID_OUT_MIN, CAIC_ERR_PID_OUT_MAX, CAIC_ERR_KIN_R, CAIC_ERR_KIN_L, CAIC_ERR_KIN_PHI,
@@ -94,10 +94,43 @@ caic_status caic_coord_estimates(const caic_coord *s, caic_real *w);
 caic_status caic_coord_monitor(const caic_coord_cfg *cfg, size_t m, const caic_real *preload_N,
                                const caic_real *T_N, const caic_real *cmd, uint16_t *flags);
 
+#define CAIC_SUP_MAX 36
+#define CAIC_SUP_MAX_JOINTS 24
+typedef enum {
+    CAIC_SUP_SENSOR_NONFINITE, CAIC_SUP_TENSION_RANGE, CAIC_SUP_TENSION_STEP, CAIC_SUP_LENGTH_STEP,
+    CAIC_SUP_STUCK, CAIC_SUP_STALE, CAIC_SUP_SLACK, CAIC_SUP_OVER_TENSION, CAIC_SUP_JOINT_RANGE,
+    CAIC_SUP_LOAD_SUM, CAIC_SUP_ESTIMATES, CAIC_SUP_CMD_SAT, CAIC_SUP_CTRL_NONFINITE, CAIC_SUP_N_CHECKS
+} caic_sup_check_id;
+typedef enum { CAIC_SUP_RUN, CAIC_SUP_HOLD, CAIC_SUP_STOP } caic_sup_state;
+typedef enum { CAIC_SUP_WARN, CAIC_SUP_REACT_HOLD, CAIC_SUP_REACT_STOP, CAIC_SUP_OFF } caic_sup_reaction;
+typedef struct { uint16_t debounce; uint8_t reaction; } caic_sup_rule;
+typedef struct {
+    caic_sup_rule rule[13];
+    caic_real tension_noise_N, tension_range_N, tension_step_N, length_step_m, stuck_band_N,
+    stuck_cmd, slack_N, joint_max_rad, w_max, hold_ramp_s, dt_s;
+    caic_real T_max_N[36];
+} caic_sup_cfg;
+typedef struct {
+    const caic_real *T_N; const caic_real *l_m; const caic_real *cmd; const caic_real *w;
+    const caic_real *theta_rad; const uint16_t *flags; uint32_t seq; uint8_t has_seq;
+} caic_sup_in;
+typedef struct {
+    caic_sup_state state; uint32_t active; uint32_t latched; int first_check; int first_index;
+    uint32_t first_cycle; caic_real *hold_T_N;
+} caic_sup_out;
+typedef struct { ...; } caic_sup;
+size_t caic_sup_row_len(size_t m);
+caic_status caic_sup_check(const caic_sup_cfg *cfg, size_t m);
+caic_status caic_sup_init(caic_sup *s, const caic_sup_cfg *cfg, size_t m, size_t n_joints,
+                          const caic_real *preload_N, caic_real *bb, size_t bb_rows);
+caic_status caic_sup_configure(caic_sup *s, const caic_sup_cfg *cfg);
+caic_status caic_sup_step(caic_sup *s, const caic_sup_in *in, caic_sup_out *out);
+caic_status caic_sup_reset(caic_sup *s, const caic_sup_in *in);
+caic_status caic_sup_blackbox(const caic_sup *s, size_t *first, size_t *count);
 """
 
 SOURCES = ["csrc/src/caic_aic.c", "csrc/src/caic_pid.c", "csrc/src/caic_kin.c",
-           "csrc/src/caic_coord.c", "csrc/src/caic_status.c"]
+           "csrc/src/caic_coord.c", "csrc/src/caic_sup.c", "csrc/src/caic_status.c"]
 
 # the serial frame codec, its own extension: the protocol package loads it without the laws
 FRAME_CDEF = r"""
@@ -134,7 +167,7 @@ ffibuilder.cdef(CDEF)
 ffibuilder.set_source(
     "caic._caic",
     '#include "caic/caic_aic.h"\n#include "caic/caic_pid.h"\n#include "caic/caic_kin.h"\n'
-    '#include "caic/caic_coord.h"',
+    '#include "caic/caic_coord.h"\n#include "caic/caic_sup.h"',
     sources=SOURCES,
     include_dirs=["csrc/include"],
     extra_compile_args=["-std=c99"],

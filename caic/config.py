@@ -131,12 +131,50 @@ class Impedance:
 
 
 @dataclass(frozen=True)
+class SupervisorConfig:
+    """[supervisor]: the bounds of caic_sup's checks (caic.sup, csrc/include/caic/caic_sup.h),
+    each with its reason in the rig file, and [supervisor.rules]: check = "reaction" or
+    ["reaction", debounce cycles] for any check that differs from caic.sup.DEFAULT_RULES."""
+    tension_max_N: float = field(metadata=check(positive))    # every cable's over-tension bound
+    tension_noise_N: float = field(metadata=check(nonneg))
+    tension_range_N: float = field(metadata=check(positive))
+    tension_step_N: float = field(metadata=check(positive))
+    length_step_m: float = field(metadata=check(positive))
+    stuck_band_N: float = field(metadata=check(nonneg))
+    stuck_cmd: float = field(metadata=check(positive))
+    slack_N: float
+    joint_max_rad: float = field(metadata=check(positive))
+    w_max: float = field(metadata=check(positive))
+    hold_ramp_s: float = field(metadata=check(nonneg))
+    blackbox_cycles: int = field(default=500, metadata=check(lambda v: None if 1 <= v <= 100000 else "must be 1..100000"))
+    rules: dict = field(default_factory=dict)
+
+    def rule_table(self, source: str = "rig file") -> dict:
+        """{check: (reaction, debounce)} for every check: the defaults with [supervisor.rules]'s
+        changes; ConfigFileError naming the check for a bad one."""
+        from caic.sup import DEFAULT_RULES, REACTIONS
+        out = dict(DEFAULT_RULES)
+        for name, v in self.rules.items():
+            if name not in DEFAULT_RULES:
+                raise ConfigFileError(f"{source}: [supervisor.rules] {name}: not a check (one of "
+                                      f"{', '.join(DEFAULT_RULES)})")
+            reaction, debounce = (v, DEFAULT_RULES[name][1]) if isinstance(v, str) else (tuple(v) + (None,))[:2]
+            if reaction not in REACTIONS or isinstance(debounce, bool) or not isinstance(debounce, int) \
+                    or not 0 <= debounce <= 65535:
+                raise ConfigFileError(f"{source}: [supervisor.rules] {name}: expected \"warn|hold|stop|off\" or "
+                                      f"[reaction, debounce cycles 0..65535], got {v!r}")
+            out[name] = (reaction, debounce)
+        return out
+
+
+@dataclass(frozen=True)
 class RigConfig:
     """The controller's side of a rig file."""
     trajectory: Trajectory
     controller: Controller
     model_error: ModelErrorTable | None = None
     caic: Impedance | None = None
+    supervisor: SupervisorConfig | None = None
 
     @property
     def n_cables(self) -> int:
@@ -189,6 +227,8 @@ def load_rig(path) -> RigConfig:
                               f"[[controller.segment]]), got {len(cfg.trajectory.segment_scale)}")
     for command in ("velocity", "torque"):
         for_command(cfg, command, str(path))   # a bad change is the file's error, at load time
+    if cfg.supervisor is not None:
+        cfg.supervisor.rule_table(str(path))
     if cfg.model_error is not None and len(cfg.model_error.attachment_offset_m) != cfg.n_cables:
         raise ConfigFileError(f"{path}: [model_error] attachment_offset_m: needs {cfg.n_cables} values "
                               f"(one per cable), got {len(cfg.model_error.attachment_offset_m)}")

@@ -30,9 +30,10 @@ import numpy as np
 
 from caic.drivers import DUTY, Feedback, FeedbackTimeout, Link, LinkError
 from caic.errors import CaicError
+from caic.sup import SupervisorStop
 
 # exit statuses, one per ending (README, "Exit status")
-EXIT = {"completed": 0, "bad input": 2, "link fault": 3, "controller error": 5,
+EXIT = {"completed": 0, "bad input": 2, "link fault": 3, "supervisor": 4, "controller error": 5,
         "interrupted": 130, "terminated": 143}
 
 
@@ -85,6 +86,8 @@ def ending(exc: BaseException | None, cycle: int, t_s: float | None) -> RunEnd:
         return RunEnd("terminated", cycle, t_s, "SIGTERM")
     if isinstance(exc, LinkError):
         return RunEnd("link fault", cycle, t_s, str(exc))
+    if isinstance(exc, SupervisorStop):
+        return RunEnd("supervisor", cycle, t_s, str(exc))
     if isinstance(exc, CaicError):
         return RunEnd("controller error", cycle, t_s, f"{type(exc).__name__}: {exc}")
     raise exc

@@ -40,6 +40,7 @@ from caic.coord import LOAD_SUM, TENSION_LOW, TORQUE
 from caic.drivers import DUTY, PRETENSION, TENSION, VELOCITY, Feedback, Link, LinkError
 from caic.errors import CaicError
 from caic.runtime import Observer, Pacer, Recorder, RunEnd, Runtime, Step, Terminated, ending
+from caic.sup import SupervisorStop
 
 # the shipped rig files live with the plant; found without importing it (a run against a real rig
 # never loads firmware_sim or MuJoCo)
@@ -412,6 +413,100 @@ class Tracking:
         return Cycle(out.cmd, self.command, out.cmd, th_d, ld, l, T, out.u, out.flags)
 
 
+class Supervised:
+    """The tracking controller under the supervisor (caic.sup, the rig file's [supervisor]): after
+    each cycle's law the supervisor sees the measured tensions and lengths, the commands, the
+    adaptive estimates, the pose estimated from the lengths (one Gauss-Newton step a cycle on the
+    model's chain from the last estimate) and the monitor's flags. HOLD: the law is no longer
+    stepped (its estimates frozen) and every cable is driven to the supervisor's ramp to its
+    preload through the calibration tension loop; STOP raises SupervisorStop (the run ends, the
+    link stops the drives)."""
+
+    def __init__(self, inner: Tracking, setup: Setup, force_loop: str = "host", command: str = DUTY):
+        from caic.sup import Supervisor
+        cfg, c = setup.config.supervisor, setup.config.controller
+        self.inner = inner
+        m, nj = inner.chain.n_cables, inner.chain.n_joints
+        self.sup = Supervisor(m, nj, c.period_s, np.array(setup.config.preloads_N),
+                              cfg.rule_table(str(setup.path)),
+                              {k: getattr(cfg, k) for k in ("tension_noise_N", "tension_range_N", "tension_step_N",
+                                                            "length_step_m", "stuck_band_N", "stuck_cmd", "slack_N",
+                                                            "joint_max_rad", "w_max", "hold_ramp_s")},
+                              cfg.tension_max_N, cfg.blackbox_cycles)
+        self.theta = np.zeros(nj)
+        self.state, self.fault, self.t0 = "RUN", None, None
+        self.board = force_loop == "board"
+        self.command = command
+        self.hold_pid = None if self.board else ForcePID(
+            PIDParams(kp=c.pretension.kp_duty_per_N, ki=c.pretension.ki_duty_per_Ns, out_min=-1.0, out_max=1.0),
+            n=m, dt=c.period_s)
+        self.hold_ff = feedforward(c.pretension.feedforward_duty_per_N, command)
+        self._flags = np.zeros(m, dtype=np.uint16)
+
+    def _pose(self, l) -> np.ndarray:  # noqa: E741
+        ch = self.inner.chain
+        J = ch.jacobian(self.theta)
+        step, *_ = np.linalg.lstsq(J, l - self.inner.offsets - ch.cable_lengths(self.theta), rcond=None)
+        if np.isfinite(step).all():
+            self.theta = self.theta + step
+        return self.theta
+
+    def update(self, t: float, fb: Feedback) -> Cycle:
+        if self.t0 is None:
+            self.t0 = t
+        if self.state == "HOLD":
+            cyc = self._held(t, fb)
+        else:
+            cyc = self.inner.update(t, fb)
+            self._flags = np.asarray(cyc.flags, dtype=np.uint16)
+        law = self.inner.law
+        w = law.w if hasattr(law, "w") and self.state != "HOLD" else None
+        duty = cyc.duty if np.isfinite(cyc.duty).all() else None
+        so = self.sup.step(cyc.T, cyc.l, cmd=duty, w=w, theta=self._pose(cyc.l), flags=self._flags)
+        if so.first is not None and self.fault is None:
+            f = so.first
+            what = "joint" if f["check"] == "joint_range" else "cable"
+            self.fault = {"check": f["check"], what: f["index"] + 1, "cycle": f["cycle"],
+                          "time_s": round(self.t0 + f["cycle"] * self.sup_dt, 6), "state": so.state,
+                          "reaction": self.sup.rules[f["check"]][0]}
+        if self.fault is not None:
+            self.fault["state"] = so.state
+            self.fault["latched"] = list(so.latched)
+        if so.state == "STOP":
+            self.state = "STOP"
+            raise SupervisorStop(self.describe(), self.fault)
+        if so.state == "HOLD" and self.state != "HOLD":
+            self.state = "HOLD"
+            cyc = self._held(t, fb, so.hold_T)
+        elif so.state == "HOLD":
+            self._hold_T = so.hold_T
+        return cyc
+
+    @property
+    def sup_dt(self) -> float:
+        return self.inner.dt
+
+    def describe(self) -> str:
+        f = self.fault
+        where = f"joint {f['joint']}" if "joint" in f else f"cable {f['cable']}"
+        return (f"{f['check']} on {where} at t = {f['time_s']:.2f} s (cycle {f['cycle']}): "
+                f"{f['reaction'].upper()}, now {f['state']}")
+
+    def _held(self, t: float, fb: Feedback, hold_T=None) -> Cycle:
+        """HOLD: the cables to the supervisor's ramp to their preloads, the law frozen."""
+        if hold_T is not None:
+            self._hold_T = hold_T
+        sp, T = self._hold_T, fb.tension_N
+        inner = self.inner
+        l = inner.l_cal - (fb.counts - inner.counts0) * inner.m_per_count  # noqa: E741
+        th_d = np.zeros(inner.chain.n_joints)
+        nan = np.full(len(sp), np.nan)
+        if self.board:
+            return Cycle(sp, PRETENSION, nan, th_d, nan, l, T, np.zeros(len(sp)), self._flags)
+        cmd = self.hold_pid.step(sp, T, ff=self.hold_ff * sp)
+        return Cycle(cmd, self.command, cmd, th_d, nan, l, T, np.zeros(len(sp)), self._flags)
+
+
 class PlantTruth(Observer):
     """What no sensor sees, from a plant in this process, at the instant the feedback was sampled
     (the board's sample; the plant may have moved on since): recorded."""
@@ -447,6 +542,8 @@ class Run:
     link: dict = None   # the runtime's pacing figures (wall clock), {} in lock-step
     truth: bool = True  # the plant's truth was recorded (in this process)
     stability: dict = None   # the plant's margins at the preloads (firmware_sim.rig.Rig.stability)
+    fault: dict = None       # the supervisor's first fault (fault.json), if one latched
+    blackbox: tuple = None   # (columns, rows): the supervisor's last cycles (blackbox.csv)
 
     @property
     def mode(self) -> str:
@@ -528,6 +625,7 @@ def experiment(setup: Setup, sc: Scenario, link: Link, rig=None, progress=None,
     t_wall = time.perf_counter()
     t = None
     stopped = None
+    guard = None   # the supervisor over the tracking controller, when the rig file has one
     try:
         # calibration steps 1-3: the support holds the straight pose while a tension loop brings
         # the cables to their preload; the encoders are zeroed; the support comes out
@@ -544,14 +642,22 @@ def experiment(setup: Setup, sc: Scenario, link: Link, rig=None, progress=None,
             l_cal = setup.chain().cable_lengths(np.zeros(chain.n_joints))
         ctl = Tracking(setup, sc, chain, offsets, l_cal, counts0, link.m_per_count, link.force_loop,
                        link.command)
+        if setup.config.supervisor is not None:
+            ctl = guard = Supervised(ctl, setup, link.force_loop, link.command)
         for k in range(n):
             t = k * dt
             rt.cycle(t, ctl, observers)
             if progress and k % report == 0:
                 progress(t, sc.duration)
-    except (KeyboardInterrupt, Terminated, LinkError, CaicError) as exc:
+    except (KeyboardInterrupt, Terminated, LinkError, CaicError, SupervisorStop) as exc:
         stopped = exc
     ended = ending(stopped, rt.k, t)
+    fault = blackbox = None
+    if guard is not None and guard.fault is not None:
+        fault = dict(guard.fault)
+        blackbox = (guard.sup.blackbox_columns(), guard.sup.blackbox())
+        if ended.how == "completed" and fault["state"] != "RUN":   # a HOLD ran to the end: still a fault
+            ended = RunEnd("supervisor", ended.cycle, ended.t_s, guard.describe())
     wall = time.perf_counter() - t_wall
     r = rec.recorded
     columns = {"t": r("t")[:, 0]}
@@ -580,7 +686,7 @@ def experiment(setup: Setup, sc: Scenario, link: Link, rig=None, progress=None,
                                                                r("Tt")[:, 3 * j:3 * j + 3])
     flags = r("flags").astype(np.uint16)
     return Run(sc, columns, flags, wall, (min(rt.k, n_pre) + rec.count) * dt, np.array(setup.config.preloads_N),
-               ended, rt.stats(), rig is not None, stability)
+               ended, rt.stats(), rig is not None, stability, fault, blackbox)
 
 
 def vertex_jumps(t, ld, T, after=SETTLE_S, window=0.5) -> list:
@@ -650,6 +756,7 @@ def metrics(run: Run) -> dict:
                      "kbar": run.scenario.kbar, "dbar": run.scenario.dbar,
                      "push": None if run.scenario.push is None
                      else dict(zip(("tx_Nm", "ty_Nm", "start_s", "ramp_s"), run.scenario.push))},
+        "supervisor": run.fault if run.fault is not None else "no fault latched",
         "segments": [_segment_metrics(j, err, tt, theta, violated, late, c.get(f"antag_{j + 1}"))
                      for j in range(m // 3)],
         "stability": run.stability if run.stability is not None else
@@ -977,6 +1084,14 @@ def write_outputs(run: Run, doc: dict, out: pathlib.Path, title: str, chain: Cha
     write_metrics(run, doc, out / "metrics.json")
     write_csv(run, out / "timeseries.csv")
     names = ["timeseries.csv", "metrics.json"]
+    if run.fault is not None:   # the supervisor latched a fault: what it was, and its black box
+        (out / "fault.json").write_text(json.dumps(run.fault, indent=2) + "\n")
+        cols, rows = run.blackbox
+        with (out / "blackbox.csv").open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(cols)
+            w.writerows([f"{v:.9g}" for v in row] for row in rows)
+        names += ["fault.json", "blackbox.csv"]
     if len(run.columns["t"]):
         plot(run, out / f"rig-{run.mode}.png", title)
         names.append(f"rig-{run.mode}.png")

@@ -10,6 +10,7 @@ const char *caic_status_str(caic_status st)
     case CAIC_ERR_OVERFLOW: return "finite inputs gave a non-finite result";
     case CAIC_ERR_DT: return "dt: the period must be finite and > 0";
     case CAIC_ERR_STATE: return "out of order: nothing staged to commit";
+    case CAIC_ERR_SUP_CAUSE: return "reset refused: a supervisor check's condition still holds";
     case CAIC_ERR_AIC_K: return "k: must be finite and >= 0";
     case CAIC_ERR_AIC_KBAR: return "Kbar: must be finite and > 0";
     case CAIC_ERR_AIC_DBAR: return "Dbar: must be finite and > 0";
@@ -34,6 +35,20 @@ const char *caic_status_str(caic_status st)
     case CAIC_ERR_COORD_PRELOAD: return "preload: every preload must be finite";
     case CAIC_ERR_COORD_FF: return "ff: the force-loop feedforward must be finite and >= 0";
     case CAIC_ERR_COORD_GROUP: return "group: the monitor's group size must be 0 or divide the number of actuators";
+    case CAIC_ERR_SUP_RULE: return "rule: a reaction must be WARN, HOLD, STOP or OFF";
+    case CAIC_ERR_SUP_TENSION_NOISE: return "tension_noise: must be finite and >= 0";
+    case CAIC_ERR_SUP_TENSION_RANGE: return "tension_range: must be finite and > 0";
+    case CAIC_ERR_SUP_TENSION_STEP: return "tension_step: must be finite and > 0";
+    case CAIC_ERR_SUP_LENGTH_STEP: return "length_step: must be finite and > 0";
+    case CAIC_ERR_SUP_STUCK_BAND: return "stuck_band: must be finite and >= 0";
+    case CAIC_ERR_SUP_STUCK_CMD: return "stuck_cmd: must be finite and > 0";
+    case CAIC_ERR_SUP_SLACK: return "slack: must be finite";
+    case CAIC_ERR_SUP_JOINT_MAX: return "joint_max: must be finite and > 0";
+    case CAIC_ERR_SUP_W_MAX: return "w_max: must be finite and > 0";
+    case CAIC_ERR_SUP_HOLD_RAMP: return "hold_ramp: must be finite and >= 0";
+    case CAIC_ERR_SUP_T_MAX: return "tension_max: every cable's must be finite and above the slack tension";
+    case CAIC_ERR_SUP_JOINTS: return "joints: at most CAIC_SUP_MAX_JOINTS";
+    case CAIC_ERR_SUP_PRELOAD: return "preload: every preload must be finite";
     }
     return "unknown status";
 }

@@ -11,4 +11,6 @@ extern const ctest_case coord_cases[];
 extern const int coord_case_count;
 extern const ctest_case frame_cases[];
 extern const int frame_case_count;
+extern const ctest_case sup_cases[];
+extern const int sup_case_count;
 #endif

@@ -46,6 +46,7 @@ typedef enum {
     CAIC_ERR_OVERFLOW = 4,      /**< finite inputs gave a non-finite result; state untouched */
     CAIC_ERR_DT = 5,            /**< dt_s must be finite and > 0 */
     CAIC_ERR_STATE = 6,         /**< the call is out of order (a commit with nothing staged) */
+    CAIC_ERR_SUP_CAUSE = 7,     /**< a supervisor reset while a check's condition still holds */
     CAIC_ERR_AIC_K = 10,        /**< k must be finite and >= 0 */
     CAIC_ERR_AIC_KBAR = 11,     /**< Kbar must be finite and > 0 */
     CAIC_ERR_AIC_DBAR = 12,     /**< Dbar must be finite and > 0 */
@@ -69,7 +70,21 @@ typedef enum {
     CAIC_ERR_COORD_TORQUE_TOL = 45,   /**< torque_tol_Nm must be finite and >= 0 */
     CAIC_ERR_COORD_PRELOAD = 46,      /**< every preload must be finite */
     CAIC_ERR_COORD_FF = 47,           /**< ff_cmd_per_N must be finite and >= 0 */
-    CAIC_ERR_COORD_GROUP = 48         /**< group must be 0 or divide the number of actuators */
+    CAIC_ERR_COORD_GROUP = 48,        /**< group must be 0 or divide the number of actuators */
+    CAIC_ERR_SUP_RULE = 60,           /**< a rule's reaction must be WARN, HOLD, STOP or OFF */
+    CAIC_ERR_SUP_TENSION_NOISE = 61,  /**< tension_noise_N must be finite and >= 0 */
+    CAIC_ERR_SUP_TENSION_RANGE = 62,  /**< tension_range_N must be finite and > 0 */
+    CAIC_ERR_SUP_TENSION_STEP = 63,   /**< tension_step_N must be finite and > 0 */
+    CAIC_ERR_SUP_LENGTH_STEP = 64,    /**< length_step_m must be finite and > 0 */
+    CAIC_ERR_SUP_STUCK_BAND = 65,     /**< stuck_band_N must be finite and >= 0 */
+    CAIC_ERR_SUP_STUCK_CMD = 66,      /**< stuck_cmd must be finite and > 0 */
+    CAIC_ERR_SUP_SLACK = 67,          /**< slack_N must be finite */
+    CAIC_ERR_SUP_JOINT_MAX = 68,      /**< joint_max_rad must be finite and > 0 */
+    CAIC_ERR_SUP_W_MAX = 69,          /**< w_max must be finite and > 0 */
+    CAIC_ERR_SUP_HOLD_RAMP = 70,      /**< hold_ramp_s must be finite and >= 0 */
+    CAIC_ERR_SUP_T_MAX = 71,          /**< every T_max_N must be finite and above slack_N */
+    CAIC_ERR_SUP_JOINTS = 72,         /**< at most CAIC_SUP_MAX_JOINTS joints */
+    CAIC_ERR_SUP_PRELOAD = 73         /**< every preload must be finite */
 } caic_status;
 
 /** A short English description of a status (static storage, never NULL). */

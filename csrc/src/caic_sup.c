@@ -1,0 +1,263 @@
+/* The supervisor; see caic_sup.h for the checks, the reactions and the state machine. */
+#include "caic/caic_sup.h"
+
+#include <string.h>
+
+static int finite_pos(caic_real v) { return CAIC_FINITE(v) && v > CAIC_R(0.0); }
+static int finite_nonneg(caic_real v) { return CAIC_FINITE(v) && v >= CAIC_R(0.0); }
+static caic_real absr(caic_real v) { return v < CAIC_R(0.0) ? -v : v; }
+
+size_t caic_sup_row_len(size_t m) { return 3u + 8u * m; }
+
+caic_status caic_sup_check(const caic_sup_cfg *cfg, size_t m)
+{
+    size_t i;
+    if (cfg == NULL) return CAIC_ERR_NULL;
+    if (m == 0u || m > CAIC_SUP_MAX) return CAIC_ERR_COUNT;
+    for (i = 0; i < CAIC_SUP_N_CHECKS; ++i) {
+        if (cfg->rule[i].reaction > CAIC_SUP_OFF) return CAIC_ERR_SUP_RULE;
+    }
+    if (!finite_nonneg(cfg->tension_noise_N)) return CAIC_ERR_SUP_TENSION_NOISE;
+    if (!finite_pos(cfg->tension_range_N)) return CAIC_ERR_SUP_TENSION_RANGE;
+    if (!finite_pos(cfg->tension_step_N)) return CAIC_ERR_SUP_TENSION_STEP;
+    if (!finite_pos(cfg->length_step_m)) return CAIC_ERR_SUP_LENGTH_STEP;
+    if (!finite_nonneg(cfg->stuck_band_N)) return CAIC_ERR_SUP_STUCK_BAND;
+    if (!finite_pos(cfg->stuck_cmd)) return CAIC_ERR_SUP_STUCK_CMD;
+    if (!CAIC_FINITE(cfg->slack_N)) return CAIC_ERR_SUP_SLACK;
+    if (!finite_pos(cfg->joint_max_rad)) return CAIC_ERR_SUP_JOINT_MAX;
+    if (!finite_pos(cfg->w_max)) return CAIC_ERR_SUP_W_MAX;
+    if (!finite_nonneg(cfg->hold_ramp_s)) return CAIC_ERR_SUP_HOLD_RAMP;
+    if (!finite_pos(cfg->dt_s)) return CAIC_ERR_DT;
+    for (i = 0; i < m; ++i) {
+        if (!CAIC_FINITE(cfg->T_max_N[i]) || !(cfg->T_max_N[i] > cfg->slack_N)) return CAIC_ERR_SUP_T_MAX;
+    }
+    return CAIC_OK;
+}
+
+caic_status caic_sup_init(caic_sup *s, const caic_sup_cfg *cfg, size_t m, size_t n_joints,
+                          const caic_real *preload_N, caic_real *bb, size_t bb_rows)
+{
+    caic_status st;
+    size_t i;
+    if (s == NULL || preload_N == NULL || (bb == NULL && bb_rows != 0u)) return CAIC_ERR_NULL;
+    st = caic_sup_check(cfg, m);
+    if (st != CAIC_OK) return st;
+    if (n_joints > CAIC_SUP_MAX_JOINTS) return CAIC_ERR_SUP_JOINTS;
+    for (i = 0; i < m; ++i) {
+        if (!CAIC_FINITE(preload_N[i])) return CAIC_ERR_SUP_PRELOAD;
+    }
+    memset(s, 0, sizeof *s);
+    s->cfg = *cfg;
+    s->m = m;
+    s->n_joints = n_joints;
+    for (i = 0; i < m; ++i) s->preload_N[i] = preload_N[i];
+    s->state = CAIC_SUP_RUN;
+    s->first_check = -1;
+    s->first_index = -1;
+    s->bb = bb;
+    s->bb_rows = bb_rows;
+    return CAIC_OK;
+}
+
+caic_status caic_sup_configure(caic_sup *s, const caic_sup_cfg *cfg)
+{
+    caic_status st;
+    if (s == NULL) return CAIC_ERR_NULL;
+    st = caic_sup_check(cfg, s->m);
+    if (st != CAIC_OK) return st;
+    s->pending = *cfg;
+    s->has_pending = 1u;
+    return CAIC_OK;
+}
+
+/* Each check's raw condition for actuator (or joint) i this cycle, from in and the last slot;
+   the slot the step would commit into next (NULL: only the conditions). */
+typedef struct {
+    uint8_t hit[CAIC_SUP_N_CHECKS][CAIC_SUP_MAX];
+} conditions;
+
+static void evaluate(const caic_sup *s, const caic_sup_in *in, const caic_sup_slot *last,
+                     caic_sup_slot *next, conditions *c)
+{
+    const caic_sup_cfg *cfg = &s->cfg;
+    caic_real ref_T, ref_cmd;
+    size_t i, k;
+    memset(c, 0, sizeof *c);
+    for (i = 0; i < s->m; ++i) {
+        const caic_real T = in->T_N[i], l = in->l_m[i];
+        const int ok = CAIC_FINITE(T) && CAIC_FINITE(l);
+        c->hit[CAIC_SUP_SENSOR_NONFINITE][i] = (uint8_t)!ok;
+        if (ok) {
+            c->hit[CAIC_SUP_TENSION_RANGE][i] = (uint8_t)(T < -cfg->tension_noise_N || T >= cfg->tension_range_N);
+            c->hit[CAIC_SUP_SLACK][i] = (uint8_t)(T < cfg->slack_N);
+            c->hit[CAIC_SUP_OVER_TENSION][i] = (uint8_t)(T > cfg->T_max_N[i]);
+            if (last->primed) {
+                c->hit[CAIC_SUP_TENSION_STEP][i] = (uint8_t)(absr(T - last->T_prev[i]) > cfg->tension_step_N);
+                c->hit[CAIC_SUP_LENGTH_STEP][i] = (uint8_t)(absr(l - last->l_prev[i]) > cfg->length_step_m);
+            }
+        }
+        /* STUCK: the references move with the tension; while the command has moved by more than
+           stuck_cmd since they were set and the tension has not left its band, it counts */
+        ref_T = last->T_ref[i];
+        ref_cmd = last->cmd_ref[i];
+        if (in->cmd != NULL && ok && CAIC_FINITE(in->cmd[i])) {
+            if (!last->primed || absr(T - last->T_ref[i]) > cfg->stuck_band_N) {
+                ref_T = T;
+                ref_cmd = in->cmd[i];
+            } else if (absr(in->cmd[i] - last->cmd_ref[i]) > cfg->stuck_cmd) {
+                c->hit[CAIC_SUP_STUCK][i] = 1u;
+            }
+        }
+        if (next != NULL) {
+            next->T_prev[i] = ok ? T : last->T_prev[i];
+            next->l_prev[i] = ok ? l : last->l_prev[i];
+            next->T_ref[i] = ref_T;
+            next->cmd_ref[i] = ref_cmd;
+        }
+        if (in->cmd != NULL) {
+            int bad = !CAIC_FINITE(in->cmd[i]);
+            if (in->w != NULL) {
+                for (k = 0; k < 4u; ++k) {
+                    const caic_real w = in->w[4u * i + k];
+                    if (!CAIC_FINITE(w)) bad = 1;
+                    else if (absr(w) > cfg->w_max) c->hit[CAIC_SUP_ESTIMATES][i] = 1u;
+                }
+            }
+            c->hit[CAIC_SUP_CTRL_NONFINITE][i] = (uint8_t)bad;
+        }
+        if (in->flags != NULL) {
+            c->hit[CAIC_SUP_LOAD_SUM][i] = (uint8_t)((in->flags[i] & (CAIC_COORD_LOAD_SUM | CAIC_COORD_TORQUE)) != 0u);
+            c->hit[CAIC_SUP_CMD_SAT][i] = (uint8_t)((in->flags[i] & CAIC_COORD_CMD_SAT) != 0u);
+        }
+    }
+    if (in->theta_rad != NULL) {
+        for (i = 0; i < s->n_joints; ++i) {
+            const caic_real th = in->theta_rad[i];
+            c->hit[CAIC_SUP_JOINT_RANGE][i] = (uint8_t)(!CAIC_FINITE(th) || absr(th) > cfg->joint_max_rad);
+        }
+    }
+    c->hit[CAIC_SUP_STALE][0] = (uint8_t)(in->has_seq && last->primed && in->seq == last->seq_prev);
+    if (next != NULL) {
+        next->seq_prev = in->has_seq ? in->seq : last->seq_prev;
+        next->primed = 1u;
+    }
+}
+
+static size_t extent(const caic_sup *s, int check)
+{
+    if (check == CAIC_SUP_JOINT_RANGE) return s->n_joints;
+    if (check == CAIC_SUP_STALE) return 1u;
+    return s->m;
+}
+
+static void record(caic_sup *s, const caic_sup_in *in, caic_sup_state state, uint32_t active)
+{
+    size_t i, k, m = s->m;
+    caic_real *row;
+    if (s->bb == NULL || s->bb_rows == 0u) return;
+    row = s->bb + s->bb_head * caic_sup_row_len(m);
+    row[0] = (caic_real)s->cycle;
+    row[1] = (caic_real)state;
+    row[2] = (caic_real)active;
+    for (i = 0; i < m; ++i) {
+        row[3u + i] = in->T_N[i];
+        row[3u + m + i] = in->l_m[i];
+        row[3u + 2u * m + i] = in->cmd != NULL ? in->cmd[i] : CAIC_R(0.0);
+        for (k = 0; k < 4u; ++k) row[3u + 3u * m + 4u * i + k] = in->w != NULL ? in->w[4u * i + k] : CAIC_R(0.0);
+        row[3u + 7u * m + i] = in->flags != NULL ? (caic_real)in->flags[i] : CAIC_R(0.0);
+    }
+    s->bb_head = (s->bb_head + 1u) % s->bb_rows;
+    if (s->bb_count < s->bb_rows) s->bb_count++;
+}
+
+caic_status caic_sup_step(caic_sup *s, const caic_sup_in *in, caic_sup_out *out)
+{
+    conditions c;
+    caic_sup_slot *last, *next;
+    uint32_t active = 0u;
+    caic_sup_state state;
+    size_t i;
+    int check;
+    if (s == NULL || in == NULL || out == NULL || in->T_N == NULL || in->l_m == NULL) return CAIC_ERR_NULL;
+    if (s->has_pending) {   /* a new config, at this cycle's boundary */
+        s->cfg = s->pending;
+        s->has_pending = 0u;
+    }
+    last = &s->slot[s->cur];
+    next = &s->slot[s->cur ^ 1u];
+    evaluate(s, in, last, next, &c);
+    state = s->state;
+    for (check = 0; check < CAIC_SUP_N_CHECKS; ++check) {
+        const caic_sup_rule r = s->cfg.rule[check];
+        for (i = 0; i < CAIC_SUP_MAX; ++i) {
+            uint16_t n = 0u;
+            if (i < extent(s, check) && r.reaction != CAIC_SUP_OFF && c.hit[check][i]) {
+                n = (uint16_t)(last->count[check][i] < UINT16_MAX ? last->count[check][i] + 1u : UINT16_MAX);
+            }
+            next->count[check][i] = n;
+            if (n != 0u && n >= (r.debounce == 0u ? 1u : r.debounce)) {
+                active |= 1u << check;
+                if (s->first_check < 0) {
+                    s->first_check = check;
+                    s->first_index = (int)i;
+                    s->first_cycle = s->cycle;
+                }
+                if ((caic_sup_state)r.reaction > state) state = (caic_sup_state)r.reaction;
+            }
+        }
+    }
+    if (state == CAIC_SUP_HOLD && s->state != CAIC_SUP_HOLD) {   /* entering HOLD: the ramp's start */
+        s->hold_start = s->cycle;
+        for (i = 0; i < s->m; ++i) {
+            s->hold_from_N[i] = CAIC_FINITE(in->T_N[i]) ? in->T_N[i] : s->preload_N[i];
+        }
+    }
+    s->latched |= active;
+    s->state = state;
+    s->cur ^= 1u;
+    if (state == CAIC_SUP_HOLD && out->hold_T_N != NULL) {
+        const caic_real t = (caic_real)(s->cycle - s->hold_start) * s->cfg.dt_s;
+        const caic_real f = s->cfg.hold_ramp_s > CAIC_R(0.0) && t < s->cfg.hold_ramp_s ? t / s->cfg.hold_ramp_s : CAIC_R(1.0);
+        for (i = 0; i < s->m; ++i) {
+            out->hold_T_N[i] = s->hold_from_N[i] + (s->preload_N[i] - s->hold_from_N[i]) * f;
+        }
+    }
+    record(s, in, state, active);
+    out->state = state;
+    out->active = active;
+    out->latched = s->latched;
+    out->first_check = s->first_check;
+    out->first_index = s->first_index;
+    out->first_cycle = s->first_cycle;
+    s->cycle++;
+    return CAIC_OK;
+}
+
+caic_status caic_sup_reset(caic_sup *s, const caic_sup_in *in)
+{
+    conditions c;
+    size_t i;
+    int check;
+    if (s == NULL || in == NULL || in->T_N == NULL || in->l_m == NULL) return CAIC_ERR_NULL;
+    evaluate(s, in, &s->slot[s->cur], NULL, &c);
+    for (check = 0; check < CAIC_SUP_N_CHECKS; ++check) {
+        if (s->cfg.rule[check].reaction == CAIC_SUP_OFF) continue;
+        for (i = 0; i < extent(s, check); ++i) {
+            if (c.hit[check][i]) return CAIC_ERR_SUP_CAUSE;
+        }
+    }
+    s->state = CAIC_SUP_RUN;
+    s->latched = 0u;
+    s->first_check = -1;
+    s->first_index = -1;
+    memset(s->slot[s->cur].count, 0, sizeof s->slot[s->cur].count);
+    return CAIC_OK;
+}
+
+caic_status caic_sup_blackbox(const caic_sup *s, size_t *first, size_t *count)
+{
+    if (s == NULL || first == NULL || count == NULL) return CAIC_ERR_NULL;
+    *count = s->bb_count;
+    *first = s->bb_count < s->bb_rows ? 0u : s->bb_head;
+    return CAIC_OK;
+}

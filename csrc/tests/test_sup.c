@@ -1,0 +1,187 @@
+/* The supervisor: checks with their debounce, reactions, the state machine that never goes back
+ * without a reset, the reset refused while the cause holds, HOLD's ramp, reconfiguration at a cycle
+ * boundary, the black box. */
+#include <string.h>
+
+#include "caic/caic_sup.h"
+#include "tests.h"
+
+static caic_sup_cfg base_cfg(void)
+{
+    caic_sup_cfg c;
+    int i;
+    memset(&c, 0, sizeof c);
+    for (i = 0; i < CAIC_SUP_N_CHECKS; ++i) {
+        c.rule[i].debounce = 1u;
+        c.rule[i].reaction = CAIC_SUP_WARN;
+    }
+    c.rule[CAIC_SUP_OVER_TENSION].debounce = 3u;
+    c.rule[CAIC_SUP_OVER_TENSION].reaction = CAIC_SUP_REACT_HOLD;
+    c.rule[CAIC_SUP_SENSOR_NONFINITE].reaction = CAIC_SUP_REACT_STOP;
+    c.rule[CAIC_SUP_CMD_SAT].reaction = CAIC_SUP_OFF;
+    c.tension_noise_N = CAIC_R(2.0);
+    c.tension_range_N = CAIC_R(5000.0);
+    c.tension_step_N = CAIC_R(200.0);
+    c.length_step_m = CAIC_R(0.005);
+    c.stuck_band_N = CAIC_R(1.5);
+    c.stuck_cmd = CAIC_R(0.2);
+    c.slack_N = CAIC_R(5.0);
+    c.joint_max_rad = CAIC_R(0.6);
+    c.w_max = CAIC_R(1e6);
+    c.hold_ramp_s = CAIC_R(0.1);
+    c.dt_s = CAIC_R(0.01);
+    for (i = 0; i < 3; ++i) c.T_max_N[i] = CAIC_R(425.0);
+    return c;
+}
+
+static const caic_real pre[3] = {CAIC_R(100.0), CAIC_R(100.0), CAIC_R(100.0)};
+
+static caic_sup_in input(const caic_real *T, const caic_real *l, const caic_real *cmd)
+{
+    caic_sup_in in;
+    memset(&in, 0, sizeof in);
+    in.T_N = T;
+    in.l_m = l;
+    in.cmd = cmd;
+    return in;
+}
+
+static void over_tension_debounces_then_holds_and_stays_latched(ctest *t)
+{
+    static caic_sup s;
+    caic_sup_cfg c = base_cfg();
+    caic_real hot[3] = {CAIC_R(100.0), CAIC_R(500.0), CAIC_R(100.0)};
+    const caic_real ok[3] = {CAIC_R(100.0), CAIC_R(100.0), CAIC_R(100.0)};
+    const caic_real l[3] = {CAIC_R(0.03), CAIC_R(0.03), CAIC_R(0.03)};
+    caic_real hold[3];
+    caic_sup_out out;
+    caic_sup_in in = input(hot, l, NULL);
+    int k;
+    memset(&out, 0, sizeof out);
+    out.hold_T_N = hold;
+    CHECK(t, caic_sup_init(&s, &c, 3u, 2u, pre, NULL, 0u) == CAIC_OK);
+    for (k = 0; k < 2; ++k) {   /* two cycles over: not yet */
+        CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK);
+        CHECK(t, out.state == CAIC_SUP_RUN && out.latched == 0u);
+    }
+    CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK);   /* the third: HOLD, cable 2 named */
+    CHECK(t, out.state == CAIC_SUP_HOLD && (out.latched & (1u << CAIC_SUP_OVER_TENSION)));
+    CHECK(t, out.first_check == CAIC_SUP_OVER_TENSION && out.first_index == 1 && out.first_cycle == 2u);
+    CHECK_CLOSE(t, hold[1], 500.0, 1e-6, 1e-6);   /* the ramp starts where the tension was */
+    in = input(ok, l, NULL);
+    for (k = 0; k < 20; ++k) CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK);
+    CHECK(t, out.state == CAIC_SUP_HOLD && out.active == 0u && (out.latched & (1u << CAIC_SUP_OVER_TENSION)));
+    CHECK_CLOSE(t, hold[1], 100.0, 1e-6, 1e-6);   /* ramped to the preload over 0.1 s */
+    CHECK(t, caic_sup_reset(&s, &in) == CAIC_OK);
+    CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK);
+    CHECK(t, out.state == CAIC_SUP_RUN && out.latched == 0u && out.first_check == -1);
+}
+
+static void a_reset_is_refused_while_the_cause_holds_and_stop_never_goes_back(ctest *t)
+{
+    static caic_sup s;
+    caic_sup_cfg c = base_cfg();
+    caic_real T[3] = {CAIC_R(100.0), CAIC_R(100.0), CAIC_R(100.0)};
+    const caic_real l[3] = {CAIC_R(0.03), CAIC_R(0.03), CAIC_R(0.03)};
+    caic_sup_out out;
+    caic_sup_in in = input(T, l, NULL);
+    memset(&out, 0, sizeof out);
+    CHECK(t, caic_sup_init(&s, &c, 3u, 0u, pre, NULL, 0u) == CAIC_OK);
+    T[0] = (caic_real)NAN;   /* a sensor gives NaN: a check, not an error */
+    CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK);
+    CHECK(t, out.state == CAIC_SUP_STOP && out.first_check == CAIC_SUP_SENSOR_NONFINITE && out.first_index == 0);
+    CHECK(t, caic_sup_reset(&s, &in) == CAIC_ERR_SUP_CAUSE);
+    T[0] = CAIC_R(600.0);    /* a HOLD-reaction fault after STOP: still STOP */
+    CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK);
+    CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK);
+    CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK);
+    CHECK(t, out.state == CAIC_SUP_STOP && out.first_check == CAIC_SUP_SENSOR_NONFINITE);
+    T[0] = CAIC_R(100.0);
+    CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK);
+    CHECK(t, out.state == CAIC_SUP_STOP);   /* the cause gone: still STOP until reset */
+    CHECK(t, caic_sup_reset(&s, &in) == CAIC_OK);
+}
+
+static void sensor_steps_stale_feedback_and_a_stuck_tension_are_seen(ctest *t)
+{
+    static caic_sup s;
+    caic_sup_cfg c = base_cfg();
+    caic_real T[3] = {CAIC_R(100.0), CAIC_R(100.0), CAIC_R(100.0)};
+    caic_real l[3] = {CAIC_R(0.03), CAIC_R(0.03), CAIC_R(0.03)};
+    caic_real cmd[3] = {CAIC_R(0.0), CAIC_R(0.0), CAIC_R(0.0)};
+    caic_sup_out out;
+    caic_sup_in in = input(T, l, cmd);
+    int k;
+    memset(&out, 0, sizeof out);
+    c.rule[CAIC_SUP_STUCK].debounce = 5u;
+    CHECK(t, caic_sup_init(&s, &c, 3u, 0u, pre, NULL, 0u) == CAIC_OK);
+    in.has_seq = 1u;
+    in.seq = 7u;
+    CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK && out.active == 0u);
+    T[2] = CAIC_R(400.0);    /* +300 N in one cycle */
+    l[1] = CAIC_R(0.04);     /* +10 mm in one cycle */
+    in.seq = 8u;
+    CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK);
+    CHECK(t, (out.active & (1u << CAIC_SUP_TENSION_STEP)) && (out.active & (1u << CAIC_SUP_LENGTH_STEP)));
+    CHECK(t, !(out.active & (1u << CAIC_SUP_STALE)));
+    CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK);   /* the same sequence number again */
+    CHECK(t, (out.active & (1u << CAIC_SUP_STALE)) && !(out.active & (1u << CAIC_SUP_TENSION_STEP)));
+    for (k = 0; k < 8; ++k) {   /* the command ramps, cable 1's tension does not move */
+        cmd[0] = CAIC_R(0.1) * (caic_real)(k + 1);
+        in.seq = 20u + (uint32_t)k;
+        CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK);
+    }
+    CHECK(t, (out.active & (1u << CAIC_SUP_STUCK)) && out.state == CAIC_SUP_RUN);   /* WARN */
+    CHECK(t, (out.latched & (1u << CAIC_SUP_STALE)) != 0u);
+}
+
+static void a_bad_config_is_named_and_a_new_one_swaps_at_the_next_cycle(ctest *t)
+{
+    static caic_sup s, before;
+    caic_sup_cfg c = base_cfg(), bad;
+    const caic_real T[3] = {CAIC_R(300.0), CAIC_R(100.0), CAIC_R(100.0)};
+    const caic_real l[3] = {CAIC_R(0.03), CAIC_R(0.03), CAIC_R(0.03)};
+    caic_real bb[3 * 27];
+    size_t first, count;
+    caic_sup_out out;
+    caic_sup_in in = input(T, l, NULL);
+    int k;
+    memset(&out, 0, sizeof out);
+    bad = c;
+    bad.T_max_N[2] = CAIC_R(1.0);
+    CHECK(t, caic_sup_check(&bad, 3u) == CAIC_ERR_SUP_T_MAX);
+    bad = c;
+    bad.rule[4].reaction = 9u;
+    CHECK(t, caic_sup_init(&s, &bad, 3u, 0u, pre, NULL, 0u) == CAIC_ERR_SUP_RULE);
+    bad = c;
+    bad.length_step_m = CAIC_R(0.0);
+    CHECK(t, caic_sup_check(&bad, 3u) == CAIC_ERR_SUP_LENGTH_STEP);
+    CHECK(t, caic_sup_init(&s, &c, 3u, CAIC_SUP_MAX_JOINTS + 1u, pre, NULL, 0u) == CAIC_ERR_SUP_JOINTS);
+    CHECK(t, caic_sup_row_len(3u) == 27u);
+    CHECK(t, caic_sup_init(&s, &c, 3u, 0u, pre, bb, 3u) == CAIC_OK);
+    memcpy(&before, &s, sizeof s);
+    bad = c;
+    bad.slack_N = (caic_real)NAN;
+    CHECK(t, caic_sup_configure(&s, &bad) == CAIC_ERR_SUP_SLACK);
+    CHECK(t, memcmp(&s, &before, sizeof s) == 0);   /* refused whole: nothing changed */
+    CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK && out.state == CAIC_SUP_RUN);   /* 300 < 425 */
+    bad = c;
+    for (k = 0; k < 3; ++k) bad.T_max_N[k] = CAIC_R(250.0);
+    bad.rule[CAIC_SUP_OVER_TENSION].debounce = 1u;
+    CHECK(t, caic_sup_configure(&s, &bad) == CAIC_OK);
+    CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK);   /* swapped at this cycle's start */
+    CHECK(t, out.state == CAIC_SUP_HOLD && out.first_cycle == 1u);
+    for (k = 0; k < 3; ++k) CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK);
+    CHECK(t, caic_sup_blackbox(&s, &first, &count) == CAIC_OK && count == 3u && first == 2u);
+    CHECK_CLOSE(t, bb[first * 27u], 2.0, 0.0, 1e-9);       /* the oldest row held: cycle 2 */
+    CHECK_CLOSE(t, bb[first * 27u + 1u], 1.0, 0.0, 1e-9);  /* in HOLD */
+    CHECK_CLOSE(t, bb[first * 27u + 3u], 300.0, 0.0, 1e-9);
+}
+
+const ctest_case sup_cases[] = {
+    {"over_tension_debounces_then_holds_and_stays_latched", over_tension_debounces_then_holds_and_stays_latched},
+    {"a_reset_is_refused_while_the_cause_holds_and_stop_never_goes_back", a_reset_is_refused_while_the_cause_holds_and_stop_never_goes_back},
+    {"sensor_steps_stale_feedback_and_a_stuck_tension_are_seen", sensor_steps_stale_feedback_and_a_stuck_tension_are_seen},
+    {"a_bad_config_is_named_and_a_new_one_swaps_at_the_next_cycle", a_bad_config_is_named_and_a_new_one_swaps_at_the_next_cycle},
+};
+const int sup_case_count = (int)(sizeof sup_cases / sizeof sup_cases[0]);

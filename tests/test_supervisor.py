@@ -1,0 +1,72 @@
+"""The supervisor in the loop (caic.sup over csrc's caic_sup; the rig file's [supervisor]): a
+normal run latches nothing, a push that overpowers the disc is stopped naming the check and the
+cable with its black box written, a HOLD runs to the end and brings the cables to their preloads,
+a reset is refused while the cause holds."""
+import json
+
+import numpy as np
+import pytest
+
+from caic.cli import main
+from caic.experiments.section6 import DEFAULT_RIG, Scenario, load, metrics, simulate
+from caic.sup import CHECKS, DEFAULT_RULES, Supervisor
+
+
+def test_a_normal_run_latches_nothing(tmp_path):
+    out = tmp_path / "o"
+    assert main(["sim", "rig", "--mode", "tension", "--duration", "8", "--out", str(out)]) == 0
+    assert json.loads((out / "metrics.json").read_text())["supervisor"] == "no fault latched"
+    assert not (out / "fault.json").exists()
+
+
+def test_a_push_that_overpowers_the_disc_is_stopped_naming_check_and_cable(tmp_path, capsys):
+    """Issue 12's first case: 100 N m on the disc. Over-tension (425 N: the rope's 850 N over a
+    safety factor of 2) for 2 cycles: STOP, exit 4, the run ended there, fault.json and the
+    black box's last 500 cycles written."""
+    out = tmp_path / "o"
+    assert main(["sim", "rig", "--mode", "tension", "--push", "100,0", "--duration", "16", "--out", str(out)]) == 4
+    fault = json.loads((out / "fault.json").read_text())
+    assert fault["check"] == "over_tension" and fault["reaction"] == "stop" and fault["state"] == "STOP"
+    assert "over_tension on cable" in capsys.readouterr().err
+    rows = (out / "blackbox.csv").read_text().splitlines()
+    assert rows[0].startswith("cycle,state,active,T_1") and len(rows) == 501
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["ended"]["how"] == "supervisor" and doc["ended"]["exit_status"] == 4
+    assert doc["ended"]["at_s"] == pytest.approx(fault["time_s"], abs=0.011)
+
+
+def test_a_hold_freezes_the_law_ramps_to_the_preloads_and_runs_to_the_end(tmp_path):
+    rig = tmp_path / "rig.toml"
+    rig.write_text(f'extends = "{DEFAULT_RIG}"\n\n[supervisor]\ntension_max_N = 111.0\n\n'
+                   '[supervisor.rules]\nover_tension = ["hold", 1]\n')
+    run = simulate(load(rig), Scenario("tension", 12.0))
+    assert run.ended.how == "supervisor" and run.fault["state"] == "HOLD" and run.fault["reaction"] == "hold"
+    assert run.columns["t"][-1] > 11.9   # a HOLD runs to the end of the scenario
+    held = run.columns["t"] > run.fault["time_s"] + 2.0   # past the 1 s ramp
+    T = np.stack([run.columns[f"T_{i}"][held] for i in (1, 2, 3)])
+    assert np.abs(T.mean(axis=1) - 100.0).max() < 5.0
+    assert metrics(run)["supervisor"]["check"] == "over_tension"
+
+
+def test_a_reset_is_refused_while_the_cause_holds():
+    rules = dict(DEFAULT_RULES)
+    bounds = dict(tension_noise_N=3, tension_range_N=5000, tension_step_N=600, length_step_m=0.004,
+                  stuck_band_N=2.5, stuck_cmd=0.3, slack_N=5, joint_max_rad=0.6, w_max=1e4, hold_ramp_s=1.0)
+    s = Supervisor(3, 2, 0.01, 100.0, rules, bounds, 425.0)
+    for _ in range(3):
+        o = s.step([100.0, 500.0, 100.0], [0.03] * 3)
+    assert o.state == "STOP" and o.first == {"check": "over_tension", "index": 1, "cycle": 1}
+    assert not s.reset([100.0, 500.0, 100.0], [0.03] * 3)
+    assert s.reset([100.0, 100.0, 100.0], [0.03] * 3)
+    assert s.step([100.0, 100.0, 100.0], [0.03] * 3).state == "RUN"
+    with pytest.raises(Exception, match="unknown check"):
+        Supervisor(3, 2, 0.01, 100.0, {**rules, "bogus": ("warn", 1)}, bounds, 425.0)
+    assert set(CHECKS) == set(DEFAULT_RULES)
+
+
+def test_a_bad_supervisor_rule_is_the_rig_files_error(tmp_path, capsys):
+    rig = tmp_path / "rig.toml"
+    rig.write_text(f'extends = "{DEFAULT_RIG}"\n\n[supervisor.rules]\nover_tension = "explode"\n')
+    assert main(["sim", "rig", "--config", str(rig), "--mode", "pid", "--duration", "1",
+                 "--out", str(tmp_path / "o")]) == 2
+    assert "[supervisor.rules] over_tension" in capsys.readouterr().err
