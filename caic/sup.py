@@ -22,8 +22,8 @@ BOUNDS = ("tension_noise_N", "tension_range_N", "tension_step_N", "length_step_m
 # what each check does unless the rig file's [supervisor.rules] says otherwise: (reaction, debounce
 # cycles); the reasons in README, "The supervisor"
 DEFAULT_RULES = {
-    "sensor_nonfinite": ("stop", 1), "tension_range": ("stop", 3), "tension_step": ("hold", 2),
-    "length_step": ("stop", 2), "stuck": ("warn", 100), "stale": ("warn", 3), "slack": ("hold", 20),
+    "sensor_nonfinite": ("stop", 1), "tension_range": ("stop", 3), "tension_step": ("hold", 1),
+    "length_step": ("stop", 1), "stuck": ("warn", 100), "stale": ("warn", 3), "slack": ("hold", 20),
     "over_tension": ("stop", 2), "joint_range": ("stop", 3), "load_sum": ("warn", 10),
     "estimates": ("hold", 1), "cmd_sat": ("warn", 100), "ctrl_nonfinite": ("stop", 1)}
 

@@ -477,6 +477,7 @@ class Rig:
         self._steps = 0
         self._duty_sum, self._duty_steps = np.zeros(n), 0
         self.sampled = None   # the truth at the last sample (see `sample`)
+        self.injector = None  # faults injected into the sensors and the plant (firmware_sim.inject)
         self.support_until = p.plant.pretension_s
         self._ramp = None   # (start time, start angles) of the support bringing the disc straight
         self.support(True)
@@ -495,6 +496,10 @@ class Rig:
         d = np.asarray(duty, dtype=float).clip(-1.0, 1.0)
         nstep = self.substeps if nstep is None else nstep
         on = (True,) * self.n if powered is None else tuple(bool(x) for x in powered)
+        if self.injector is not None:   # the motors' and cables' faults (firmware_sim.inject)
+            t = self.time - self.p.plant.pretension_s
+            d, on = self.injector.duty(t, d.copy(), on)
+            self.injector.plant(t, self)
         if on != self._powered:
             self.model.actuator_biasprm[:self.n, 2] = [-self._back_emf if x else 0.0 for x in on]
             self._powered = on
@@ -568,7 +573,10 @@ class Rig:
 
     def counts(self) -> np.ndarray:
         """The motor encoders' counts (a drive's position input, read at its own rate too)."""
-        return np.floor(self.data.qpos[self._nut_q] / self._m_per_count).astype(np.int64)
+        c = np.floor(self.data.qpos[self._nut_q] / self._m_per_count).astype(np.int64)
+        if self.injector is not None:
+            c = self.injector.sensors(self.time - self.p.plant.pretension_s, "encoder", c.copy())
+        return c
 
     def nut_velocity(self) -> np.ndarray:
         """The nuts' true velocities [m/s] (positive winds the cable in): what a servo drive's
@@ -581,7 +589,11 @@ class Rig:
         mid-range) and hysteresis (a play of the bow's shape: the reading lags the load's
         direction), the amplifier's noise, the ADC's range and resolution."""
         codes = np.rint(self._cell_output() * self._code_per_N)
-        return np.minimum(np.maximum(codes, 0.0, out=codes), self._top, out=codes).astype(np.int64)
+        codes = np.minimum(np.maximum(codes, 0.0, out=codes), self._top, out=codes)
+        if self.injector is not None:
+            codes = np.minimum(np.maximum(self.injector.sensors(self.time - self.p.plant.pretension_s, "tension",
+                                                                codes, self._top), 0.0), self._top)
+        return codes.astype(np.int64)
 
     def tension_reading(self) -> np.ndarray:
         """The load cells' outputs in newtons before any ADC (error budget and noise as in

@@ -70,3 +70,28 @@ def test_a_bad_supervisor_rule_is_the_rig_files_error(tmp_path, capsys):
     assert main(["sim", "rig", "--config", str(rig), "--mode", "pid", "--duration", "1",
                  "--out", str(tmp_path / "o")]) == 2
     assert "[supervisor.rules] over_tension" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("fault, check, state", [
+    ("garbage:tension1,at=3", "tension_step", "STOP"),        # random codes: a step no cable makes
+    ("jump:encoder1,at=3,counts=6000", "length_step", "STOP"),  # 6 mm in one cycle
+    ("snap:cable2,at=3", "slack", "STOP"),                      # the cable breaks: slack, then the rest
+    ("wrong:tension1,at=3,offset=-150", "slack", "STOP"),       # an offset drives the reading below 5 N
+])
+def test_an_injected_fault_is_detected_naming_its_check_and_cable(fault, check, state, tmp_path):
+    """Faults injected into the plant's sensors and physics (firmware_sim.inject), the controller
+    never told: the supervisor names the check and the cable within a few cycles of the fault."""
+    run = simulate(load(DEFAULT_RIG), Scenario("tension", 8.0, inject=(fault,)))
+    f = run.fault
+    assert f is not None and f["check"] == check and run.ended.how == "supervisor"
+    assert f["cable"] == int(fault.split(",")[0][-1])
+    assert 3.0 <= f["time_s"] <= 3.3 and f["state"] == state
+
+
+def test_an_injection_that_does_not_apply_is_a_clear_error(tmp_path, capsys):
+    for text, needle in (("jump:tension1", "jump applies to encoder"), ("stuck:cable1", "stuck applies to"),
+                         ("bogus:tension1", "TYPE one of"), ("off:tension9", "cables 1..3"),
+                         ("wrong:tension1,gain=2", "not a parameter of wrong"), ("off:frame", "not built yet")):
+        assert main(["sim", "rig", "--mode", "pid", "--duration", "1", "--inject", text,
+                     "--out", str(tmp_path / "o")]) == 2
+        assert needle in capsys.readouterr().err

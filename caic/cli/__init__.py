@@ -80,6 +80,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="external torque on the moving disc [N m] about x and y, ramped over "
                           "RAMP s (default 2) from START s (default 10), then held; the stiffness is "
                           "measured over the last 2 s, flagged when it has not settled")
+    inject_help = ("a fault injected into the emulated plant or its sensors, TYPE:TARGET[,at=S][,for=S]"
+                   "[,KEY=VALUE...] (repeatable), e.g. stuck:tension2,at=20; TYPE off, stuck, garbage, "
+                   "wrong, slow, delayed, intermittent, jump, snap, creep, dead, runaway; TARGET "
+                   "tension<c>, encoder<c>, cable<c>, motor<c> (firmware_sim/inject.py)")
+    rig.add_argument("--inject", action="append", default=[], metavar="FAULT", help=inject_help)
     rig.add_argument("--hold", action="store_true",
                      help="hold the straight pose instead of moving along eq. (32) (for --push)")
     rig.add_argument("--model-error", metavar="SPEC",
@@ -125,6 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=_positive("--duration"), default=50.0, metavar="S",
                      help="experiment time after pretension in s (default 50)")
     run.add_argument("--out", metavar="DIR", help="output directory (default out/run-MODE)")
+    run.add_argument("--inject", action="append", default=[], metavar="FAULT", help=inject_help)
     run.add_argument("--can-log", metavar="FILE",
                      help="record the bus traffic (.blf, .asc or .log, by suffix)")
     hub = sub.add_parser(
@@ -197,7 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # flags whose value may begin with '-' (a negative number, "-3,3"): argparse would take it for a flag
-_SIGNED = ("--levels", "--values", "--kbar", "--push", "--model-error")
+_SIGNED = ("--levels", "--values", "--kbar", "--push", "--model-error", "--inject")
 
 
 def _join_signed(argv):

@@ -43,7 +43,13 @@ def run(args) -> int:
     try:
         rf = load_run(args.config or DEFAULT_RUN)
         mode = args.mode or rf.run.mode
-        sc = section6.Scenario(mode, args.duration)
+        sc = section6.Scenario(mode, args.duration, inject=tuple(args.inject))
+        if sc.inject:   # checked before any bring-up
+            from caic.config import load_rig
+            from firmware_sim.inject import parse
+            n = load_rig(rf.rig_path).n_cables
+            for text in sc.inject:
+                parse(text, n)
         if args.can_log and rf.link.type != "can":
             raise ValueError(f"--can-log: {rf.path} has a {rf.link.type} link, there is no CAN bus to log")
         if args.can_log:

@@ -50,7 +50,7 @@ def scenario(args) -> s6.Scenario:
                        model_error=s6.ModelError.parse(args.model_error) if args.model_error else None,
                        calibrate=not args.no_calibration,
                        push=s6.parse_push(args.push) if args.push else None,
-                       kbar=args.kbar, dbar=args.dbar, hold=args.hold)
+                       kbar=args.kbar, dbar=args.dbar, hold=args.hold, inject=tuple(args.inject))
 
 
 def report(m: dict, prefix: str, keys) -> None:

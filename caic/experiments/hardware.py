@@ -151,7 +151,11 @@ def run(rf: RunFile, sc: section6.Scenario, lockstep: bool, can_log=None, progre
     the bring-up. LinkError for a link that cannot be opened or brought up."""
     setup = section6.load(rf.rig_path)
     pacer = None if lockstep else Pacer(setup.config.controller.period_s)
+    if sc.inject and not rf.link.emulate:
+        raise ValueError("--inject: the faults go into the emulated plant; this run file's boards are real")
     with connect(rf, setup, can_log, sc.mode) as conn:
+        if conn.rig is not None:
+            section6.inject_faults(conn.rig, sc.inject)
         if status:
             status(f"{sc.mode} through {conn.where}, {'lock-step' if lockstep else 'wall clock'}, "
                    f"{'emulated boards' if rf.link.emulate else 'boards on the wire'}")

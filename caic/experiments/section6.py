@@ -149,6 +149,7 @@ class Scenario:
     kbar: float | None = None
     dbar: float | None = None
     hold: bool = False
+    inject: tuple = ()                       # faults, firmware_sim.inject's TYPE:TARGET[,...] texts
 
 
 @dataclass(frozen=True)
@@ -568,6 +569,7 @@ def simulate(setup: Setup, sc: Scenario, progress=None, io_delay_cycles: int = 0
     from firmware_sim.rig import Rig
     gains = board_gains(setup, sc.mode) if force_loop == "board" else None
     rig = Rig(setup.plant())
+    inject_faults(rig, sc.inject)
     return experiment(setup, sc, DirectLink(rig, io_delay_cycles, force_loop, gains, drive), rig, progress)
 
 
@@ -591,6 +593,14 @@ def short_run_note(duration: float) -> str | None:
     return (f"a {duration:g} s run reports no tracking, spread, vertex, AIC range or antagonistic figures: "
             f"they are taken over t >= {SETTLE_S:g} s (the paper's \"after the first 5 s\"); "
             f"metrics.json says so under missing")
+
+
+def inject_faults(rig, texts) -> None:
+    """The scenario's faults into the plant in this process (firmware_sim.inject); ValueError
+    naming --inject for a bad one."""
+    if texts:
+        from firmware_sim.inject import Injector, parse
+        rig.injector = Injector([parse(x, rig.n) for x in texts])
 
 
 def experiment(setup: Setup, sc: Scenario, link: Link, rig=None, progress=None,

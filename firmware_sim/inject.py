@@ -1,0 +1,177 @@
+"""Faults injected into the plant and its sensors, the controller never told (issue 12). A fault is
+`TYPE:TARGET[,at=S][,for=S][,KEY=VALUE...]` (`--inject`, repeatable), active from `at` (default 0,
+seconds of the plant's clock from the support's release) for `for` seconds (default: to the end).
+
+Sensor faults, between the plant's sensors and the boards (what every board and link reads, the
+boards' own tension loops included):
+  off:tension<c> / off:encoder<c>          no new data: the reading freezes at its last value
+                                           before the fault and never changes (a dead amplifier)
+  stuck:tension<c> / stuck:encoder<c>      the reading holds the value it had when the fault began
+  garbage:tension<c>                        random ADC codes over the whole range
+  wrong:tension<c>,offset=N,scale=K         reading * scale + offset [N]
+  slow:tension<c>,every=K                   a new reading only every K-th sample
+  delayed:tension<c>,cycles=D               the reading D control periods old
+  intermittent:tension<c>,rate=P            each sample lost (last value held) with probability P
+  jump:encoder<c>,counts=K                  the encoder jumps by K counts (once, at `at`)
+Plant faults:
+  snap:cable<c>                             the cable breaks: no stiffness from then on
+  creep:cable<c>,rate=M                     its rest length grows by M [m/s]
+  dead:motor<c>                             no torque (the winding open)
+  runaway:motor<c>                          full duty, whatever is commanded
+(Frame, board, bus faults are the links' and are not here yet.) A TYPE that does not apply to its
+TARGET is a clear error (ValueError naming it).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+SENSOR = {"off", "stuck", "garbage", "wrong", "slow", "delayed", "intermittent", "jump"}
+APPLIES = {"off": ("tension", "encoder"), "stuck": ("tension", "encoder"), "garbage": ("tension",),
+           "wrong": ("tension",), "slow": ("tension",), "delayed": ("tension",),
+           "intermittent": ("tension",), "jump": ("encoder",), "snap": ("cable",), "creep": ("cable",),
+           "dead": ("motor",), "runaway": ("motor",)}
+PARAMS = {"wrong": {"offset": 0.0, "scale": 1.0}, "slow": {"every": 10.0}, "delayed": {"cycles": 1.0},
+          "intermittent": {"rate": 0.5}, "jump": {"counts": 1000.0}, "creep": {"rate": 1e-4}}
+
+
+@dataclass
+class Fault:
+    type: str
+    target: str        # "tension", "encoder", "cable", "motor"
+    index: int         # the cable, 0-based
+    at: float = 0.0
+    duration: float = math.inf
+    params: dict = field(default_factory=dict)
+    text: str = ""
+    # state while active
+    held: float | None = None
+    count: int = 0
+    history: list = field(default_factory=list)
+    done: bool = False
+
+    def active(self, t: float) -> bool:
+        return self.at <= t < self.at + self.duration
+
+    def describe(self) -> str:
+        return self.text
+
+
+def parse(text: str, n_cables: int) -> Fault:
+    """One --inject value; ValueError naming it for a bad one."""
+    head, *rest = [x.strip() for x in text.split(",")]
+    kind, sep, target = head.partition(":")
+    if not sep or kind not in APPLIES:
+        raise ValueError(f"--inject {text!r}: expected TYPE:TARGET with TYPE one of {', '.join(APPLIES)}")
+    name = target.rstrip("0123456789")
+    digits = target[len(name):]
+    if name not in ("tension", "encoder", "cable", "motor") or not digits:
+        raise ValueError(f"--inject {text!r}: TARGET is tension<c>, encoder<c>, cable<c> or motor<c> "
+                         f"(c the cable, from 1); frame, board and bus faults are not built yet")
+    if name not in APPLIES[kind]:
+        raise ValueError(f"--inject {text!r}: {kind} applies to {' or '.join(APPLIES[kind])}, not {name}")
+    c = int(digits)
+    if not 1 <= c <= n_cables:
+        raise ValueError(f"--inject {text!r}: cable {c}: the rig has cables 1..{n_cables}")
+    f = Fault(kind, name, c - 1, params=dict(PARAMS.get(kind, {})), text=text)
+    for item in rest:
+        key, sep, raw = item.partition("=")
+        try:
+            value = float(raw)
+        except ValueError:
+            value = math.nan
+        if not sep or not math.isfinite(value):
+            raise ValueError(f"--inject {text!r}: {item!r}: expected KEY=NUMBER")
+        if key == "at":
+            if value < 0:
+                raise ValueError(f"--inject {text!r}: at must be >= 0 s")
+            f.at = value
+        elif key == "for":
+            if value <= 0:
+                raise ValueError(f"--inject {text!r}: for must be > 0 s")
+            f.duration = value
+        elif key in f.params:
+            f.params[key] = value
+        else:
+            raise ValueError(f"--inject {text!r}: {key}: not a parameter of {kind} "
+                             f"({', '.join(['at', 'for', *f.params]) })")
+    if kind == "intermittent" and not 0 <= f.params["rate"] <= 1:
+        raise ValueError(f"--inject {text!r}: rate must be in [0, 1]")
+    if kind in ("slow", "delayed") and f.params[next(iter(f.params))] < 1:
+        raise ValueError(f"--inject {text!r}: {next(iter(f.params))} must be >= 1")
+    return f
+
+
+class Injector:
+    """The faults of one run, applied by the plant (firmware_sim.rig.Rig) to its readings and its
+    physics. `t` is the plant's clock from the support's release."""
+
+    def __init__(self, faults, rng_seed: int = 7):
+        self.faults = list(faults)
+        self._rng = np.random.default_rng(rng_seed)
+
+    def sensors(self, t: float, target: str, values: np.ndarray, top: float | None = None) -> np.ndarray:
+        """The readings of one kind ("tension" ADC codes or "encoder" counts) as the faults leave
+        them; values is a fresh copy to change."""
+        for f in self.faults:
+            if f.target != target or f.type not in SENSOR:
+                continue
+            i = f.index
+            if not f.active(t):
+                f.held = float(values[i])   # the last good reading, should a fault begin
+                f.history.append(float(values[i]))
+                del f.history[:-200]
+                continue
+            p = f.params
+            if f.type in ("off", "stuck"):
+                values[i] = f.held if f.held is not None else values[i]
+            elif f.type == "garbage":
+                values[i] = self._rng.integers(0, int(top) + 1) if top else values[i]
+            elif f.type == "wrong":
+                values[i] = round(values[i] * p["scale"] + p["offset"])
+            elif f.type == "slow":
+                f.count += 1
+                if f.count % int(p["every"]) and f.held is not None:
+                    values[i] = f.held
+                else:
+                    f.held = float(values[i])
+            elif f.type == "delayed":
+                f.history.append(float(values[i]))
+                d = int(p["cycles"]) * 10   # the readings come at the boards' 1 kHz: 10 a period
+                values[i] = f.history[-1 - d] if len(f.history) > d else f.history[0]
+                del f.history[:-(d + 1)]
+            elif f.type == "intermittent":
+                if self._rng.random() < p["rate"] and f.held is not None:
+                    values[i] = f.held
+                else:
+                    f.held = float(values[i])
+            elif f.type == "jump":
+                values[i] = values[i] + int(p["counts"])
+        return values
+
+    def plant(self, t: float, rig) -> None:
+        """The physical faults at time t (cable, motor): applied to the MuJoCo model."""
+        m = rig.model
+        for f in self.faults:
+            if f.target == "cable" and f.active(t):
+                if f.type == "snap":
+                    m.tendon_stiffness[f.index] = 0.0
+                    rig._k[f.index] = 0.0   # the plant's truth: no tension either
+                elif f.type == "creep":
+                    if f.held is None:
+                        f.held = float(rig._rest[f.index])
+                    rig._rest[f.index] = f.held + f.params["rate"] * (t - f.at)
+                    m.tendon_lengthspring[f.index, 1] = rig._rest[f.index]
+
+    def duty(self, t: float, duty: np.ndarray, powered) -> tuple:
+        """The motors' faults on the duties held for the coming steps: dead (no torque), runaway."""
+        for f in self.faults:
+            if f.target == "motor" and f.active(t):
+                if f.type == "dead":
+                    duty[f.index] = 0.0
+                    powered = tuple(False if k == f.index else x for k, x in enumerate(powered))
+                elif f.type == "runaway":
+                    duty[f.index] = 1.0
+        return duty, powered
