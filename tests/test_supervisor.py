@@ -95,3 +95,16 @@ def test_an_injection_that_does_not_apply_is_a_clear_error(tmp_path, capsys):
         assert main(["sim", "rig", "--mode", "pid", "--duration", "1", "--inject", text,
                      "--out", str(tmp_path / "o")]) == 2
         assert needle in capsys.readouterr().err
+
+
+def test_the_fault_matrix_meets_every_stated_bound(tmp_path):
+    """`caic faults`: every row detected by its expected check within its bound (or, where the
+    supervisor is not built to catch it yet, reported undetected), the series complete."""
+    out = tmp_path / "faults"
+    assert main(["faults", "--out", str(out), "--jobs", "2"]) == 0
+    doc = json.loads((out / "faults.json").read_text())
+    assert doc["met"] == doc["of"] == len(doc["rows"]) >= 9
+    assert all(r["series_complete"] for r in doc["rows"])
+    caught = [r for r in doc["rows"] if r["expected_check"]]
+    assert all(r["black_box_rows"] > 0 and r["peak_tension_after_detection_N"] is not None for r in caught)
+    assert "| row | fault |" in (out / "faults.md").read_text()

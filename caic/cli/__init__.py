@@ -199,6 +199,15 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--duration", type=_positive("--duration"), default=20.0, metavar="S",
                     help="per run (default 20: the push held 15 s; at least START + RAMP + 3 s)")
     _sweep_common(st, "out/sweep-stiffness")
+    fm = sub.add_parser(
+        "faults", help="the fault matrix: each fault injected beside its unfaulted run, what the supervisor did",
+        description="Runs every row of caic.experiments.faults.ROWS (a sensor, cable or motor fault, "
+                    "or the push that overpowers the disc, at 3 s of an 8 s tension run) beside the same "
+                    "run unfaulted, and writes faults.json and faults.md: detected after how many cycles, "
+                    "the check and the cable named, the reaction and end state, the black box, the peak "
+                    "tension after detection, the joint deviation, whether the series is complete, and "
+                    "whether the row meets its stated bound. Exit 0 when every row meets, 1 otherwise.")
+    _sweep_common(fm, "out/faults")
     return ap
 
 
@@ -242,6 +251,9 @@ def _dispatch(args) -> int:
     if args.command == "sweep":
         from caic.cli import sweep
         return sweep.main(args)
+    if args.command == "faults":
+        from caic.cli import sweep
+        return sweep.faults(args)
     return 2  # argparse rejects anything else before this
 
 

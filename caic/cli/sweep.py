@@ -93,3 +93,24 @@ def main(args) -> int:
         say(f"caic sweep {args.grid}: interrupted; the finished runs are not written")
         return 130
     return 0
+
+
+def faults(args) -> int:
+    """`caic faults`: the matrix, its table printed, exit 0 when every row meets its bound."""
+    from caic.experiments import faults as fm
+    config = str(args.config or section6.DEFAULT_RIG)
+    try:
+        out = out_dir(args.out)
+        section6.load(config)
+        say(f"faults: {len(fm.ROWS)} rows on {config}, each beside its unfaulted run")
+        doc = fm.matrix(config, out, args.jobs, bar("faults"))
+    except (ConfigFileError, ValueError) as exc:
+        say(f"caic faults: error: {exc}")
+        return 2
+    for r in doc["rows"]:
+        named = r["check"] and f"{r['check']} on " + (f"joint {r['joint']}" if r["joint"] else f"cable {r['cable']}")
+        say(f"{r['row']:>2} {r['fault']:<34} {named or 'not detected':<28} after "
+            f"{'-' if r['detected_after_cycles'] is None else r['detected_after_cycles']:>4} cycles, "
+            f"{r['end_state']:<4} {'meets' if r['meets'] else 'MISSES'} (expected {r['expected_check'] or 'none'})")
+    say(f"faults: {doc['met']} of {doc['of']} rows meet their bound; wrote {out}/faults.json, faults.md")
+    return 0 if doc["met"] == doc["of"] else 1

@@ -1,0 +1,112 @@
+"""`caic faults`: the fault matrix. Each row injects one fault (firmware_sim.inject, or a push) into
+the emulated 2-DOF rig at INJECT_AT_S, runs beside the same run unfaulted, and reports what the
+supervisor did: detected after how many cycles, the check and the cable it named, its reaction
+and end state, whether the black box was written, the peak true tension after detection, the
+largest joint deviation from the unfaulted run, and whether the time series is complete up to
+the end or the stop. Each row states its expected check and the bound on its detection, with the
+reason for the bound; a row meets when the check named is the expected one within the bound and
+the run ended in the expected state. Rows the supervisor is not built to catch yet say so
+("expected: none") and are reported, not hidden.
+"""
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+
+import numpy as np
+
+from caic.experiments.section6 import Scenario, load, simulate
+from caic.experiments.sweeps import _run_pool
+
+INJECT_AT_S = 3.0
+DURATION_S = 8.0
+
+# (fault, mode, expected check or None, bound in cycles or None, expected end state, why the bound)
+ROWS = (
+    ("garbage:tension1,at=3", "tension", "tension_step", 1, "STOP",
+     "random codes step by more than the 600 N a cycle allows at the first sample (debounce 1)"),
+    ("jump:encoder1,at=3,counts=6000", "tension", "length_step", 1, "STOP",
+     "6 mm in one cycle, beyond the nut's 2.95 mm a cycle (debounce 1)"),
+    ("snap:cable2,at=3", "tension", "slack", 25, "STOP",
+     "the reading falls below 5 N within a few cycles, then 20 cycles of debounce"),
+    ("wrong:tension1,at=3,offset=-150", "tension", "slack", 25, "STOP",
+     "the offset takes the 100 N reading below 5 N at once, then 20 cycles of debounce"),
+    ("creep:cable1,at=3,rate=0.001", "tension", None, None, "RUN",
+     "nothing to catch in 5 s: the tension loop winds in the 1 mm/s of creep and the cable keeps its "
+     "tension (the nut's travel, 20 mm, ends it in 20 s: a drive's following-error EMCY on CAN)"),
+    ("push:disc,tx=100", "tension", "over_tension", 50, "STOP",
+     "the 100 N m push ramps over 2 s from 3 s; a cable passes 425 N within 0.5 s, 2 cycles of debounce"),
+    ("stuck:tension2,at=3", "tension", None, None, "RUN",
+     "not caught yet: a frozen reading whose command does not move by 0.3 never looks stuck"),
+    ("runaway:motor3,at=3", "tension", None, None, "RUN",
+     "not caught yet: on the self-locking lead screw full duty stalls at ~143 N, inside every bound"),
+    ("dead:motor1,at=3", "tension", None, None, "RUN",
+     "not caught yet: the nut stays locked by its friction, the tension within bounds"),
+)
+
+
+def _scenario(fault: str, mode: str) -> Scenario:
+    if fault.startswith("push:"):
+        tx = float(fault.split("tx=")[1])
+        return Scenario(mode, DURATION_S, push=(tx, 0.0, INJECT_AT_S, 2.0))
+    return Scenario(mode, DURATION_S, inject=(fault,))
+
+
+def _row_job(config: str, index: int) -> dict:
+    fault, mode, check, bound, end, why = ROWS[index]
+    setup = load(config)
+    run = simulate(setup, _scenario(fault, mode))
+    ref = simulate(setup, Scenario(mode, DURATION_S))
+    t = run.columns["t"]
+    k_inject = int(round(INJECT_AT_S / setup.config.controller.period_s))
+    f = run.fault
+    detected = None if f is None else f["cycle"] - k_inject
+    dt = setup.config.controller.period_s
+    # from the cycle before detection on (a STOP's own cycle is not recorded: the run ends in it)
+    after = t >= (f["time_s"] - dt - 1e-9 if f else np.inf)
+    tt = np.stack([run.columns[f"Tt_{i}"] for i in range(1, run.n_cables + 1)], axis=1)
+    n = min(len(t), len(ref.columns["t"]))
+    dev = max(float(np.nanmax(np.abs(run.columns[f"theta{j}"][:n] - ref.columns[f"theta{j}"][:n])))
+              for j in range(1, run.n_joints + 1))
+    state = f["state"] if f else "RUN"
+    named = None if f is None else f["check"]
+    meets = (named == check and (check is None or detected <= bound) and state == end)
+    # nothing lost: every cycle up to the one that ended the run is in the series
+    complete = bool(len(t) and abs(t[-1] - (DURATION_S - dt if run.ended.how == "completed" else run.ended.t_s - dt)) < 1e-6
+                    or (run.ended.how == "supervisor" and run.fault and run.fault["state"] == "HOLD"
+                        and abs(t[-1] - (DURATION_S - dt)) < 1e-6))
+    return {"row": index + 1, "fault": fault, "mode": mode, "injected_at_s": INJECT_AT_S,
+            "expected_check": check, "bound_cycles": bound, "bound_why": why, "expected_state": end,
+            "check": named, "cable": (f or {}).get("cable"), "joint": (f or {}).get("joint"),
+            "detected_after_cycles": detected, "reaction": (f or {}).get("reaction"), "end_state": state,
+            "black_box_rows": 0 if run.blackbox is None else len(run.blackbox[1]),
+            "peak_tension_after_detection_N": float(np.max(tt[after])) if after.any() else None,
+            "peak_tension_N": float(np.max(tt)), "joint_deviation_max_rad": dev,
+            "series_complete": complete, "ended": run.ended.how, "meets": bool(meets)}
+
+
+def matrix(config: str, out: pathlib.Path, workers: int = 0, progress=None) -> dict:
+    """Every row of ROWS on the rig file `config`; writes faults.json and faults.md."""
+    workers = workers or os.cpu_count() or 1
+    out.mkdir(parents=True, exist_ok=True)
+    rows = _run_pool([(_row_job, (config, i)) for i in range(len(ROWS))], workers, progress)
+    doc = {"config": config, "duration_s": DURATION_S, "rows": rows,
+           "met": sum(r["meets"] for r in rows), "of": len(rows)}
+    (out / "faults.json").write_text(json.dumps(doc, indent=2) + "\n")
+    lines = ["| row | fault | expected (bound) | detected after | check, cable | reaction -> end state | "
+             "black box | peak T after detection [N] | joint deviation [rad] | series complete | meets |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        exp = f"{r['expected_check']} (<= {r['bound_cycles']} cycles)" if r["expected_check"] else "none (not caught yet)"
+        where = "" if r["check"] is None else f"{r['check']}, " + (
+            f"joint {r['joint']}" if r["joint"] else f"cable {r['cable']}")
+        peak = "-" if r["peak_tension_after_detection_N"] is None else f"{r['peak_tension_after_detection_N']:.0f}"
+        lines.append(f"| {r['row']} | `{r['fault']}` | {exp} | "
+                     f"{'-' if r['detected_after_cycles'] is None else r['detected_after_cycles']} | {where or '-'} | "
+                     f"{r['reaction'] or '-'} -> {r['end_state']} | {r['black_box_rows']} rows | {peak} | "
+                     f"{r['joint_deviation_max_rad']:.3g} | {'yes' if r['series_complete'] else 'NO'} | "
+                     f"{'yes' if r['meets'] else 'NO'} |")
+    lines += ["", "Bounds: " + "; ".join(f"row {i + 1}: {row[5]}" for i, row in enumerate(ROWS))]
+    (out / "faults.md").write_text("\n".join(lines) + "\n")
+    return doc
