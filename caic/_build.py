@@ -90,6 +90,7 @@ caic_status caic_coord_init(caic_coord *s, const caic_coord_cfg *cfg, size_t m,
                             const caic_real *preload_N, const caic_real *w0);
 caic_status caic_coord_reset(caic_coord *s, const caic_real *w0);
 caic_status caic_coord_step(caic_coord *s, const caic_coord_in *in, caic_coord_out *out);
+caic_status caic_coord_set_impedance(caic_coord *s, caic_real Kbar, caic_real Dbar, uint32_t ramp_cycles);
 caic_status caic_coord_estimates(const caic_coord *s, caic_real *w);
 caic_status caic_coord_monitor(const caic_coord_cfg *cfg, size_t m, const caic_real *preload_N,
                                const caic_real *T_N, const caic_real *cmd, uint16_t *flags);

@@ -53,6 +53,11 @@ class SegmentedCAIC:
     def w(self) -> np.ndarray:
         return np.vstack([p.w for p in self.parts])
 
+    def set_impedance(self, Kbar: float, Dbar: float, ramp_s: float = 0.0) -> None:
+        """Every part to the same new impedance (CAIC.set_impedance)."""
+        for p in self.parts:
+            p.set_impedance(Kbar, Dbar, ramp_s)
+
 
 class CAIC:
     """m cable actuators under coordinated adaptive impedance control, period dt [s].
@@ -113,6 +118,14 @@ class CAIC:
         w = np.empty((self.n, 4))
         check(lib.caic_coord_estimates(self._s, dptr(w)))
         return w
+
+    def set_impedance(self, Kbar: float, Dbar: float, ramp_s: float = 0.0) -> None:
+        """A new impedance while running, moved to linearly over ramp_s [s] of cycles (0: at the
+        next cycle) so that the command does not jump; ConfigError naming the field (nothing
+        changed) for a bad one."""
+        if not (np.isfinite(ramp_s) and ramp_s >= 0):
+            raise ConfigError(f"ramp_s: must be >= 0 s, got {ramp_s!r}")
+        check(lib.caic_coord_set_impedance(self._s, float(Kbar), float(Dbar), int(round(ramp_s / self.dt))))
 
     def reset(self, w0) -> None:
         """Estimates back to w0; force loops and rate filters cleared."""

@@ -108,3 +108,21 @@ def test_the_fault_matrix_meets_every_stated_bound(tmp_path):
     caught = [r for r in doc["rows"] if r["expected_check"]]
     assert all(r["black_box_rows"] > 0 and r["peak_tension_after_detection_N"] is not None for r in caught)
     assert "| row | fault |" in (out / "faults.md").read_text()
+
+
+def test_an_impedance_change_while_running_ramps_and_a_bad_one_is_refused(tmp_path):
+    """Kbar and Dbar of a running CAIC change at a cycle boundary, over a ramp (caic_coord's
+    set_impedance); metrics.json reports the largest command step in the second after it."""
+    from caic import CAIC, AICParams, PIDParams
+    from caic.errors import ConfigError
+    ctl = CAIC(AICParams(Kbar=170.0, Dbar=170.0), PIDParams(kp=1e-4), n=3, dt=0.01, preload=100.0)
+    with pytest.raises(ConfigError, match="Kbar"):
+        ctl.set_impedance(-1.0, 10.0, 1.0)
+    ctl.set_impedance(340.0, 340.0, 0.04)   # the ramp itself: csrc/tests/test_coord.c
+    out = ctl.step(np.full(3, 0.031), np.full(3, 100.0), np.full(3, 0.03), np.zeros(3))
+    assert np.isfinite(out.cmd).all()
+    run = simulate(load(DEFAULT_RIG), Scenario("position", 8.0, impedance_change=(6.0, 340.0, 340.0, 1.0)))
+    ch = metrics(run)["impedance_change"]
+    assert ch["at_s"] == 6.0 and ch["largest_command_step"] < 0.1 and ch["largest_command_step_before"] > 0
+    assert main(["sim", "rig", "--mode", "pid", "--duration", "8", "--impedance-change", "6,340,340",
+                 "--out", str(tmp_path / "o")]) == 2

@@ -85,6 +85,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "wrong, slow, delayed, intermittent, jump, snap, creep, dead, runaway; TARGET "
                    "tension<c>, encoder<c>, cable<c>, motor<c> (firmware_sim/inject.py)")
     rig.add_argument("--inject", action="append", default=[], metavar="FAULT", help=inject_help)
+    rig.add_argument("--impedance-change", metavar="T,KBAR,DBAR[,RAMP]",
+                     help="change the CAIC preset's Kbar and Dbar at T s while running, ramped over RAMP s "
+                          "(default 1; 0: a step); metrics.json -> impedance_change gives the largest "
+                          "command step it caused")
     rig.add_argument("--hold", action="store_true",
                      help="hold the straight pose instead of moving along eq. (32) (for --push)")
     rig.add_argument("--model-error", metavar="SPEC",

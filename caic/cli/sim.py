@@ -4,6 +4,8 @@ from __future__ import annotations
 import pathlib
 import sys
 
+import numpy as np
+
 from caic.experiments import section6 as s6
 from caic.runtime import Terminated, ending
 from caic.schema import ConfigFileError
@@ -50,7 +52,19 @@ def scenario(args) -> s6.Scenario:
                        model_error=s6.ModelError.parse(args.model_error) if args.model_error else None,
                        calibrate=not args.no_calibration,
                        push=s6.parse_push(args.push) if args.push else None,
-                       kbar=args.kbar, dbar=args.dbar, hold=args.hold, inject=tuple(args.inject))
+                       kbar=args.kbar, dbar=args.dbar, hold=args.hold, inject=tuple(args.inject),
+                       impedance_change=parse_change(args.impedance_change) if args.impedance_change else None)
+
+
+def parse_change(text: str) -> tuple:
+    """'T,KBAR,DBAR[,RAMP_S]' -> (t, Kbar, Dbar, ramp); ValueError naming --impedance-change."""
+    try:
+        parts = [float(x) for x in text.split(",")]
+    except ValueError:
+        parts = []
+    if len(parts) not in (3, 4) or not all(np.isfinite(parts)):
+        raise ValueError(f"--impedance-change: expected T,KBAR,DBAR[,RAMP_S], got {text!r}")
+    return (*parts[:3], parts[3] if len(parts) == 4 else 1.0)
 
 
 def report(m: dict, prefix: str, keys) -> None:

@@ -150,6 +150,7 @@ class Scenario:
     dbar: float | None = None
     hold: bool = False
     inject: tuple = ()                       # faults, firmware_sim.inject's TYPE:TARGET[,...] texts
+    impedance_change: tuple | None = None    # (t_s, Kbar, Dbar, ramp_s): a change while running
 
 
 @dataclass(frozen=True)
@@ -387,6 +388,7 @@ class Tracking:
         self.dt = setup.config.controller.period_s
         self.table = tip_trajectory(chain, self.tr, sc.duration, self.dt) \
             if self.tr.tip_circle_radius_m and not sc.hold else None
+        self.change = sc.impedance_change   # applied once, at its time
         m = chain.n_cables
         self._u0 = np.zeros(m)
         self._no_duty = np.full(m, np.nan)
@@ -405,6 +407,9 @@ class Tracking:
         ld += self.offsets
         l = self.l_cal - (fb.counts - self.counts0) * self.m_per_count  # noqa: E741
         T = fb.tension_N
+        if self.change is not None and t >= self.change[0] - 1e-9 and self.monitor is None:
+            self.law.set_impedance(*self.change[1:])
+            self.change = None
         if self.monitor is not None:
             cmd = self.law.step(l, ld)
             return Cycle(cmd, self.command, cmd, th_d, ld, l, T, self._u0, self.monitor.monitor(T, cmd))
@@ -582,8 +587,14 @@ def check_scenario(setup: Setup, sc: Scenario) -> None:
     if sc.duration < setup.config.controller.period_s:
         raise ValueError(f"--duration: {sc.duration:g} s is shorter than one control period "
                          f"({setup.config.controller.period_s:g} s)")
-    if sc.mode == "pid" and (sc.kbar is not None or sc.dbar is not None):
-        raise ValueError("--kbar/--dbar: the pid mode has no impedance (they set the CAIC modes' Kbar, Dbar)")
+    if sc.mode == "pid" and (sc.kbar is not None or sc.dbar is not None or sc.impedance_change):
+        raise ValueError("--kbar/--dbar/--impedance-change: the pid mode has no impedance (they set the "
+                         "CAIC modes' Kbar, Dbar)")
+    if sc.impedance_change is not None:
+        tc, kb, db, ramp = sc.impedance_change
+        if not (0 <= tc < sc.duration) or not (kb > 0 and db > 0) or ramp < 0:
+            raise ValueError(f"--impedance-change: T in [0, duration), KBAR and DBAR > 0, RAMP >= 0; got "
+                             f"{tc:g},{kb:g},{db:g},{ramp:g}")
 
 
 def short_run_note(duration: float) -> str | None:
@@ -767,6 +778,7 @@ def metrics(run: Run) -> dict:
                      "push": None if run.scenario.push is None
                      else dict(zip(("tx_Nm", "ty_Nm", "start_s", "ramp_s"), run.scenario.push))},
         "supervisor": run.fault if run.fault is not None else "no fault latched",
+        "impedance_change": _impedance_change(run),
         "segments": [_segment_metrics(j, err, tt, theta, violated, late, c.get(f"antag_{j + 1}"))
                      for j in range(m // 3)],
         "stability": run.stability if run.stability is not None else
@@ -778,6 +790,23 @@ def metrics(run: Run) -> dict:
                         "not in this process: the true angles, lengths, tensions and antag are in "
                         "the plant process's own timeseries.csv (caic boards --out)"),
     }
+
+
+def _impedance_change(run: Run) -> dict | None:
+    """The largest one-cycle command step in the second after an impedance change, against the
+    largest in the second before (what the ramp is for)."""
+    ch = run.scenario.impedance_change
+    if ch is None or not len(run.columns["t"]):
+        return None
+    t = run.columns["t"]
+    cmd = _cables(run.columns, "cmd", run.n_cables)
+    step = np.abs(np.diff(cmd, axis=0)).max(axis=1)
+    tt = t[1:]
+    after = (tt >= ch[0]) & (tt < ch[0] + 1.0)
+    before = (tt >= ch[0] - 1.0) & (tt < ch[0])
+    return {"at_s": ch[0], "Kbar": ch[1], "Dbar": ch[2], "ramp_s": ch[3],
+            "largest_command_step": _stat(np.max, step[after]) if after.any() else None,
+            "largest_command_step_before": _stat(np.max, step[before]) if before.any() else None}
 
 
 def _segment_metrics(j: int, err, tt, theta, violated, late, antag=None) -> dict:

@@ -59,6 +59,7 @@ caic_status caic_coord_init(caic_coord *s, const caic_coord_cfg *cfg, size_t m,
     for (i = 0; i < m; ++i) s->preload_N[i] = preload_N[i];
     s->cur = 0u;
     s->v_a = cfg->tau_v_s / (cfg->tau_v_s + cfg->aic.dt_s);
+    s->imp_n = s->imp_k = 0u;   /* no impedance change under way */
     clear_rates(s);
     return CAIC_OK;
 }
@@ -74,8 +75,23 @@ caic_status caic_coord_reset(caic_coord *s, const caic_real *w0)
     return CAIC_OK;
 }
 
+caic_status caic_coord_set_impedance(caic_coord *s, caic_real Kbar, caic_real Dbar, uint32_t ramp_cycles)
+{
+    if (s == NULL) return CAIC_ERR_NULL;
+    if (!CAIC_FINITE(Kbar) || !(Kbar > CAIC_R(0.0))) return CAIC_ERR_AIC_KBAR;
+    if (!CAIC_FINITE(Dbar) || !(Dbar > CAIC_R(0.0))) return CAIC_ERR_AIC_DBAR;
+    s->imp_from[0] = s->aic.cfg.Kbar;
+    s->imp_from[1] = s->aic.cfg.Dbar;
+    s->imp_to[0] = Kbar;
+    s->imp_to[1] = Dbar;
+    s->imp_n = ramp_cycles == 0u ? 1u : ramp_cycles;
+    s->imp_k = 0u;
+    return CAIC_OK;
+}
+
 caic_status caic_coord_step(caic_coord *s, const caic_coord_in *in, caic_coord_out *out)
 {
+    caic_real kbar0, dbar0;
     caic_real x1[CAIC_COORD_MAX] = {CAIC_R(0.0)}, x2[CAIC_COORD_MAX] = {CAIC_R(0.0)};
     caic_real u[CAIC_COORD_MAX], tnom[CAIC_COORD_MAX], ff[CAIC_COORD_MAX];
     const caic_coord_rate *ra;
@@ -87,6 +103,7 @@ caic_status caic_coord_step(caic_coord *s, const caic_coord_in *in, caic_coord_o
         in->T_N == NULL || in->ld_m == NULL || in->ld_dot_mps == NULL) {
         return CAIC_ERR_NULL;
     }
+
     m = s->m;
     for (i = 0; i < m; ++i) {
         z += caic_nonfinite(in->l_m[i]) + caic_nonfinite(in->T_N[i]) + caic_nonfinite(in->ld_m[i]) +
@@ -109,16 +126,34 @@ caic_status caic_coord_step(caic_coord *s, const caic_coord_in *in, caic_coord_o
     }
     if (z != CAIC_R(0.0)) return CAIC_ERR_OVERFLOW;
     /* law: staged, committed only once the force loop has succeeded too */
+    kbar0 = s->aic.cfg.Kbar;   /* an impedance ramp's next values, undone if this step fails */
+    dbar0 = s->aic.cfg.Dbar;
+    if (s->imp_k < s->imp_n) {
+        const caic_real f = (caic_real)(s->imp_k + 1u) / (caic_real)s->imp_n;
+        s->aic.cfg.Kbar = s->imp_from[0] + (s->imp_to[0] - s->imp_from[0]) * f;
+        s->aic.cfg.Dbar = s->imp_from[1] + (s->imp_to[1] - s->imp_from[1]) * f;
+    }
     st = caic_aic_stage(&s->aic, x1, x2, u);
-    if (st != CAIC_OK) return st;
+    if (st != CAIC_OK) {
+        s->aic.cfg.Kbar = kbar0;
+        s->aic.cfg.Dbar = dbar0;
+        return st;
+    }
     /* nominal tension, then the force loop */
     for (i = 0; i < m; ++i) {
         tnom[i] = s->preload_N[i] - u[i];
         ff[i] = s->cfg.ff_cmd_per_N * tnom[i];
     }
     st = caic_pid_step_ff(&s->pid, tnom, in->T_N, ff, in->saturated, out->cmd);
-    if (st != CAIC_OK) return st; /* the staged law step is dropped: the state is as it was */
+    if (st != CAIC_OK) { /* the staged law step is dropped: the state is as it was */
+        s->aic.cfg.Kbar = kbar0;
+        s->aic.cfg.Dbar = dbar0;
+        return st;
+    }
     (void)caic_aic_commit(&s->aic);
+    if (s->imp_k < s->imp_n) s->imp_k++;
+    s->cfg.aic.Kbar = s->aic.cfg.Kbar;
+    s->cfg.aic.Dbar = s->aic.cfg.Dbar;
     s->cur ^= 1u;
     s->primed = 1u;
     for (i = 0; i < m; ++i) {

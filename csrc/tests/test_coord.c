@@ -209,7 +209,35 @@ static void the_monitor_sums_each_segment_of_a_chain_on_its_own(ctest *t)
     CHECK(t, caic_coord_init(&s, &c, 6u, pre, w0) == CAIC_ERR_COORD_GROUP);
 }
 
+static void an_impedance_change_ramps_and_a_bad_one_changes_nothing(ctest *t)
+{
+    static caic_coord s;
+    caic_coord_cfg c = position_cfg();
+    const caic_real l[3] = {CAIC_R(0.031), CAIC_R(0.030), CAIC_R(0.029)};
+    const caic_real ld[3] = {CAIC_R(0.030), CAIC_R(0.030), CAIC_R(0.030)};
+    const caic_real zero[3] = {CAIC_R(0.0), CAIC_R(0.0), CAIC_R(0.0)};
+    const caic_real T[3] = {CAIC_R(100.0), CAIC_R(100.0), CAIC_R(100.0)};
+    caic_real cmd[3];
+    caic_coord_in in;
+    caic_coord_out out;
+    int k;
+    in.l_m = l; in.T_N = T; in.ld_m = ld; in.ld_dot_mps = zero; in.saturated = NULL;
+    memset(&out, 0, sizeof out);
+    out.cmd = cmd;
+    CHECK(t, caic_coord_init(&s, &c, 3u, preload, w0) == CAIC_OK);
+    CHECK(t, caic_coord_set_impedance(&s, CAIC_R(-1.0), CAIC_R(10.0), 10u) == CAIC_ERR_AIC_KBAR);
+    CHECK(t, caic_coord_set_impedance(&s, CAIC_R(10.0), (caic_real)NAN, 10u) == CAIC_ERR_AIC_DBAR);
+    CHECK(t, s.imp_n == 0u && s.aic.cfg.Kbar == CAIC_R(170.0));
+    CHECK(t, caic_coord_set_impedance(&s, CAIC_R(1700.0), CAIC_R(170.0), 4u) == CAIC_OK);
+    CHECK(t, caic_coord_step(&s, &in, &out) == CAIC_OK);
+    CHECK_CLOSE(t, s.aic.cfg.Kbar, 170.0 + 0.25 * 1530.0, CTEST_RTOL, 1.0);   /* a quarter of the way */
+    for (k = 0; k < 5; ++k) CHECK(t, caic_coord_step(&s, &in, &out) == CAIC_OK);
+    CHECK_CLOSE(t, s.aic.cfg.Kbar, 1700.0, CTEST_RTOL, 1.0);
+    CHECK_CLOSE(t, s.cfg.aic.Kbar, 1700.0, CTEST_RTOL, 1.0);
+}
+
 const ctest_case coord_cases[] = {
+    {"an_impedance_change_ramps_and_a_bad_one_changes_nothing", an_impedance_change_ramps_and_a_bad_one_changes_nothing},
     {"the_monitor_sums_each_segment_of_a_chain_on_its_own", the_monitor_sums_each_segment_of_a_chain_on_its_own},
     {"a_long_cable_raises_its_nominal_tension_and_winds_in", a_long_cable_raises_its_nominal_tension_and_winds_in},
     {"rate_estimate_follows_a_steady_ramp", rate_estimate_follows_a_steady_ramp},

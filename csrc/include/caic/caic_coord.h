@@ -88,6 +88,8 @@ typedef struct {
     unsigned cur;
     unsigned primed;
     caic_real v_a; /**< derived: tau_v/(tau_v + dt) */
+    caic_real imp_from[2], imp_to[2];  /**< an impedance change: (Kbar, Dbar) from and to */
+    uint32_t imp_n, imp_k;             /**< its ramp: cycles in all, cycles done */
 } caic_coord;
 
 /** Check a config; CAIC_ERR_COORD_*, CAIC_ERR_AIC_*, CAIC_ERR_PID_* name the bad field. */
@@ -109,6 +111,13 @@ caic_status caic_coord_reset(caic_coord *s, const caic_real *w0);
  */
 caic_status caic_coord_monitor(const caic_coord_cfg *cfg, size_t m, const caic_real *preload_N,
                                const caic_real *T_N, const caic_real *cmd, uint16_t *flags);
+
+/**
+ * An impedance change while running: Kbar and Dbar validated (CAIC_ERR_AIC_KBAR, _DBAR: nothing
+ * changed), then moved linearly from their present values over ramp_cycles steps (0: all at the
+ * next step), so that the command does not jump. A step that fails does not advance the ramp.
+ */
+caic_status caic_coord_set_impedance(caic_coord *s, caic_real Kbar, caic_real Dbar, uint32_t ramp_cycles);
 
 /** One control cycle for all m actuators (see the file comment). */
 caic_status caic_coord_step(caic_coord *s, const caic_coord_in *in, caic_coord_out *out);
