@@ -33,3 +33,34 @@ def test_a_caic_table_with_kbar_alone_keeps_the_presets_dbar(tmp_path):
     setup = load(rig)
     ctl = law(setup, Scenario("position", 6.0), setup.chain())
     assert ctl._cfg.aic.Kbar == 50.0 and ctl._cfg.aic.Dbar == setup.config.controller.position.Dbar
+
+
+def test_when_the_hub_stops_caic_boards_says_so_in_one_line(tmp_path):
+    """Issue 12: python-can's reader and heartbeat threads used to print about ten tracebacks
+    before the clean line; now the bus failure is one line and the exit status 3."""
+    import re
+    import subprocess
+    import sys
+    import time
+    caic = [sys.executable, "-c", "import sys; from caic.cli import main; sys.exit(main())"]
+    hub = subprocess.Popen([*caic, "hub", "--port", "0"], stderr=subprocess.PIPE, text=True)
+    try:
+        found = None
+        while found is None:   # the hub says where it listens
+            line = hub.stderr.readline()
+            assert line, "the hub ended before it listened"
+            found = re.search(r"socketcand protocol on [\d.]+:(\d+)", line)
+        port = int(found.group(1))
+        run_file = tmp_path / "run.toml"
+        run_file.write_text((RIGS / "run_hub.toml").read_text()
+                            .replace('rig = "caic2dof.toml"', f'rig = "{RIGS / "caic2dof.toml"}"')
+                            .replace("port = 29536", f"port = {port}"))
+        boards = subprocess.Popen([*caic, "boards", "--config", str(run_file), "--out", str(tmp_path / "b")],
+                                  stderr=subprocess.PIPE, text=True)
+        time.sleep(3.0)
+        hub.terminate()
+        _, err = boards.communicate(timeout=30)
+        assert boards.returncode == 3, err
+        assert "Traceback" not in err and "the CAN bus failed" in err and len(err.strip().splitlines()) <= 4
+    finally:
+        hub.kill()

@@ -38,8 +38,28 @@ def check_can_log(path: str) -> None:
                          + (f", not {suffix!r}" if suffix else ""))
 
 
+def quiet_bus_threads() -> None:
+    """A bus that fails (the hub stopped, an adapter gone) is reported once, by the link, as "CAN
+    bus failed: ...": python-can's own socketcand receive errors (logged with their traceback)
+    and its cyclic-send threads (heartbeats) dying on the broken socket stay out of the output."""
+    import logging
+    import threading
+    import can
+    for name in ("can.interfaces.socketcand", "can.interfaces.socketcand.socketcand", "can.bcm"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+    previous = threading.excepthook
+
+    def hook(a):
+        bus_thread = a.thread is not None and a.thread.name.startswith(("Cyclic send task", "Notifier for bus"))
+        if bus_thread and isinstance(a.exc_value, (OSError, can.CanError)):
+            return   # a heartbeat's send or a reader on a bus that is gone: the link says so
+        previous(a)
+    threading.excepthook = hook
+
+
 def run(args) -> int:
     from caic.experiments import hardware, section6
+    quiet_bus_threads()
     try:
         rf = load_run(args.config or DEFAULT_RUN)
         mode = args.mode or rf.run.mode
@@ -99,6 +119,7 @@ def run(args) -> int:
 
 def boards(args) -> int:
     from firmware_sim.boards_main import run as serve_boards
+    quiet_bus_threads()
     try:
         out_dir(args.out)
     except ValueError as exc:
