@@ -130,14 +130,24 @@ class BusDrives:
     `pump` in the caller's thread after `detach`), NMT start as a new session (the calibration
     support goes back in), and a watchdog thread (`_watch_once`, the subclass's timed checks).
     `on_sample(rig)`, if set, is called at every SYNC once the sensors were sampled (the truth
-    recorder of `caic boards`)."""
+    recorder of `caic boards`).
+
+    The plant's clock: with own_clock False (lock-step, and `caic boards` by default) the plant
+    advances one control period at each SYNC, after the sample; with own_clock True (a wall-clock
+    run) it advances on its own thread every control period of wall time under whatever commands
+    are latched, and a SYNC only latches, samples and answers. So a host that dies leaves its last
+    command acting until each drive's own watchdog reacts, as on the real rig (the hazard the
+    watchdog exists for). `on_period(rig)`, if set, is called after each of those periods."""
 
     WATCH_S = 0.05   # [s] the watchdog's longest sleep (a drive enabled meanwhile waits this long)
 
     def __init__(self, rig: Rig, network: canopen.Network, node_ids=(1, 2, 3),
-                 over_current_s: float = 0.5, travel_m: float = 0.02):
+                 over_current_s: float = 0.5, travel_m: float = 0.02, own_clock: bool = False):
         self.rig, self.network = rig, network
         self.ids = tuple(node_ids)
+        self.own_clock = own_clock
+        self.on_period = None
+        self.late_periods = 0   # own clock: periods that started more than a period late
         self._sat_cycles = [0] * len(self.ids)   # periods each drive has been at its current limit
         self._over_current_cycles = int(round(over_current_s / rig.p.plant.control_period_s))
         self._travel = travel_m
@@ -151,6 +161,7 @@ class BusDrives:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._watchdog = threading.Thread(target=self._watch, name="drive-watchdog", daemon=True)
+        self._clock = threading.Thread(target=self._run_clock, name="plant-clock", daemon=True)
 
     def start(self) -> None:
         """Boot the drives into PRE-OPERATIONAL (their heartbeat starts at 0x1017 ms), start reading
@@ -159,6 +170,8 @@ class BusDrives:
         for node in self.nodes:
             node.nmt.state = "PRE-OPERATIONAL"
         self._watchdog.start()
+        if self.own_clock:
+            self._clock.start()
 
     def detach(self) -> None:
         """Stop the reader thread: from now on `pump` delivers the frames, in the caller's thread
@@ -218,6 +231,34 @@ class BusDrives:
             d.fault()
             node.emcy.send(code, 0x01)
 
+    def _run_clock(self) -> None:
+        """The plant on its own clock: one control period every period of wall time (absolute
+        deadlines; a period that starts late is counted and run at once), the drives' timed
+        transitions on the plant's clock, once the network is OPERATIONAL."""
+        period = self.rig.p.plant.control_period_s
+        next_t = time.perf_counter()
+        while not self._stop.is_set():
+            next_t += period
+            wait = next_t - time.perf_counter()
+            if wait > 0:
+                if self._stop.wait(wait):
+                    return
+            elif -wait > period:
+                self.late_periods += 1
+                next_t = time.perf_counter()
+            with self._lock:
+                if any(n.nmt.state != "OPERATIONAL" for n in self.nodes):
+                    continue
+                for d in self.drives:
+                    d.tick(self.rig.time)
+                self._period_commands()
+                self.boards.run_period()
+                if self.on_period is not None:
+                    self.on_period(self.rig)
+
+    def _period_commands(self) -> None:
+        """What each drive's power stage does over the coming period (the subclass's)."""
+
     def _watch(self) -> None:
         """Sleeps until the earliest moment a timed check could fire (at most WATCH_S), then
         checks: one wake-up per timeout while the master is alive, not a poll every few ms."""
@@ -237,8 +278,8 @@ class EmulatedBoards(BusDrives):
     """The project's own cable boards (their EDS, caic_drive.eds; node ids 1..3 by default)."""
 
     def __init__(self, rig: Rig, network: canopen.Network, node_ids=(1, 2, 3),
-                 over_current_s: float = 0.5, travel_m: float = 0.02):
-        super().__init__(rig, network, node_ids, over_current_s, travel_m)
+                 over_current_s: float = 0.5, travel_m: float = 0.02, own_clock: bool = False):
+        super().__init__(rig, network, node_ids, over_current_s, travel_m, own_clock)
         p = rig.p
         self.boards = Boards(rig)   # each board's latched command and tension loop
         for nid, loop in zip(self.ids, self.boards.loops):
@@ -361,15 +402,20 @@ class EmulatedBoards(BusDrives):
                     self.network.send_message(self._tpdo_cob[i][1], TPDO2.pack(
                         min(max(vel, -2**31), 2**31 - 1), min(max(per_mille, -32768), 32767)))
             self._counts_prev = counts
-            for i, d in enumerate(self.drives):   # 3. the coming period under the latched commands
-                # a mode the board does not have: the power stage stays off; a quick stop brakes
-                # (zero volts across the winding, power on) until the state machine disables it
-                if d.enabled:
-                    self.boards.latch(i, _KIND_OF_MODE.get(self._mode[i]), self._target[i])
-                else:
-                    braking = d.state in ("QUICK STOP ACTIVE", "FAULT REACTION ACTIVE")
-                    self.boards.latch(i, DUTY if braking else None, 0.0)
-            self.boards.run_period()
+            self._period_commands()   # 3. the coming period under the latched commands
+            if not self.own_clock:
+                self.boards.run_period()
+
+    def _period_commands(self) -> None:
+        """Each drive's latched command for the coming period (firmware_sim.board_loop): a mode
+        the board does not have leaves the power stage off; a quick stop brakes (zero volts
+        across the winding, power on) until the state machine disables it."""
+        for i, d in enumerate(self.drives):
+            if d.enabled:
+                self.boards.latch(i, _KIND_OF_MODE.get(self._mode[i]), self._target[i])
+            else:
+                braking = d.state in ("QUICK STOP ACTIVE", "FAULT REACTION ACTIVE")
+                self.boards.latch(i, DUTY if braking else None, 0.0)
 
     def _watch_once(self, now: float) -> float:
         """The RPDO watchdog: a drive without RPDOs for longer than 0x2103 quick-stops."""

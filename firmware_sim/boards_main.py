@@ -72,7 +72,7 @@ class TruthLog:
         self._fh.close()
 
 
-def run(run_file, out="out/boards", stop: threading.Event | None = None) -> int:
+def run(run_file, out="out/boards", stop: threading.Event | None = None, own_clock: bool = False) -> int:
     try:
         rf = load_run(run_file)
         if not isinstance(rf.link, CanLinkConfig):
@@ -97,9 +97,9 @@ def run(run_file, out="out/boards", stop: threading.Event | None = None) -> int:
                    params.plant.control_period_s)
     if rf.link.profile == "epos4":   # the run file's drives: EPOS4s, or this project's boards
         from firmware_sim.epos4 import EmulatedEpos4
-        boards = EmulatedEpos4(rig, net, node_ids=ids)
+        boards = EmulatedEpos4(rig, net, node_ids=ids, own_clock=own_clock)
     else:
-        boards = EmulatedBoards(rig, net, node_ids=ids)
+        boards = EmulatedBoards(rig, net, node_ids=ids, own_clock=own_clock)
     boards.on_sample = log
     boards.start()
     gc.collect()

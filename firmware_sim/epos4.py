@@ -64,10 +64,10 @@ class EmulatedEpos4(BusDrives):
     """The EPOS4 drives of one rig on a canopen network (node ids 1..3 by default)."""
 
     def __init__(self, rig: Rig, network: canopen.Network, node_ids=(1, 2, 3),
-                 over_current_s: float = 0.5, travel_m: float = 0.02):
+                 over_current_s: float = 0.5, travel_m: float = 0.02, own_clock: bool = False):
         if rig.p.servo is None:
             raise ValueError("the rig file has no [servo] table: no EPOS4 parameters to emulate")
-        super().__init__(rig, network, node_ids, over_current_s, travel_m)
+        super().__init__(rig, network, node_ids, over_current_s, travel_m, own_clock)
         p, sv = rig.p, rig.p.servo
         self.boards = Boards(rig)
         self.values = []   # per drive: (index, sub) -> value, the objects the firmware itself keeps
@@ -233,17 +233,23 @@ class EmulatedEpos4(BusDrives):
                 for pdo in self._tx[i].values():
                     if pdo.valid and pdo.entries and pdo.trans and self.cycles % pdo.trans == 0:
                         self.network.send_message(pdo.cob, pdo.struct.pack(*(v[e] for e in pdo.entries)))
-            for i, d in enumerate(self.drives):   # 3. the coming period under the latched targets
-                v = self.values[i]
-                if d.enabled:
-                    kind = _KIND_OF_MODE.get(v[(0x6060, 0)])
-                    target = (v[(0x60FF, 0)] * self._rpm_to_cmd if kind == VELOCITY
-                              else v[(0x6071, 0)] * self._pm_to_cmd)
-                    self.boards.latch(i, kind, target)
-                else:   # a quick stop or fault reaction brakes on the velocity loop; off: free-wheel
-                    braking = d.state in ("QUICK STOP ACTIVE", "FAULT REACTION ACTIVE")
-                    self.boards.latch(i, VELOCITY if braking else None, 0.0)
-            self.boards.run_period()
+            self._period_commands()   # 3. the coming period under the latched targets
+            if not self.own_clock:
+                self.boards.run_period()
+
+    def _period_commands(self) -> None:
+        """Each drive's latched target for the coming period: CSV's velocity or CST's current; a
+        quick stop or fault reaction brakes on the velocity loop; off, the motor free-wheels."""
+        for i, d in enumerate(self.drives):
+            v = self.values[i]
+            if d.enabled:
+                kind = _KIND_OF_MODE.get(v[(0x6060, 0)])
+                target = (v[(0x60FF, 0)] * self._rpm_to_cmd if kind == VELOCITY
+                          else v[(0x6071, 0)] * self._pm_to_cmd)
+                self.boards.latch(i, kind, target)
+            else:   # a quick stop or fault reaction brakes on the velocity loop; off: free-wheel
+                braking = d.state in ("QUICK STOP ACTIVE", "FAULT REACTION ACTIVE")
+                self.boards.latch(i, VELOCITY if braking else None, 0.0)
 
     def _watch_once(self, now: float) -> float:
         """The heartbeat consumer: a drive whose host heartbeat is older than its consumer time

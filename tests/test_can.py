@@ -641,3 +641,41 @@ def test_a_serial_board_that_refuses_its_gains_stops_the_bring_up():
     finally:
         port.close()
         board.stop()
+
+
+def test_a_host_that_dies_leaves_its_last_command_pulling_until_the_drives_watchdog():
+    """In a wall-clock run the plant runs on its own clock (own_clock): when the host falls
+    silent its last duty keeps winding the cables until each drive's RPDO watchdog (100 ms)
+    quick-stops it; the tension excursion from the host's last command to the quick stop is the
+    hazard that watchdog bounds (printed for the record)."""
+    channel = f"caic-test-{next(_channels)}"
+    rig = Rig(PLANT)
+    net = canopen.Network(can.Bus(interface="virtual", channel=channel))
+    boards = EmulatedBoards(rig, net, own_clock=True)
+    boards.start()
+    link = CanLink(can.Bus(interface="virtual", channel=channel), rpdo_timeout_ms=100)
+    trace = []
+    boards.on_period = lambda r: trace.append((r.time, r.tension().max(), tuple(boards.states())))
+    try:
+        link.open()
+        for _ in range(60):   # 0.6 s of a winding duty, paced by the wall clock
+            link.write(np.full(3, 0.1))
+            link.read(0.5)
+            time.sleep(0.01)
+        t_dead = rig.time
+        time.sleep(0.6)       # the host is gone: no RPDO, no SYNC
+        t = np.array([x[0] for x in trace])
+        T = np.array([x[1] for x in trace])
+        stopped = [x[0] for x in trace if x[0] > t_dead and x[2][0] == "QUICK STOP ACTIVE"]
+        assert stopped and rig.time > t_dead + 0.4          # the plant went on without the host
+        t_stop = stopped[0]
+        assert 0.09 <= t_stop - t_dead <= 0.1 + EmulatedBoards.WATCH_S + 0.15
+        before, during = T[t <= t_dead][-1], T[(t > t_dead) & (t <= t_stop)]
+        excursion = float(during.max() - before)
+        print(f"silent host: quick stop {1e3 * (t_stop - t_dead):.0f} ms after the last command, "
+              f"tension {before:.1f} N -> {during.max():.1f} N meanwhile")
+        assert excursion > 0.0   # the last command kept pulling
+    finally:
+        boards.stop()
+        link.network.disconnect()
+        net.disconnect()

@@ -154,6 +154,10 @@ def build_parser() -> argparse.ArgumentParser:
     boards.add_argument("--out", default="out/boards", metavar="DIR",
                         help="where the plant's truth goes, as it happens: DIR/timeseries.csv "
                              "(default out/boards)")
+    boards.add_argument("--plant-clock", choices=("sync", "own"), default="sync",
+                        help="sync: the plant advances one period per SYNC (for caic run --lockstep, "
+                             "the default); own: on its own wall clock, so a master that dies leaves "
+                             "its last command acting until the drives' watchdog reacts")
     def _sweep_common(grid, out: str) -> None:
         """What every sweep takes: the rig file, the output folder, the processes."""
         grid.add_argument("--config", metavar="FILE", help="rig file (TOML)")

@@ -125,7 +125,7 @@ def boards(args) -> int:
     except ValueError as exc:
         say(f"caic boards: error: {exc}")
         return 2
-    return serve_boards(args.config, args.out)
+    return serve_boards(args.config, args.out, own_clock=args.plant_clock == "own")
 
 
 def hub(args) -> int:

@@ -33,10 +33,12 @@ class Connection:
 
 
 @contextlib.contextmanager
-def connect(rf: RunFile, setup: section6.Setup, can_log=None, mode: str | None = None):
+def connect(rf: RunFile, setup: section6.Setup, can_log=None, mode: str | None = None,
+            own_clock: bool = False):
     """The link of the run file (not yet opened), with whatever it needs started (emulated boards,
     the bus log); everything started here is stopped on the way out. mode (default the run
-    file's): the preset whose force loop the boards get where they run it."""
+    file's): the preset whose force loop the boards get where they run it. own_clock: emulated
+    CAN drives advance the plant on their own clock (a wall-clock run), not once per SYNC."""
     cfg = rf.link
     n_cables = setup.config.n_cables
     if len(getattr(cfg, "node_ids", ())) not in (0, n_cables):
@@ -59,7 +61,7 @@ def connect(rf: RunFile, setup: section6.Setup, can_log=None, mode: str | None =
                     from firmware_sim.epos4 import EmulatedEpos4 as Drives
                 else:
                     from firmware_sim.boards import EmulatedBoards as Drives
-                conn.boards = Drives(conn.rig, net, node_ids=cfg.node_ids)
+                conn.boards = Drives(conn.rig, net, node_ids=cfg.node_ids, own_clock=own_clock)
                 conn.boards.start()
                 cleanup.callback(net.disconnect)
                 cleanup.callback(conn.boards.stop)
@@ -153,7 +155,7 @@ def run(rf: RunFile, sc: section6.Scenario, lockstep: bool, can_log=None, progre
     pacer = None if lockstep else Pacer(setup.config.controller.period_s)
     if sc.inject and not rf.link.emulate:
         raise ValueError("--inject: the faults go into the emulated plant; this run file's boards are real")
-    with connect(rf, setup, can_log, sc.mode) as conn:
+    with connect(rf, setup, can_log, sc.mode, own_clock=not lockstep) as conn:
         if conn.rig is not None:
             section6.inject_faults(conn.rig, sc.inject)
         if status:
