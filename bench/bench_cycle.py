@@ -67,7 +67,27 @@ def instructions() -> dict | None:
             m = re.search(r"^summary:\s+(\d+)", out.read_text(), re.M)
             return int(m[1])
 
-    return {n: (total(n, 2000) - total(n, 0)) / (2000 * n) for n in (1, 3, 300)}
+    aic = {n: (total(n, 2000) - total(n, 0)) / (2000 * n) for n in (1, 3, 300)}
+    return aic
+
+
+def sup_instructions() -> dict | None:
+    """The supervisor's instructions per cycle (callgrind, 2000 steps less 0), for 3 and 30
+    actuators: its cost beside the law's."""
+    import shutil
+    import tempfile
+    if shutil.which("valgrind") is None:
+        return None
+    exe = str(ROOT / "csrc" / "build" / "bench" / "bench_core")
+
+    def total(m, steps):
+        with tempfile.TemporaryDirectory() as d:
+            out = pathlib.Path(d) / "cg.out"
+            subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", exe,
+                            "--count-sup", str(m), str(steps)], check=True, capture_output=True)
+            return int(re.search(r"^summary:\s+(\d+)", out.read_text(), re.M)[1])
+
+    return {m: (total(m, 2000) - total(m, 0)) / 2000 for m in (3, 30)}
 
 
 def per_call_ns(make, n, fresh: bool, batches=200, calls=50) -> float:
@@ -94,6 +114,7 @@ def main() -> int:
     c = c_core()
     print("counting instructions under callgrind ...", file=sys.stderr)
     ins = instructions()
+    sup = sup_instructions()
     rows = []
     for n in NS:
         print(f"timing Python and NumPy steps, n={n} ...", file=sys.stderr)
@@ -118,6 +139,9 @@ def main() -> int:
     if ins:
         print("instructions per actuator-step (callgrind): "
               + ", ".join(f"n={n}: {v:.0f}" for n, v in ins.items()))
+    if sup:
+        print("supervisor instructions per cycle (callgrind, every check made): "
+              + ", ".join(f"m={m}: {v:.0f}" for m, v in sup.items()))
     n3 = next(r for r in rows if r["n"] == 3)
     targets = {
         "c_ns_per_actuator_step_max": 25.0, "python_step_us_n3_max": 2.0, "speedup_n3_min": 20.0,
@@ -126,6 +150,7 @@ def main() -> int:
             "python_step_us_n3": n3["python_step_us"] <= 2.0,
             "speedup_n3": n3["speedup_vs_numpy"] >= 20.0}}
     path = results_file.write("cycle", {"rows": rows, "instructions_per_actuator_step": ins,
+                                        "supervisor_instructions_per_cycle": sup,
                                         "targets": targets})
     print(f"targets met: {targets['met']}")
     print(f"wrote {path}")

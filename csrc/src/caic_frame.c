@@ -176,7 +176,7 @@ static int accept(caic_frame_rx *rx, caic_frame_cmd *cmd, caic_frame_fb *fb)
     size_t i, n, need;
     uint8_t ahead;
     int board;
-    float gains[CAIC_FRAME_N_GAINS];
+    float gains[CAIC_FRAME_N_GAINS] = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f};
     if (len == (size_t)-1) {
         rx->bad_cobs++;
         return 0;

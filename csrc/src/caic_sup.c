@@ -189,9 +189,10 @@ caic_status caic_sup_step(caic_sup *s, const caic_sup_in *in, caic_sup_out *out)
     state = s->state;
     for (check = 0; check < CAIC_SUP_N_CHECKS; ++check) {
         const caic_sup_rule r = s->cfg.rule[check];
-        for (i = 0; i < CAIC_SUP_MAX; ++i) {
+        const size_t n_of = extent(s, check);   /* counters past it stay 0 from init */
+        for (i = 0; i < n_of; ++i) {
             uint16_t n = 0u;
-            if (i < extent(s, check) && r.reaction != CAIC_SUP_OFF && c.hit[check][i]) {
+            if (r.reaction != CAIC_SUP_OFF && c.hit[check][i]) {
                 n = (uint16_t)(last->count[check][i] < UINT16_MAX ? last->count[check][i] + 1u : UINT16_MAX);
             }
             next->count[check][i] = n;

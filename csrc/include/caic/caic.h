@@ -8,5 +8,6 @@
 #include "caic/caic_kin.h"
 #include "caic/caic_coord.h"
 #include "caic/caic_frame.h"
+#include "caic/caic_sup.h"
 
 #endif /* CAIC_H */
