@@ -50,44 +50,33 @@ def c_core() -> dict:
     return res
 
 
+def _callgrind(*args) -> int:
+    """Instructions valgrind's callgrind counts for one run of bench_core with args."""
+    import tempfile
+    exe = str(ROOT / "csrc" / "build" / "bench" / "bench_core")
+    with tempfile.TemporaryDirectory() as d:
+        out = pathlib.Path(d) / "cg.out"
+        subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", exe, *map(str, args)],
+                       check=True, capture_output=True)
+        return int(re.search(r"^summary:\s+(\d+)", out.read_text(), re.M)[1])
+
+
 def instructions() -> dict | None:
     """Instructions per actuator-step from valgrind's callgrind (deterministic, unlike time): the
     difference of 2000 steps and 0 steps, per step and actuator. None without valgrind."""
     import shutil
-    import tempfile
     if shutil.which("valgrind") is None:
         return None
-    exe = str(ROOT / "csrc" / "build" / "bench" / "bench_core")
-
-    def total(n, steps):
-        with tempfile.TemporaryDirectory() as d:
-            out = pathlib.Path(d) / "cg.out"
-            subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", exe,
-                            "--count", str(n), str(steps)], check=True, capture_output=True)
-            m = re.search(r"^summary:\s+(\d+)", out.read_text(), re.M)
-            return int(m[1])
-
-    aic = {n: (total(n, 2000) - total(n, 0)) / (2000 * n) for n in (1, 3, 300)}
-    return aic
+    return {n: (_callgrind("--count", n, 2000) - _callgrind("--count", n, 0)) / (2000 * n) for n in (1, 3, 300)}
 
 
 def sup_instructions() -> dict | None:
     """The supervisor's instructions per cycle (callgrind, 2000 steps less 0), for 3 and 30
     actuators: its cost beside the law's."""
     import shutil
-    import tempfile
     if shutil.which("valgrind") is None:
         return None
-    exe = str(ROOT / "csrc" / "build" / "bench" / "bench_core")
-
-    def total(m, steps):
-        with tempfile.TemporaryDirectory() as d:
-            out = pathlib.Path(d) / "cg.out"
-            subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", exe,
-                            "--count-sup", str(m), str(steps)], check=True, capture_output=True)
-            return int(re.search(r"^summary:\s+(\d+)", out.read_text(), re.M)[1])
-
-    return {m: (total(m, 2000) - total(m, 0)) / 2000 for m in (3, 30)}
+    return {m: (_callgrind("--count-sup", m, 2000) - _callgrind("--count-sup", m, 0)) / 2000 for m in (3, 30)}
 
 
 def per_call_ns(make, n, fresh: bool, batches=200, calls=50) -> float:

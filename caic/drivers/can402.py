@@ -216,19 +216,29 @@ class CanLink(Link):
         self._step = "the first exchange"
         self.write(np.zeros(self.n), self.command)  # one exchange, so the first read has feedback
 
+    PDO_VALID = 0x80000000   # a PDO COB-ID's bit 31: set, the PDO is not valid (disabled)
+
     def _check_mapping(self, node) -> None:
         """The PDO communication and mapping objects read back from the drive by SDO, against the
-        EDS this host speaks; LinkError naming the first that differs."""
+        EDS this host speaks: every COB-ID enabled with the EDS's identifier, the rest equal."""
         od = node.object_dictionary
+        want = {}
         for comm, mapping in PDO_OBJECTS:
-            for index, subs in ((comm, (1, 2)), (mapping, range(od[mapping][0].default + 1))):
-                for sub in subs:
-                    want, got = od[index][sub].default, node.sdo[index][sub].raw
-                    if index == comm and sub == 1:
-                        want, got = want & 0x7FF, got & 0x7FF if not got & 0x80000000 else -1
-                    if got != want:
-                        raise LinkError(f"node {node.id}: 0x{index:04X}:{sub:02X} reads 0x{got & 0xFFFFFFFF:X} "
-                                        f"after the PDO download, 0x{want:X} expected")
+            want[(comm, 1)] = (od[comm][1].default & 0x7FF, self.PDO_VALID | 0x7FF)
+            want[(comm, 2)] = (od[comm][2].default, None)
+            for sub in range(od[mapping][0].default + 1):
+                want[(mapping, sub)] = (od[mapping][sub].default, None)
+        self._read_back(node, want)
+
+    def _read_back(self, node, want: dict) -> None:
+        """Objects read back by SDO against want {(index, sub): (value, mask or None: all bits)};
+        LinkError naming the first that differs."""
+        for (index, sub), (value, mask) in want.items():
+            got = node.sdo[index][sub].raw
+            if (got & mask) != (value & mask) if mask is not None else got != value:
+                raise LinkError(f"node {node.id}: 0x{index:04X}:{sub:02X} reads 0x{got & 0xFFFFFFFF:X} "
+                                f"after the PDO download, 0x{value:X} expected"
+                                + (" (and the PDO enabled)" if mask is not None and mask & self.PDO_VALID else ""))
 
     def _frames(self, cmd, kind: str) -> list:
         """RPDO1 of every drive for this cycle's commands."""

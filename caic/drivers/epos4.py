@@ -127,7 +127,7 @@ class Epos4Link(CanLink):
             node.rpdo.save()
             node.tpdo.save()
             self._step = f"at node {node.id}: reading its PDO mapping back"
-            self._read_back(node)
+            self._check_layouts(node)
             self._step = (f"at node {node.id}: SDO set-up (0x1005 SYNC, 0x60C2 period, 0x605A quick stop, "
                           f"0x6007 abort connection, 0x1016 heartbeat consumer, 0x6060 mode)")
             node.sdo[0x1005].raw = SYNC_COB
@@ -154,22 +154,16 @@ class Epos4Link(CanLink):
             node.rpdo[1]["Controlword"].raw = 0
         self._enable()
 
-    def _read_back(self, node) -> None:
-        """Every entry of the PDOs this host uses, read back by SDO (LinkError naming the first that
-        differs from what was downloaded)."""
+    def _check_layouts(self, node) -> None:
+        """Every entry of the PDOs this host uses, read back (CanLink._read_back): the counts, the
+        entries and transmission types downloaded, each COB-ID enabled."""
+        want = {}
         for comm, mapping, layout, trans in ((0x1400, 0x1600, epos4.RPDO1_MAP, 1),
                                             (0x1800, 0x1A00, epos4.TPDO1_MAP, 1),
                                             (0x1801, 0x1A01, epos4.TPDO2_MAP, epos4.TPDO2_EVERY)):
-            want = {(mapping, 0): len(layout), (comm, 2): trans,
-                    **{(mapping, k): epos4.mapping_entry(*e) for k, e in enumerate(layout, 1)}}
-            for (index, sub), value in want.items():
-                got = node.sdo[index][sub].raw
-                if got != value:
-                    raise LinkError(f"node {node.id}: 0x{index:04X}:{sub:02X} reads 0x{got:X} after the PDO "
-                                    f"download, 0x{value:X} expected")
-            cob = node.sdo[comm][1].raw
-            if cob & 0x80000000:
-                raise LinkError(f"node {node.id}: 0x{comm:04X}:01 reads 0x{cob:08X}: the PDO is not enabled")
+            want.update({(mapping, 0): (len(layout), None), (comm, 2): (trans, None), (comm, 1): (0, self.PDO_VALID),
+                         **{(mapping, k): (epos4.mapping_entry(*e), None) for k, e in enumerate(layout, 1)}})
+        self._read_back(node, want)
 
     def close(self) -> None:
         if self.opened:
