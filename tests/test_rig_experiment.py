@@ -124,10 +124,8 @@ def test_the_force_loop_feedforward_holds_the_tensions_the_back_drivable_screw_l
     near the nominal tension."""
     ball = DEFAULT_RIG.with_name("caic2dof_ballscrew.toml")
     rig = tmp_path / "paper.toml"
-    text = ball.read_text()
-    line = "feedforward_duty_per_N = 3.13e-4  # not the paper's"
-    assert line in text
-    rig.write_text(text.replace(line, "feedforward_duty_per_N = 0.0  # not the paper's"))
+    assert load(ball).config.controller.tension.feedforward_duty_per_N == pytest.approx(3.13e-4)
+    rig.write_text(f'extends = "{ball}"\n\n[controller.tension]\nfeedforward_duty_per_N = 0.0\n')
     out = {}
     for name, path in (("paper", rig), ("ff", ball)):
         run = simulate(load(path), Scenario("tension", 10.0))
