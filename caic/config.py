@@ -317,6 +317,7 @@ class RunFile:
     path: pathlib.Path
     run: RunTable
     link: CanLinkConfig | SerialLinkConfig
+    inject: tuple = ()   # [[inject]] spec = "TYPE:TARGET[,...]": faults for an emulated run
 
     @property
     def rig_path(self) -> pathlib.Path:
@@ -360,4 +361,8 @@ def load_run(path) -> RunFile:
             if getattr(cfg, key) is None:
                 raise ConfigFileError(f"{src}: [link] {key}: missing (a real serial board does not "
                                       f"report its scales)")
-    return RunFile(path, run, cfg)
+    inject = doc.get("inject", [])
+    if not isinstance(inject, list) or not all(isinstance(t, dict) and set(t) == {"spec"} and isinstance(t["spec"], str)
+                                               for t in inject):
+        raise ConfigFileError(f"{src}: [[inject]]: each table holds one key, spec = \"TYPE:TARGET[,...]\"")
+    return RunFile(path, run, cfg, tuple(t["spec"] for t in inject))

@@ -93,6 +93,17 @@ def run(run_file, out="out/boards", stop: threading.Event | None = None, own_clo
         print(f"caic boards: error: {exc}", file=sys.stderr)
         return 3
     rig = Rig(params)
+    if rf.inject:   # the run file's [[inject]] faults, into this plant
+        from firmware_sim.inject import Injector, parse
+        try:
+            faults = [parse(x, params.n_cables) for x in rf.inject]
+        except ValueError as exc:
+            print(f"caic boards: error: {run_file}: [[inject]]: {exc}", file=sys.stderr)
+            return 2
+        if rig.injector is None:
+            rig.injector = Injector(faults)
+        else:
+            rig.injector.faults += faults
     log = TruthLog(pathlib.Path(out) / "timeseries.csv", params.n_cables, params.plant.pretension_s,
                    params.plant.control_period_s)
     if rf.link.profile == "epos4":   # the run file's drives: EPOS4s, or this project's boards

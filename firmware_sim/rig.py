@@ -76,6 +76,13 @@ MAX_SEGMENTS = 12   # caic_kin's CAIC_KIN_MAX_SEG: the controller's chain takes 
 
 
 @dataclass(frozen=True)
+class InjectTable:
+    """[[inject]]: a fault of the plant or its sensors, firmware_sim.inject's TYPE:TARGET[,...]
+    text (as --inject takes it), e.g. spec = "stuck:tension2,at=20"."""
+    spec: str
+
+
+@dataclass(frozen=True)
 class Cable:
     construction: str                 # what the wire is, e.g. "7x7 stainless wire rope"
     diameter_m: float = field(metadata=check(positive))
@@ -165,8 +172,16 @@ class RigParams:
     plant: Plant
     servo: Servo | None = None   # [servo]: only for a servo drive (--drive csv/cst, run_epos4.toml)
     segment: tuple[SegmentPlant, ...] = ()   # [[segment]], base to tip; none: one, [mechanism]
+    inject: tuple[InjectTable, ...] = ()     # [[inject]]: faults every run of this rig gets
 
     def __post_init__(self):
+        if self.inject:
+            from firmware_sim.inject import parse
+            for k, t in enumerate(self.inject):
+                try:
+                    parse(t.spec, 3 * max(1, len(self.segment)))
+                except ValueError as exc:
+                    raise schema.ConfigFileError(f"[inject #{k + 1}] spec: {exc}") from None
         if len(self.segment) > MAX_SEGMENTS:
             raise schema.ConfigFileError(f"[[segment]]: {len(self.segment)} segments, the controller's chain "
                                          f"(caic_kin, CAIC_KIN_MAX_SEG) takes at most {MAX_SEGMENTS}")
@@ -478,6 +493,9 @@ class Rig:
         self._duty_sum, self._duty_steps = np.zeros(n), 0
         self.sampled = None   # the truth at the last sample (see `sample`)
         self.injector = None  # faults injected into the sensors and the plant (firmware_sim.inject)
+        if p.inject:          # the rig file's own [[inject]]
+            from firmware_sim.inject import Injector, parse
+            self.injector = Injector([parse(t.spec, self.n) for t in p.inject])
         self.support_until = p.plant.pretension_s
         self._ramp = None   # (start time, start angles) of the support bringing the disc straight
         self.support(True)

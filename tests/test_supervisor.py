@@ -126,3 +126,22 @@ def test_an_impedance_change_while_running_ramps_and_a_bad_one_is_refused(tmp_pa
     assert ch["at_s"] == 6.0 and ch["largest_command_step"] < 0.1 and ch["largest_command_step_before"] > 0
     assert main(["sim", "rig", "--mode", "pid", "--duration", "8", "--impedance-change", "6,340,340",
                  "--out", str(tmp_path / "o")]) == 2
+
+
+def test_a_rig_or_run_file_may_carry_its_faults(tmp_path, capsys):
+    """[[inject]] spec = "..." in a rig file (every run of that rig) or a run file (that run)."""
+    rig = tmp_path / "rig.toml"
+    rig.write_text(f'extends = "{DEFAULT_RIG}"\n\n[[inject]]\nspec = "jump:encoder1,at=3,counts=6000"\n')
+    run = simulate(load(rig), Scenario("tension", 6.0))
+    assert run.fault["check"] == "length_step" and run.fault["cable"] == 1
+    bad = tmp_path / "bad.toml"
+    bad.write_text(f'extends = "{DEFAULT_RIG}"\n\n[[inject]]\nspec = "jump:tension1"\n')
+    assert main(["sim", "rig", "--config", str(bad), "--mode", "pid", "--duration", "1",
+                 "--out", str(tmp_path / "o")]) == 2
+    assert "[inject #1] spec" in capsys.readouterr().err
+    from caic.experiments.section6 import RIGS
+    run_file = tmp_path / "run.toml"
+    run_file.write_text((RIGS / "run_virtual.toml").read_text().replace('rig = "caic2dof.toml"', f'rig = "{DEFAULT_RIG}"')
+                        + '\n[[inject]]\nspec = "garbage:tension2,at=3"\n')
+    assert main(["run", "--config", str(run_file), "--lockstep", "--duration", "6", "--out", str(tmp_path / "r")]) == 4
+    assert json.loads((tmp_path / "r" / "fault.json").read_text())["cable"] == 2

@@ -63,7 +63,7 @@ def run(args) -> int:
     try:
         rf = load_run(args.config or DEFAULT_RUN)
         mode = args.mode or rf.run.mode
-        sc = section6.Scenario(mode, args.duration, inject=tuple(args.inject))
+        sc = section6.Scenario(mode, args.duration, inject=tuple(args.inject) + rf.inject)
         if sc.inject:   # checked before any bring-up
             from caic.config import load_rig
             from firmware_sim.inject import parse

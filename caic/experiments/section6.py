@@ -611,7 +611,11 @@ def inject_faults(rig, texts) -> None:
     naming --inject for a bad one."""
     if texts:
         from firmware_sim.inject import Injector, parse
-        rig.injector = Injector([parse(x, rig.n) for x in texts])
+        faults = [parse(x, rig.n) for x in texts]
+        if rig.injector is not None:   # the rig file's [[inject]] as well
+            rig.injector.faults += faults
+        else:
+            rig.injector = Injector(faults)
 
 
 def experiment(setup: Setup, sc: Scenario, link: Link, rig=None, progress=None,
