@@ -18,8 +18,13 @@ Plant faults:
   creep:cable<c>,rate=M                     its rest length grows by M [m/s]
   dead:motor<c>                             no torque (the winding open)
   runaway:motor<c>                          full duty, whatever is commanded
-(Frame, board, bus faults are the links' and are not here yet.) A TYPE that does not apply to its
-TARGET is a clear error (ValueError naming it).
+Frame faults, between the serial boards and the link (each feedback frame a board sends):
+  drop:frame,rate=P                         the frame lost (probability P per frame, default 1)
+  duplicate:frame,rate=P                    sent twice
+  delay:frame,cycles=D                      sent D frames later (the frames between come first)
+  corrupt:frame,rate=P                      one byte flipped (the CRC then fails at the host)
+(Board resets and a bus that goes are not here yet.) A TYPE that does not apply to its TARGET is a
+clear error (ValueError naming it).
 """
 from __future__ import annotations
 
@@ -32,9 +37,11 @@ SENSOR = {"off", "stuck", "garbage", "wrong", "slow", "delayed", "intermittent",
 APPLIES = {"off": ("tension", "encoder"), "stuck": ("tension", "encoder"), "garbage": ("tension",),
            "wrong": ("tension",), "slow": ("tension",), "delayed": ("tension",),
            "intermittent": ("tension",), "jump": ("encoder",), "snap": ("cable",), "creep": ("cable",),
-           "dead": ("motor",), "runaway": ("motor",)}
+           "dead": ("motor",), "runaway": ("motor",), "drop": ("frame",), "duplicate": ("frame",),
+           "delay": ("frame",), "corrupt": ("frame",)}
 PARAMS = {"wrong": {"offset": 0.0, "scale": 1.0}, "slow": {"every": 10.0}, "delayed": {"cycles": 1.0},
-          "intermittent": {"rate": 0.5}, "jump": {"counts": 1000.0}, "creep": {"rate": 1e-4}}
+          "intermittent": {"rate": 0.5}, "jump": {"counts": 1000.0}, "creep": {"rate": 1e-4},
+          "drop": {"rate": 1.0}, "duplicate": {"rate": 1.0}, "delay": {"cycles": 2.0}, "corrupt": {"rate": 1.0}}
 
 
 @dataclass
@@ -67,12 +74,12 @@ def parse(text: str, n_cables: int) -> Fault:
         raise ValueError(f"--inject {text!r}: expected TYPE:TARGET with TYPE one of {', '.join(APPLIES)}")
     name = target.rstrip("0123456789")
     digits = target[len(name):]
-    if name not in ("tension", "encoder", "cable", "motor") or not digits:
-        raise ValueError(f"--inject {text!r}: TARGET is tension<c>, encoder<c>, cable<c> or motor<c> "
-                         f"(c the cable, from 1); frame, board and bus faults are not built yet")
+    if not (name in ("tension", "encoder", "cable", "motor") and digits) and target != "frame":
+        raise ValueError(f"--inject {text!r}: TARGET is tension<c>, encoder<c>, cable<c>, motor<c> "
+                         f"(c the cable, from 1) or frame; board and bus faults are not built yet")
     if name not in APPLIES[kind]:
         raise ValueError(f"--inject {text!r}: {kind} applies to {' or '.join(APPLIES[kind])}, not {name}")
-    c = int(digits)
+    c = int(digits) if digits else 1
     if not 1 <= c <= n_cables:
         raise ValueError(f"--inject {text!r}: cable {c}: the rig has cables 1..{n_cables}")
     f = Fault(kind, name, c - 1, params=dict(PARAMS.get(kind, {})), text=text)
@@ -97,7 +104,7 @@ def parse(text: str, n_cables: int) -> Fault:
         else:
             raise ValueError(f"--inject {text!r}: {key}: not a parameter of {kind} "
                              f"({', '.join(['at', 'for', *f.params]) })")
-    if kind == "intermittent" and not 0 <= f.params["rate"] <= 1:
+    if "rate" in f.params and kind != "creep" and not 0 <= f.params["rate"] <= 1:
         raise ValueError(f"--inject {text!r}: rate must be in [0, 1]")
     if kind in ("slow", "delayed") and f.params[next(iter(f.params))] < 1:
         raise ValueError(f"--inject {text!r}: {next(iter(f.params))} must be >= 1")
@@ -150,6 +157,33 @@ class Injector:
             elif f.type == "jump":
                 values[i] = values[i] + int(p["counts"])
         return values
+
+    def frames(self, t: float, frame: bytes) -> list:
+        """The feedback frames a board sends now in place of `frame` (a serial board's): none,
+        one, two, a corrupted one, or ones held back from before."""
+        out = [frame]
+        for f in self.faults:
+            if f.target != "frame":
+                continue
+            if not f.active(t):
+                if f.type == "delay" and f.history:   # the fault is over: the held frames go out
+                    out = [*f.history, *out]
+                    f.history = []
+                continue
+            hit = self._rng.random() < f.params.get("rate", 1.0)
+            if f.type == "drop" and hit:
+                out = []
+            elif f.type == "duplicate" and hit:
+                out = out + out
+            elif f.type == "corrupt" and hit and out:
+                b = bytearray(out[0])
+                b[len(b) // 2] ^= 0x55 if b[len(b) // 2] not in (0x00, 0x55) else 0x0F   # not a COBS delimiter
+                out[0] = bytes(b)
+            elif f.type == "delay":
+                f.history.extend(out)
+                d = int(f.params["cycles"])
+                out, f.history = (f.history[:-d], f.history[-d:]) if len(f.history) > d else ([], f.history)
+        return out
 
     def plant(self, t: float, rig) -> None:
         """The physical faults at time t (cable, motor): applied to the MuJoCo model."""

@@ -95,7 +95,10 @@ class SerialBoard:
             self._sample = self.rig.sample()
         counts, codes = self._sample
         sl = self._slice(b)
-        os.write(self._ptys[b][0], encode_feedback(frame.seq, counts[sl], codes[sl], [self.status[b]] * self.sizes[b]))
+        fb = encode_feedback(frame.seq, counts[sl], codes[sl], [self.status[b]] * self.sizes[b])
+        injector = self.rig.injector   # frame faults between the board and the link (firmware_sim.inject)
+        for out in injector.frames(self.rig.time - self.rig.p.plant.pretension_s, fb) if injector else (fb,):
+            os.write(self._ptys[b][0], out)
         enabled = bool(self.status[b] & STATUS_ENABLED)
         for i, value in zip(range(sl.start, sl.stop), frame.duty):
             self.boards.latch(i, frame.kind if enabled else None, value)

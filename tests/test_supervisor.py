@@ -145,3 +145,21 @@ def test_a_rig_or_run_file_may_carry_its_faults(tmp_path, capsys):
                         + '\n[[inject]]\nspec = "garbage:tension2,at=3"\n')
     assert main(["run", "--config", str(run_file), "--lockstep", "--duration", "6", "--out", str(tmp_path / "r")]) == 4
     assert json.loads((tmp_path / "r" / "fault.json").read_text())["cable"] == 2
+
+
+def test_frame_faults_between_the_serial_board_and_the_link_are_counted_not_raised(tmp_path):
+    """Wall clock through the emulated serial board: a dropped feedback frame is a missed cycle
+    (run on the last feedback), a corrupted one fails its CRC and is counted, a duplicate is a stale
+    frame dropped; none of them stops a run that recovers within 5 cycles."""
+    from caic.experiments.section6 import RIGS
+    run_file = tmp_path / "run.toml"
+    run_file.write_text((RIGS / "run_serial.toml").read_text().replace('rig = "caic2dof.toml"', f'rig = "{DEFAULT_RIG}"'))
+    for fault, key in (("drop:frame,at=3,for=0.03", None), ("corrupt:frame,at=3,for=0.03", "bad_crc"),
+                       ("duplicate:frame,at=3,for=0.5", "stale")):
+        out = tmp_path / fault.split(":")[0]
+        assert main(["run", "--config", str(run_file), "--duration", "4", "--inject", fault, "--out", str(out)]) == 0
+        link = json.loads((out / "metrics.json").read_text())["link"]
+        if key is None:
+            assert link["missed_cycles"] >= 3
+        else:
+            assert link["frames"][key] >= 3
