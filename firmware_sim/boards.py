@@ -205,6 +205,18 @@ class BusDrives:
             with self._lock:
                 self._started = True
 
+    def _resets(self) -> None:
+        """Injected board resets due now (firmware_sim.inject): the drive reboots (boot-up message,
+        PRE-OPERATIONAL, its state machine back to SWITCH ON DISABLED)."""
+        injector = self.rig.injector
+        if injector is None:
+            return
+        for i in injector.resets(self.rig.time - self.rig.p.plant.pretension_s):
+            if i < len(self.nodes):
+                self.nodes[i].nmt.state = "INITIALISING"      # boot-up: 0x700 + id, [0x00]
+                self.nodes[i].nmt.state = "PRE-OPERATIONAL"
+                self.drives[i].state = "SWITCH ON DISABLED"
+
     def _new_session(self) -> None:
         """At a SYNC (under the lock): a master that has brought the drives up (NMT start) starts
         a new run, which starts from the calibration state, as on the real rig."""
@@ -379,12 +391,14 @@ class EmulatedBoards(BusDrives):
 
     def _on_sync(self, can_id, data, timestamp) -> None:
         with self._lock:
-            if any(n.nmt.state != "OPERATIONAL" for n in self.nodes):
+            if not any(n.nmt.state == "OPERATIONAL" for n in self.nodes):
                 return
+            self._resets()
             self._new_session()
             for i, d in enumerate(self.drives):   # 1. the RPDO latched with this SYNC
                 d.tick(self.rig.time)
-                d.command(self._cw[i])
+                if self.nodes[i].nmt.state == "OPERATIONAL":   # a drive not OPERATIONAL takes no PDO
+                    d.command(self._cw[i])
             counts, codes = self.rig.sample()      # 2. the inputs, sampled at the SYNC
             self.cycles += 1
             if self.on_sample is not None:
@@ -394,6 +408,8 @@ class EmulatedBoards(BusDrives):
             tpdo2 = self.cycles % self._tpdo2_every == 0
             for i, (node, d) in enumerate(zip(self.nodes, self.drives)):
                 self._check_faults(i, node, d, abs(force[i]) >= 0.999 * self._fmax, counts[i])
+                if node.nmt.state != "OPERATIONAL":   # a drive that is not sends no PDO
+                    continue
                 # the TPDO layouts of the EDS: 1A00 every SYNC, 1A01 every 10th (1801 type 10)
                 self.network.send_message(self._tpdo_cob[i][0], TPDO1.pack(d.statusword, counts[i], codes[i]))
                 if tpdo2:

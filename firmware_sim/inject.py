@@ -23,8 +23,12 @@ Frame faults, between the serial boards and the link (each feedback frame a boar
   duplicate:frame,rate=P                    sent twice
   delay:frame,cycles=D                      sent D frames later (the frames between come first)
   corrupt:frame,rate=P                      one byte flipped (the CRC then fails at the host)
-(Board resets and a bus that goes are not here yet.) A TYPE that does not apply to its TARGET is a
-clear error (ValueError naming it).
+Board faults (the emulated CAN drives):
+  reset:board<k>                            the k-th drive of the run file reboots at `at`: boot-up
+                                            message, PRE-OPERATIONAL, SWITCH ON DISABLED, its motor
+                                            free-wheeling and its TPDOs gone
+(A bus that goes is not here yet.) A TYPE that does not apply to its TARGET is a clear error
+(ValueError naming it).
 """
 from __future__ import annotations
 
@@ -38,7 +42,7 @@ APPLIES = {"off": ("tension", "encoder"), "stuck": ("tension", "encoder"), "garb
            "wrong": ("tension",), "slow": ("tension",), "delayed": ("tension",),
            "intermittent": ("tension",), "jump": ("encoder",), "snap": ("cable",), "creep": ("cable",),
            "dead": ("motor",), "runaway": ("motor",), "drop": ("frame",), "duplicate": ("frame",),
-           "delay": ("frame",), "corrupt": ("frame",)}
+           "delay": ("frame",), "corrupt": ("frame",), "reset": ("board",)}
 PARAMS = {"wrong": {"offset": 0.0, "scale": 1.0}, "slow": {"every": 10.0}, "delayed": {"cycles": 1.0},
           "intermittent": {"rate": 0.5}, "jump": {"counts": 1000.0}, "creep": {"rate": 1e-4},
           "drop": {"rate": 1.0}, "duplicate": {"rate": 1.0}, "delay": {"cycles": 2.0}, "corrupt": {"rate": 1.0}}
@@ -74,9 +78,10 @@ def parse(text: str, n_cables: int) -> Fault:
         raise ValueError(f"--inject {text!r}: expected TYPE:TARGET with TYPE one of {', '.join(APPLIES)}")
     name = target.rstrip("0123456789")
     digits = target[len(name):]
-    if not (name in ("tension", "encoder", "cable", "motor") and digits) and target != "frame":
+    if not (name in ("tension", "encoder", "cable", "motor", "board") and digits) and target != "frame":
         raise ValueError(f"--inject {text!r}: TARGET is tension<c>, encoder<c>, cable<c>, motor<c> "
-                         f"(c the cable, from 1) or frame; board and bus faults are not built yet")
+                         f"(c the cable, from 1), board<k> (the k-th drive) or frame; bus faults are "
+                         f"not built yet")
     if name not in APPLIES[kind]:
         raise ValueError(f"--inject {text!r}: {kind} applies to {' or '.join(APPLIES[kind])}, not {name}")
     c = int(digits) if digits else 1
@@ -157,6 +162,15 @@ class Injector:
             elif f.type == "jump":
                 values[i] = values[i] + int(p["counts"])
         return values
+
+    def resets(self, t: float) -> list:
+        """The drives (0-based) whose reset fault begins now: each once."""
+        out = []
+        for f in self.faults:
+            if f.type == "reset" and not f.done and f.active(t):
+                f.done = True
+                out.append(f.index)
+        return out
 
     def frames(self, t: float, frame: bytes) -> list:
         """The feedback frames a board sends now in place of `frame` (a serial board's): none,

@@ -679,3 +679,15 @@ def test_a_host_that_dies_leaves_its_last_command_pulling_until_the_drives_watch
         boards.stop()
         link.network.disconnect()
         net.disconnect()
+
+
+def test_a_drive_that_resets_mid_run_is_named_by_its_boot_up(tmp_path, capsys):
+    """reset:board2 (firmware_sim.inject): the drive reboots at 2 s (boot-up message, PRE-OPERATIONAL,
+    SWITCH ON DISABLED): the host stops the run naming node 2 and its boot-up, exit 3, the other
+    drives quick-stopped, the series written up to the stop."""
+    import json
+    out = tmp_path / "o"
+    assert main(["run", "--lockstep", "--duration", "5", "--inject", "reset:board2,at=2", "--out", str(out)]) == 3
+    assert "node 2: boot-up mid-run" in capsys.readouterr().err
+    ended = json.loads((out / "metrics.json").read_text())["ended"]
+    assert ended["how"] == "link fault" and 1.9 <= ended["at_s"] <= 2.1

@@ -126,6 +126,11 @@ class CanLink(Link):
 
     def _on_heartbeat(self, nid, state):
         self._last_hb[nid] = time.monotonic()
+        if self.opened and state == 0:   # a boot-up message mid-run (NMT state 0): the drive reset
+            with self._lock:
+                if self._fault is None:
+                    self._fault = f"node {nid}: boot-up mid-run: the drive reset (now PRE-OPERATIONAL, not enabled)"
+                    log.error(self._fault)
 
     # --- Link -------------------------------------------------------------------------------------
     def open(self) -> None:
