@@ -57,9 +57,12 @@ def test_when_the_hub_stops_caic_boards_says_so_in_one_line(tmp_path):
                             .replace("port = 29536", f"port = {port}"))
         boards = subprocess.Popen([*caic, "boards", "--config", str(run_file), "--out", str(tmp_path / "b")],
                                   stderr=subprocess.PIPE, text=True)
-        time.sleep(3.0)
-        hub.terminate()
+        first = boards.stderr.readline()   # connected to the hub: "boards: drives ... waiting for the master"
+        assert "waiting for the master" in first, first
+        time.sleep(0.5)
+        hub.terminate()   # the hub resets its connections as it stops (an orderly close would read as no frame)
         _, err = boards.communicate(timeout=30)
+        err = first + err
         assert boards.returncode == 3, err
         assert "Traceback" not in err and "the CAN bus failed" in err and len(err.strip().splitlines()) <= 4
     finally:
