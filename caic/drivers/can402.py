@@ -146,38 +146,65 @@ class CanLink(Link):
             # drives already enabled are stopped too: a failed bring-up leaves nothing pulling
             raise self._fail(f"bring-up failed {self._step}: {describe(exc)}") from exc
 
+    # the mode every drive is set to (0x6060, read back in 0x6061), and its name for messages
+    _mode_code, _mode_label = CST, "CST"
+
     def _bring_up(self) -> None:
+        """In PRE-OPERATIONAL, per drive: its PDOs as this host speaks them (`_configure_pdos`),
+        downloaded and read back (`_check_mapping`), the SYNC COB-ID, the period, the quick stop
+        option and the mode with its display read back, then the profile's own objects
+        (`_set_up_node`); then what the profile reads of all drives (`_after_set_up`) and NMT to
+        OPERATIONAL, every drive to OPERATION ENABLED (`_enable`)."""
         for node in self.nodes:
             nid = node.id
-            node.tpdo.read(from_od=True)
-            node.rpdo.read(from_od=True)
+            self._configure_pdos(node)
             node.setup_402_state_machine(read_pdos=False)
             node.emcy.add_callback(lambda e, nid=nid: self._on_emcy(nid, e))
             node.nmt.add_heartbeat_callback(lambda s, nid=nid: self._on_heartbeat(nid, s))
+        self._start_producing()
         for node in self.nodes:
             self._step = f"at node {node.id}: waiting 2 s for its heartbeat (is it powered, on the bus, id {node.id}?)"
             node.nmt.wait_for_heartbeat(timeout=2.0)
             # in PRE-OPERATIONAL: the PDO mapping this host speaks is downloaded, not assumed
-            self._step = f"at node {node.id}: downloading its PDO mapping (0x1400/0x1600, 0x1800/0x1A00, 0x1801/0x1A01)"
+            self._step = f"at node {node.id}: downloading its PDO mapping"
             node.rpdo.save()
             node.tpdo.save()
             self._step = f"at node {node.id}: reading its PDO mapping back"
             self._check_mapping(node)
-            self._step = (f"at node {node.id}: SDO set-up (0x1005 SYNC, 0x60C2 period, 0x605A quick stop, "
-                          f"0x6060 mode, 0x2103 RPDO timeout)")
+            self._step = f"at node {node.id}: SDO set-up (0x1005 SYNC, 0x60C2 period, 0x605A quick stop, 0x6060 mode)"
             node.sdo[0x1005].raw = SYNC_COB
-            node.sdo[0x605A].raw = self.quick_stop_option
             node.sdo[0x60C2][1].raw, node.sdo[0x60C2][2].raw = self._interpolation
-            node.sdo[0x6060].raw = CST
-            if node.sdo[0x6061].raw != CST:
-                raise LinkError(f"node {node.id}: 0x6061 reads mode {node.sdo[0x6061].raw} after 0x6060 = {CST} (CST)")
-            node.sdo[0x2103].raw = self.rpdo_timeout_ms
-            for kind, gains in self._board_gains.items():
-                index = LOOP_OBJECTS[kind]
-                for name, value in gains.items():
-                    self._step = f"at node {node.id}: writing its {kind} loop's {name} (0x{index:04X})"
-                    node.sdo[index][LOOP_GAINS[name]].raw = value
-        # each drive's own scales (n,): travel per count, tension per ADC code
+            node.sdo[0x605A].raw = self.quick_stop_option
+            node.sdo[0x6060].raw = self._mode_code
+            if node.sdo[0x6061].raw != self._mode_code:
+                raise LinkError(f"node {node.id}: 0x6061 reads mode {node.sdo[0x6061].raw} after 0x6060 = "
+                                f"{self._mode_code} ({self._mode_label})")
+            self._set_up_node(node)
+        self._after_set_up()
+        self._enable()
+
+    def _configure_pdos(self, node) -> None:
+        """The PDO maps this host speaks, before they are downloaded: the EDS's."""
+        node.tpdo.read(from_od=True)
+        node.rpdo.read(from_od=True)
+
+    def _start_producing(self) -> None:
+        """What the host starts sending before the drives are set up (nothing on this profile)."""
+
+    def _set_up_node(self, node) -> None:
+        """This project's board: its RPDO timeout and, with force_loop "board", the gains of its
+        tension loops."""
+        self._step = f"at node {node.id}: SDO set-up (0x2103 RPDO timeout)"
+        node.sdo[0x2103].raw = self.rpdo_timeout_ms
+        for kind, gains in self._board_gains.items():
+            index = LOOP_OBJECTS[kind]
+            for name, value in gains.items():
+                self._step = f"at node {node.id}: writing its {kind} loop's {name} (0x{index:04X})"
+                node.sdo[index][LOOP_GAINS[name]].raw = value
+
+    def _after_set_up(self) -> None:
+        """Each drive's own scales (n,): travel per count, tension per ADC code; the RPDO's first
+        values."""
         self._step = "reading the drives' scales (0x2101, 0x2102)"
         self.m_per_count = np.array([n.sdo[0x2102].raw for n in self.nodes])
         self.N_per_code = np.array([n.sdo[0x2101].raw for n in self.nodes])
@@ -185,7 +212,6 @@ class CanLink(Link):
             node.rpdo[1]["Modes of operation"].raw = CST
             node.rpdo[1]["Target torque"].raw = 0
             node.rpdo[1]["Target tension"].raw = 0
-        self._enable()
 
     def _enable(self) -> None:
         """NMT to OPERATIONAL, every drive to OPERATION ENABLED, then the cycle's own routing."""

@@ -23,7 +23,7 @@ import numpy as np
 from caic.drivers import LinkError, TORQUE, VELOCITY
 from caic.drivers.can402 import CanLink
 from caic.protocol import epos4
-from caic.protocol.cia402 import CW_ENABLE, CW_QUICK_STOP, SYNC_COB
+from caic.protocol.cia402 import CW_ENABLE, CW_QUICK_STOP
 
 HEARTBEAT_COB = 0x700   # + node id (CiA 301)
 NMT_OPERATIONAL = 0x05
@@ -59,7 +59,7 @@ class Epos4Link(CanLink):
                 raise ValueError(f"{name}: must be > 0, got {v!r}")
         self.mode = mode
         self.command = VELOCITY if mode == "csv" else TORQUE
-        self._mode_code = epos4.MODES[mode]
+        self._mode_code, self._mode_label = epos4.MODES[mode], mode.upper()
         self._eds = eds
         super().__init__(bus, node_ids, eds=eds, **kwargs)
         self.m_per_count = m_per_count
@@ -94,67 +94,52 @@ class Epos4Link(CanLink):
         pdo.trans_type = trans_type
         pdo.enabled = True
 
-    def _bring_up(self) -> None:
-        for node in self.nodes:
-            nid = node.id
-            # the PDO layouts this host speaks; the other PDOs off
-            node.rpdo.read(from_od=True)
-            node.tpdo.read(from_od=True)
-            for k, pdo in node.rpdo.map.items():
-                if k > 1:
-                    pdo.clear()
-                    pdo.enabled = False
-            for k, pdo in node.tpdo.map.items():
-                if k > 2:
-                    pdo.clear()
-                    pdo.enabled = False
-            self._map(node.rpdo[1], epos4.RPDO1_MAP, 1)
-            self._map(node.tpdo[1], epos4.TPDO1_MAP, 1)
-            self._map(node.tpdo[2], epos4.TPDO2_MAP, epos4.TPDO2_EVERY)
-            node.setup_402_state_machine(read_pdos=False)
-            node.emcy.add_callback(lambda e, nid=nid: self._on_emcy(nid, e))
-            node.nmt.add_heartbeat_callback(lambda s, nid=nid: self._on_heartbeat(nid, s))
-        # the host's heartbeat, consumed by every drive from here on (CiA 301: a consumer starts
-        # watching with the first heartbeat it receives)
+    def _configure_pdos(self, node) -> None:
+        """The PDO layouts this host speaks (caic.protocol.epos4); the other PDOs off."""
+        node.rpdo.read(from_od=True)
+        node.tpdo.read(from_od=True)
+        for k, pdo in node.rpdo.map.items():
+            if k > 1:
+                pdo.clear()
+                pdo.enabled = False
+        for k, pdo in node.tpdo.map.items():
+            if k > 2:
+                pdo.clear()
+                pdo.enabled = False
+        self._map(node.rpdo[1], epos4.RPDO1_MAP, 1)
+        self._map(node.tpdo[1], epos4.TPDO1_MAP, 1)
+        self._map(node.tpdo[2], epos4.TPDO2_MAP, epos4.TPDO2_EVERY)
+
+    def _start_producing(self) -> None:
+        """The host's heartbeat, consumed by every drive from here on (CiA 301: a consumer starts
+        watching with the first heartbeat it receives)."""
         self._step = "starting this host's heartbeat"
         self._heartbeat = self.network.send_periodic(HEARTBEAT_COB + self.host_node_id, [NMT_OPERATIONAL],
                                                      self._hb_ms / 1000.0)
-        limits = []
-        for node in self.nodes:
-            self._step = f"at node {node.id}: waiting 2 s for its heartbeat (is it powered, on the bus, id {node.id}?)"
-            node.nmt.wait_for_heartbeat(timeout=2.0)
-            self._step = f"at node {node.id}: downloading its PDO mapping (RPDO 1-4, TPDO 1-4)"
-            node.rpdo.save()
-            node.tpdo.save()
-            self._step = f"at node {node.id}: reading its PDO mapping back"
-            self._check_layouts(node)
-            self._step = (f"at node {node.id}: SDO set-up (0x1005 SYNC, 0x60C2 period, 0x605A quick stop, "
-                          f"0x6007 abort connection, 0x1016 heartbeat consumer, 0x6060 mode)")
-            node.sdo[0x1005].raw = SYNC_COB
-            node.sdo[0x60C2][1].raw, node.sdo[0x60C2][2].raw = self._interpolation
-            node.sdo[0x605A].raw = self.quick_stop_option
-            node.sdo[0x6007].raw = self.abort_option
-            node.sdo[0x1016][1].raw = (self.host_node_id << 16) | self._consumer_ms
-            node.sdo[0x6060].raw = self._mode_code
-            if node.sdo[0x6061].raw != self._mode_code:
-                raise LinkError(f"node {node.id}: 0x6061 reads mode {node.sdo[0x6061].raw} after 0x6060 = "
-                                f"{self._mode_code} ({self.mode.upper()})")
-            self._step = f"at node {node.id}: reading 0x6076 (motor rated torque) and 0x3001:02 (current limit)"
-            rated = node.sdo[0x6076].raw
-            if rated <= 0:
-                raise LinkError(f"node {node.id}: 0x6076 (motor rated torque) reads {rated}: the drive's motor "
-                                f"data are not set")
-            per_mille = self._torque_mNm * 1e6 / rated   # [uNm] / [uNm] * 1000
-            if self._per_mille is not None and abs(per_mille - self._per_mille) > 1e-9 * per_mille:
-                raise LinkError(f"node {node.id}: 0x6076 = {rated} uNm differs from the other drives'")
-            self._per_mille = per_mille
-            limits.append(node.sdo[0x3001][2].raw)
-        self.current_limit_mA = limits
+        self.current_limit_mA = []
+
+    def _set_up_node(self, node) -> None:
+        """What a drive does without this host (0x6007), whose heartbeat it consumes (0x1016:01),
+        its rated torque (0x6076, the base of 0x6071) and current limit (0x3001:02)."""
+        self._step = f"at node {node.id}: SDO set-up (0x6007 abort connection, 0x1016 heartbeat consumer)"
+        node.sdo[0x6007].raw = self.abort_option
+        node.sdo[0x1016][1].raw = (self.host_node_id << 16) | self._consumer_ms
+        self._step = f"at node {node.id}: reading 0x6076 (motor rated torque) and 0x3001:02 (current limit)"
+        rated = node.sdo[0x6076].raw
+        if rated <= 0:
+            raise LinkError(f"node {node.id}: 0x6076 (motor rated torque) reads {rated}: the drive's motor "
+                            f"data are not set")
+        per_mille = self._torque_mNm * 1e6 / rated   # [uNm] / [uNm] * 1000
+        if self._per_mille is not None and abs(per_mille - self._per_mille) > 1e-9 * per_mille:
+            raise LinkError(f"node {node.id}: 0x6076 = {rated} uNm differs from the other drives'")
+        self._per_mille = per_mille
+        self.current_limit_mA.append(node.sdo[0x3001][2].raw)
+
+    def _after_set_up(self) -> None:
         for node in self.nodes:
             node.rpdo[1]["Controlword"].raw = 0
-        self._enable()
 
-    def _check_layouts(self, node) -> None:
+    def _check_mapping(self, node) -> None:
         """Every entry of the PDOs this host uses, read back (CanLink._read_back): the counts, the
         entries and transmission types downloaded, each COB-ID enabled."""
         want = {}
