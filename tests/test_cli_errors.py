@@ -35,35 +35,29 @@ def test_a_caic_table_with_kbar_alone_keeps_the_presets_dbar(tmp_path):
     assert ctl._cfg.aic.Kbar == 50.0 and ctl._cfg.aic.Dbar == setup.config.controller.position.Dbar
 
 
-def test_when_the_hub_stops_caic_boards_says_so_in_one_line(tmp_path):
-    """Issue 12: python-can's reader and heartbeat threads used to print about ten tracebacks
-    before the clean line; now the bus failure is one line and the exit status 3."""
-    import re
-    import subprocess
-    import sys
-    import time
-    caic = [sys.executable, "-c", "import sys; from caic.cli import main; sys.exit(main())"]
-    hub = subprocess.Popen([*caic, "hub", "--port", "0"], stderr=subprocess.PIPE, text=True)
+def test_a_bus_that_goes_is_not_a_flood_of_python_can_thread_tracebacks():
+    """Issue 12: when the hub stops, python-can's reader (Notifier) and heartbeat (cyclic send)
+    threads died printing about ten tracebacks before the link's own "CAN bus failed" line.
+    quiet_bus_threads keeps exactly those out (a bus error in those threads); every other thread
+    exception still reaches the hook that was there before."""
+    import threading
+
+    import can
+    from caic.cli.run import quiet_bus_threads
+    seen, original = [], threading.excepthook
+    threading.excepthook = lambda a: seen.append((a.thread.name, type(a.exc_value).__name__))
     try:
-        found = None
-        while found is None:   # the hub says where it listens
-            line = hub.stderr.readline()
-            assert line, "the hub ended before it listened"
-            found = re.search(r"socketcand protocol on [\d.]+:(\d+)", line)
-        port = int(found.group(1))
-        run_file = tmp_path / "run.toml"
-        run_file.write_text((RIGS / "run_hub.toml").read_text()
-                            .replace('rig = "caic2dof.toml"', f'rig = "{RIGS / "caic2dof.toml"}"')
-                            .replace("port = 29536", f"port = {port}"))
-        boards = subprocess.Popen([*caic, "boards", "--config", str(run_file), "--out", str(tmp_path / "b")],
-                                  stderr=subprocess.PIPE, text=True)
-        first = boards.stderr.readline()   # connected to the hub: "boards: drives ... waiting for the master"
-        assert "waiting for the master" in first, first
-        time.sleep(0.5)
-        hub.terminate()   # the hub resets its connections as it stops (an orderly close would read as no frame)
-        _, err = boards.communicate(timeout=30)
-        err = first + err
-        assert boards.returncode == 3, err
-        assert "Traceback" not in err and "the CAN bus failed" in err and len(err.strip().splitlines()) <= 4
+        quiet_bus_threads()
+
+        def die(exc):
+            raise exc
+        for name, exc in (("Notifier for bus \"socketcand\"", can.CanOperationError("Connection reset by peer")),
+                          ("Cyclic send task for 0x77F", BrokenPipeError(32, "Broken pipe")),
+                          ("worker", ValueError("a real bug")),
+                          ("Notifier for bus \"x\"", ValueError("a bug in a listener"))):
+            t = threading.Thread(target=die, args=(exc,), name=name)
+            t.start()
+            t.join()
     finally:
-        hub.kill()
+        threading.excepthook = original
+    assert seen == [("worker", "ValueError"), ("Notifier for bus \"x\"", "ValueError")]

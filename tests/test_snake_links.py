@@ -15,7 +15,7 @@ from caic.experiments.section6 import RIGS, Scenario
 def test_the_snake_runs_through_30_drives_or_two_serial_boards(run_file):
     rf = load_run(RIGS / run_file)
     run, doc = hardware.run(rf, Scenario("position", 3.0), lockstep=True)
-    assert run.ended.how == "completed" and run.n_cables == 30
+    assert run.ended.how == "completed" and run.n_cables == 30, run.ended.message
     assert doc["tension_min_N"] > 10.0 and doc["constraint_violations"] == 0
     assert len(doc["segments"]) == 10 and doc["stability"]["stands"]
 

@@ -82,6 +82,9 @@ class CanLink(Link):
         self.nodes = [BaseNode402(nid, self._object_dictionary(eds, nid)) for nid in self.ids]
         for node in self.nodes:
             self.network.add_node(node)
+            # canopen waits 0.4 s for each state change and 0.8 s for the last: a loaded host with
+            # 30 drives on one bus missed that at bring-up; a drive that answers at all does so in ms
+            node.TIMEOUT_SWITCH_STATE_SINGLE, node.TIMEOUT_SWITCH_STATE_FINAL = 2.0, 4.0
         self.heartbeat_timeout = heartbeat_timeout
         self.rpdo_timeout_ms = rpdo_timeout_ms
         self._bringup_period = sync_during_bringup
