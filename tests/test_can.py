@@ -690,4 +690,6 @@ def test_a_drive_that_resets_mid_run_is_named_by_its_boot_up(tmp_path, capsys):
     assert main(["run", "--lockstep", "--duration", "5", "--inject", "reset:board2,at=2", "--out", str(out)]) == 3
     assert "node 2: boot-up mid-run" in capsys.readouterr().err
     ended = json.loads((out / "metrics.json").read_text())["ended"]
-    assert ended["how"] == "link fault" and 1.9 <= ended["at_s"] <= 2.1
+    # at 2 s of the plant's clock from the release, which runs ahead of the run's by the SYNCs of
+    # the bring-up (0.1-0.2 s)
+    assert ended["how"] == "link fault" and 1.7 <= ended["at_s"] <= 2.05
