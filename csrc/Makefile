@@ -1,5 +1,6 @@
 # The caic core: builds and tests with make alone, no Python.
-#   make test    C unit tests: double, float, and sanitizer (address, undefined, float-divide-by-zero)
+#   make test    C unit tests: double (floating-point exceptions trapped), float, and sanitizer
+#                (address, undefined, float-divide-by-zero)
 #   make cross   Cortex-M4F float build, size and stack figures, tests on an emulated mps2-an386
 #   make bench   the per-actuator-step timing of the core, -O3 (bench/bench_cycle.py runs it)
 CC ?= cc
@@ -23,7 +24,7 @@ all: test
 
 $(BUILD)/double/tests: $(SRC) $(TESTS) $(HDRS)
 	@mkdir -p $(@D)
-	$(CC) $(WARN) -O2 $(CPPFLAGS) -o $@ $(SRC) $(TESTS) $(LDLIBS)
+	$(CC) $(WARN) -O2 -DCTEST_TRAP_FP $(CPPFLAGS) -o $@ $(SRC) $(TESTS) $(LDLIBS)
 
 $(BUILD)/float/tests: $(SRC) $(TESTS) $(HDRS)
 	@mkdir -p $(@D)

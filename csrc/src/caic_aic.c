@@ -79,7 +79,7 @@ static inline caic_real nonfinite_mark(const caic_real *v, size_t n)
 }
 
 /* 0 when u, w[4] and wdot[4] of one actuator are all finite, NaN otherwise. The values are summed
- * first (one subtraction, no long dependency chain): a non-finite value always makes the sum
+ * first (one test, no long dependency chain): a non-finite value always makes the sum
  * non-finite; finite values only do so past 1/9 of the largest caic_real, far beyond any physical
  * force or estimate, which is then reported as an overflow too. */
 static inline caic_real nonfinite_mark9(caic_real u, const caic_real *w, const caic_real *wd)

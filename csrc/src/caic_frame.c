@@ -1,6 +1,7 @@
 /* The serial board protocol; see caic_frame.h. */
 #include "caic/caic_frame.h"
 
+#include <math.h>
 #include <string.h>
 
 uint16_t caic_crc16(const uint8_t *p, size_t n)
@@ -199,7 +200,7 @@ static int accept(caic_frame_rx *rx, caic_frame_cmd *cmd, caic_frame_fb *fb)
         }
         for (i = 0; i < CAIC_FRAME_N_GAINS; ++i) {
             gains[i] = bits_float(get_u32(raw + 3u + 4u * i));
-            if (!(gains[i] - gains[i] == 0.0f)) {   /* NaN or infinite */
+            if (!isfinite(gains[i])) {   /* NaN or infinite (a quiet test) */
                 rx->bad_length++;
                 return 0;
             }

@@ -49,6 +49,13 @@ typedef struct {
         }                                                                                \
     } while (0)
 
+/* the test now running (named by the floating-point trap's handler) */
+extern const char *ctest_current;
+
+/* The current test provokes a floating-point exception on purpose (an overflow it checks is
+ * rejected): the trapping build lets it through until the test ends. */
+void ctest_fp_expected(void);
+
 void ctest_run(const char *suite, const ctest_case *cases, int count, int *passed, int *failed);
 
 #endif

@@ -221,6 +221,7 @@ static void overflowing_result_is_rejected_with_state_untouched(ctest *t)
     caic_real x1[2] = {CAIC_R(0.01), CAIC_R(0.01)}, x2[2] = {CAIC_R(0.1), OVERFLOWING};
     caic_real u[2];
     caic_aic_cfg c = golden_cfg();
+    ctest_fp_expected();   /* the overflow is the point */
     CHECK(t, caic_aic_init(&s, &c, 2u, buf, w0) == CAIC_OK);
     memcpy(&before, &s, sizeof s);
     memcpy(buf_before, buf, sizeof buf);

@@ -12,8 +12,8 @@
 #include <math.h>
 #include <stddef.h>
 
-/* Every non-finite check below relies on IEEE semantics (NaN != NaN, inf - inf is NaN), which
- * -ffast-math (-ffinite-math-only) lets the compiler assume away: such a build would pass NaN
+/* Every non-finite check below relies on IEEE semantics (isfinite, NaN propagating through sums),
+ * which -ffast-math (-ffinite-math-only) lets the compiler assume away: such a build would pass NaN
  * straight into the integrators. Build the core without it (per-file flags if need be). */
 #if defined(__FAST_MATH__) || defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__
 #error "caic: the core needs IEEE NaN and infinity; build it without -ffast-math / -ffinite-math-only"
@@ -95,14 +95,17 @@ const char *caic_status_str(caic_status st);
 int caic_status_is_config(caic_status st);
 
 /**
- * The one non-finite test of the core: 0 for a finite x, NaN for NaN or +-inf (x - x). Summed over
- * many values it checks them all without a branch per value: the sum is 0 exactly when every term
- * is finite. Results are compared with `!= CAIC_R(0.0)`, never with isfinite().
+ * The one non-finite test of the core: 0 for a finite x, NaN for NaN or +-inf. Summed over many
+ * values it checks them all without a branch per value: the sum is 0 exactly when every term is
+ * finite; results are compared with `!= CAIC_R(0.0)` (a quiet comparison). The test itself is
+ * quiet too (C99 isfinite, no arithmetic on x): handing the core NaN or infinity to reject raises
+ * no floating-point exception, so a target's sticky exception flags (FPSCR on a Cortex-M4F) and
+ * the trapping test build keep meaning "the core computed something invalid".
  */
-static inline caic_real caic_nonfinite(caic_real x) { return x - x; }
+static inline caic_real caic_nonfinite(caic_real x) { return isfinite(x) ? CAIC_R(0.0) : (caic_real)NAN; }
 
 /** True when x is neither NaN nor infinite. */
-#define CAIC_FINITE(x) (caic_nonfinite(x) == CAIC_R(0.0))
+#define CAIC_FINITE(x) (isfinite(x) != 0)
 
 #ifdef __cplusplus
 }
