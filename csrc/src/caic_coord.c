@@ -146,6 +146,7 @@ caic_status caic_coord_step(caic_coord *s, const caic_coord_in *in, caic_coord_o
     }
     st = caic_pid_step_ff(&s->pid, tnom, in->T_N, ff, in->saturated, out->cmd);
     if (st != CAIC_OK) { /* the staged law step is dropped: the state is as it was */
+        if (st == CAIC_ERR_NONFINITE) st = CAIC_ERR_OVERFLOW;   /* the inputs were finite: T_nom was not */
         s->aic.cfg.Kbar = kbar0;
         s->aic.cfg.Dbar = dbar0;
         return st;

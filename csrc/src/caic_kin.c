@@ -94,6 +94,15 @@ static caic_status check_chain(const caic_kin_chain *c, const caic_real *v, size
     return z == CAIC_R(0.0) ? CAIC_OK : CAIC_ERR_NONFINITE;
 }
 
+/* CAIC_ERR_OVERFLOW when finite inputs gave a non-finite output (a chain of absurd size) */
+static caic_status finite_out(const caic_real *v, size_t n)
+{
+    size_t i;
+    caic_real z = CAIC_R(0.0);
+    for (i = 0; i < n; ++i) z += caic_nonfinite(v[i]);
+    return z == CAIC_R(0.0) ? CAIC_OK : CAIC_ERR_OVERFLOW;
+}
+
 /* lengths (and rates if td) of every cable from the frames */
 static void cable_runs(const caic_kin_chain *c, const disc_frame *f, int with_rates, caic_real *l,
                        caic_real *ldot)
@@ -113,7 +122,9 @@ static void cable_runs(const caic_kin_chain *c, const disc_frame *f, int with_ra
                 len += run;
                 if (with_rates) {
                     for (a = 0; a < 3; ++a) dv[a] = cv[a] - pv[a];
-                    rate += (d[0] * dv[0] + d[1] * dv[1] + d[2] * dv[2]) / run;
+                    if (run > CAIC_R(0.0)) {   /* two holes at one point: no direction, no rate */
+                        rate += (d[0] * dv[0] + d[1] * dv[1] + d[2] * dv[2]) / run;
+                    }
                     for (a = 0; a < 3; ++a) pv[a] = cv[a];
                 }
                 for (a = 0; a < 3; ++a) prev[a] = cur[a];
@@ -151,7 +162,7 @@ caic_status caic_kin_lengths(const caic_kin_chain *c, const caic_real *theta, ca
     if (l == NULL) return CAIC_ERR_NULL;
     chain_frames(c, theta, NULL, f);
     cable_runs(c, f, 0, l, NULL);
-    return CAIC_OK;
+    return finite_out(l, 3u * c->n_seg);
 }
 
 caic_status caic_kin_rates(const caic_kin_chain *c, const caic_real *theta,
@@ -165,7 +176,8 @@ caic_status caic_kin_rates(const caic_kin_chain *c, const caic_real *theta,
     if (l == NULL || ldot == NULL) return CAIC_ERR_NULL;
     chain_frames(c, theta, theta_dot, f);
     cable_runs(c, f, 1, l, ldot);
-    return CAIC_OK;
+    st = finite_out(l, 3u * c->n_seg);
+    return st != CAIC_OK ? st : finite_out(ldot, 3u * c->n_seg);
 }
 
 caic_status caic_kin_jacobian(const caic_kin_chain *c, const caic_real *theta, caic_real *J)
@@ -186,7 +198,7 @@ caic_status caic_kin_jacobian(const caic_kin_chain *c, const caic_real *theta, c
         for (i = 0; i < nc; ++i) J[i * nj + m] = ld[i];
         td[m] = CAIC_R(0.0);
     }
-    return CAIC_OK;
+    return finite_out(J, nc * nj);
 }
 
 caic_status caic_kin_poses(const caic_kin_chain *c, const caic_real *theta, caic_real *T)
@@ -207,5 +219,5 @@ caic_status caic_kin_poses(const caic_kin_chain *c, const caic_real *theta, caic
         m[12] = m[13] = m[14] = CAIC_R(0.0);
         m[15] = CAIC_R(1.0);
     }
-    return CAIC_OK;
+    return finite_out(T, 16u * c->n_seg);
 }

@@ -20,8 +20,10 @@ typedef struct {
 
 #ifdef CAIC_REAL_FLOAT
 #define CTEST_RTOL 2e-4
+#define CTEST_HUGE 3e38f   /* finite, and a few times it is not */
 #else
 #define CTEST_RTOL 1e-10
+#define CTEST_HUGE 1e308
 #endif
 
 #define CHECK(t, cond)                                                        \

@@ -236,7 +236,33 @@ static void an_impedance_change_ramps_and_a_bad_one_changes_nothing(ctest *t)
     CHECK_CLOSE(t, s.cfg.aic.Kbar, 1700.0, CTEST_RTOL, 1.0);
 }
 
+/* found by fuzzing: finite inputs whose nominal tension overflows are an overflow, not a
+ * non-finite input, and change nothing */
+static void a_nominal_tension_that_overflows_is_an_overflow(ctest *t)
+{
+    static caic_coord s, before;
+    const caic_coord_cfg c = position_cfg();
+    const caic_real huge = CTEST_HUGE;
+    const caic_real pre[3] = {huge, huge, huge};
+    const caic_real l[3] = {CAIC_R(0.031), CAIC_R(0.030), CAIC_R(0.029)};
+    const caic_real ld[3] = {CAIC_R(0.030), CAIC_R(0.030), CAIC_R(0.030)};
+    const caic_real zero[3] = {CAIC_R(0.0), CAIC_R(0.0), CAIC_R(0.0)};
+    const caic_real T[3] = {CAIC_R(90.0), CAIC_R(100.0), CAIC_R(110.0)};
+    caic_real cmd[3], u[3], w[12];
+    caic_coord_in in = {l, T, ld, zero, NULL};
+    caic_coord_out out = {cmd, u, NULL, NULL, NULL, NULL};
+    ctest_fp_expected();   /* the overflow is the point */
+    CHECK(t, caic_coord_init(&s, &c, 3u, pre, w0) == CAIC_OK);
+    s.cfg.ff_cmd_per_N = CAIC_R(10.0);   /* ff * T_nom overflows */
+    memcpy(&before, &s, sizeof s);
+    CHECK(t, caic_coord_step(&s, &in, &out) == CAIC_ERR_OVERFLOW);
+    CHECK(t, caic_coord_estimates(&s, w) == CAIC_OK);
+    CHECK(t, memcmp(w, w0, sizeof w) == 0);   /* the estimates as they were */
+    CHECK(t, s.cur == before.cur && s.primed == before.primed);
+}
+
 const ctest_case coord_cases[] = {
+    {"a_nominal_tension_that_overflows_is_an_overflow", a_nominal_tension_that_overflows_is_an_overflow},
     {"an_impedance_change_ramps_and_a_bad_one_changes_nothing", an_impedance_change_ramps_and_a_bad_one_changes_nothing},
     {"the_monitor_sums_each_segment_of_a_chain_on_its_own", the_monitor_sums_each_segment_of_a_chain_on_its_own},
     {"a_long_cable_raises_its_nominal_tension_and_winds_in", a_long_cable_raises_its_nominal_tension_and_winds_in},

@@ -103,6 +103,21 @@ static void bad_segments_and_nonfinite_angles_are_rejected(ctest *t)
     CHECK(t, l[0] == CAIC_R(7.0));
 }
 
+/* found by fuzzing: a chain of absurd size overflowed to infinite lengths and said CAIC_OK */
+static void a_chain_whose_lengths_overflow_says_so(ctest *t)
+{
+    caic_kin_chain c;
+    const caic_kin_segment huge[1] = {{CTEST_HUGE, CAIC_R(0.015), CAIC_R(0.0)}};
+    const caic_real th[2] = {CAIC_R(0.5), CAIC_R(0.5)}, td[2] = {CAIC_R(1.0), CAIC_R(1.0)};
+    caic_real l[3], ld[3], J[6], T[16];
+    ctest_fp_expected();   /* the overflow is the point */
+    CHECK(t, caic_kin_init(&c, huge, 1u) == CAIC_OK);   /* finite and > 0: a valid, if absurd, R */
+    CHECK(t, caic_kin_lengths(&c, th, l) == CAIC_ERR_OVERFLOW);
+    CHECK(t, caic_kin_rates(&c, th, td, l, ld) == CAIC_ERR_OVERFLOW);
+    CHECK(t, caic_kin_jacobian(&c, th, J) == CAIC_ERR_OVERFLOW);
+    CHECK(t, caic_kin_poses(&c, th, T) == CAIC_OK);   /* the frames do not depend on R */
+}
+
 static void disc_poses_are_the_products_of_eq_1(ctest *t)
 {
     caic_kin_chain c;
@@ -140,5 +155,6 @@ const ctest_case kin_cases[] = {
     {"jacobian_times_rates_equals_rates", jacobian_times_rates_equals_rates},
     {"bad_segments_and_nonfinite_angles_are_rejected", bad_segments_and_nonfinite_angles_are_rejected},
     {"disc_poses_are_the_products_of_eq_1", disc_poses_are_the_products_of_eq_1},
+    {"a_chain_whose_lengths_overflow_says_so", a_chain_whose_lengths_overflow_says_so},
 };
 const int kin_case_count = (int)(sizeof kin_cases / sizeof kin_cases[0]);

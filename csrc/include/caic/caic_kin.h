@@ -34,6 +34,10 @@ typedef struct {
     caic_kin_segment seg[CAIC_KIN_MAX_SEG];
 } caic_kin_chain;
 
+/* Every function below returns CAIC_ERR_NONFINITE for a NaN or infinite input (nothing written)
+ * and CAIC_ERR_OVERFLOW when finite inputs gave a non-finite output (a chain of absurd size:
+ * the outputs are then not to be used). */
+
 /** Validate and copy n_seg segments (1..CAIC_KIN_MAX_SEG); on error *c is unchanged. */
 caic_status caic_kin_init(caic_kin_chain *c, const caic_kin_segment *segs, size_t n_seg);
 
