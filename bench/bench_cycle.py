@@ -8,7 +8,9 @@
   a different array every call.
 - NumPy: the same for the pure-NumPy reference in tests/reference.py, and the ratio.
 - Instructions per actuator-step under callgrind, which do not depend on how busy the machine is
-  (the wall-clock figures here vary by up to 2x between runs on a shared VM).
+  (the wall-clock figures here vary by up to 2x between runs on a shared VM), and per cycle of the
+  supervisor and the coordinator, on the host (callgrind) and on the emulated Cortex-M4F (qemu
+  -icount, csrc/bench/bench_m4f.c; the same cycles, csrc/bench/scenario.h).
 Targets on the project's machine: C <= 25 ns per actuator-step, AIC.step(n=3) <= 2 us, and at
 least 20x faster than the NumPy reference at n=3. This script reports; it asserts nothing.
 """
@@ -70,13 +72,28 @@ def instructions() -> dict | None:
     return {n: (_callgrind("--count", n, 2000) - _callgrind("--count", n, 0)) / (2000 * n) for n in (1, 3, 300)}
 
 
-def sup_instructions() -> dict | None:
-    """The supervisor's instructions per cycle (callgrind, 2000 steps less 0), for 3 and 30
-    actuators: its cost beside the law's."""
+def cycle_instructions() -> dict | None:
+    """Instructions per cycle of the supervisor and of the whole coordinator step (callgrind, 2000
+    steps less 0), for 3 and 30 actuators: the supervisor's cost beside the law's."""
     import shutil
     if shutil.which("valgrind") is None:
         return None
-    return {m: (_callgrind("--count-sup", m, 2000) - _callgrind("--count-sup", m, 0)) / 2000 for m in (3, 30)}
+    return {what: {m: (_callgrind(f"--count-{what}", m, 2000) - _callgrind(f"--count-{what}", m, 0)) / 2000
+                   for m in (3, 30)} for what in ("sup", "coord")}
+
+
+def m4f_instructions() -> dict | None:
+    """The same cycles on the emulated Cortex-M4F (csrc `make m4f-count`: qemu -icount, the float
+    build): {"supervisor": {m: n}, "coordinator": {m: n}}. None without the cross tools."""
+    import shutil
+    if shutil.which("arm-none-eabi-gcc") is None or shutil.which("qemu-system-arm") is None:
+        return None
+    out = subprocess.run(["make", "-s", "--no-print-directory", "-C", str(ROOT / "csrc"), "m4f-count"],
+                         check=True, capture_output=True, text=True).stdout
+    res: dict = {}
+    for what, m, n in re.findall(r"m4f (\w+) m=(\d+) instructions_per_cycle=(\d+)", out):
+        res.setdefault(what, {})[int(m)] = int(n)
+    return res
 
 
 def per_call_ns(make, n, fresh: bool, batches=200, calls=50) -> float:
@@ -103,7 +120,9 @@ def main() -> int:
     c = c_core()
     print("counting instructions under callgrind ...", file=sys.stderr)
     ins = instructions()
-    sup = sup_instructions()
+    cyc = cycle_instructions()
+    print("counting instructions on the emulated Cortex-M4F ...", file=sys.stderr)
+    m4f = m4f_instructions()
     rows = []
     for n in NS:
         print(f"timing Python and NumPy steps, n={n} ...", file=sys.stderr)
@@ -128,9 +147,14 @@ def main() -> int:
     if ins:
         print("instructions per actuator-step (callgrind): "
               + ", ".join(f"n={n}: {v:.0f}" for n, v in ins.items()))
-    if sup:
-        print("supervisor instructions per cycle (callgrind, every check made): "
-              + ", ".join(f"m={m}: {v:.0f}" for m, v in sup.items()))
+    if cyc:
+        print("instructions per cycle on the host (callgrind): supervisor (every check made) "
+              + ", ".join(f"m={m}: {v:.0f}" for m, v in cyc["sup"].items())
+              + "; coordinator " + ", ".join(f"m={m}: {v:.0f}" for m, v in cyc["coord"].items()))
+    if m4f:
+        print("instructions per cycle on the Cortex-M4F (qemu -icount): "
+              + "; ".join(f"{what} " + ", ".join(f"m={m}: {v}" for m, v in d.items())
+                          for what, d in m4f.items()))
     n3 = next(r for r in rows if r["n"] == 3)
     targets = {
         "c_ns_per_actuator_step_max": 25.0, "python_step_us_n3_max": 2.0, "speedup_n3_min": 20.0,
@@ -139,7 +163,9 @@ def main() -> int:
             "python_step_us_n3": n3["python_step_us"] <= 2.0,
             "speedup_n3": n3["speedup_vs_numpy"] >= 20.0}}
     path = results_file.write("cycle", {"rows": rows, "instructions_per_actuator_step": ins,
-                                        "supervisor_instructions_per_cycle": sup,
+                                        "supervisor_instructions_per_cycle": cyc and cyc["sup"],
+                                        "coordinator_instructions_per_cycle": cyc and cyc["coord"],
+                                        "m4f_instructions_per_cycle": m4f,
                                         "targets": targets})
     print(f"targets met: {targets['met']}")
     print(f"wrote {path}")

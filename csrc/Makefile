@@ -1,8 +1,12 @@
 # The caic core: builds and tests with make alone, no Python.
 #   make test    C unit tests: double (floating-point exceptions trapped), float, and sanitizer
 #                (address, undefined, float-divide-by-zero)
-#   make cross   Cortex-M4F float build, size and stack figures, tests on an emulated mps2-an386
+#   make cross   Cortex-M4F float build, size and stack figures, tests on an emulated mps2-an386,
+#                instructions per cycle of the supervisor and the coordinator there (m4f-count)
 #   make bench   the per-actuator-step timing of the core, -O3 (bench/bench_cycle.py runs it)
+#   make fuzz-smoke  each libFuzzer target (clang, address + undefined sanitizers) for FUZZ_SMOKE_S
+#                seconds on the repository's corpus: 15 s each, 60 s in all (make test runs it)
+#   make fuzz    each target for FUZZ_S seconds (300), then merges what it found into fuzz/corpus/
 CC ?= cc
 BUILD ?= build
 SRC := src/caic_aic.c src/caic_pid.c src/caic_kin.c src/caic_coord.c src/caic_frame.c src/caic_sup.c src/caic_status.c
@@ -19,7 +23,8 @@ ARM_FLAGS := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard -DCAIC_R
 QEMU := qemu-system-arm
 QEMU_TIMEOUT ?= 120
 
-.PHONY: all law-eval test test-double test-float test-sanitize test-fast-math cross bench clean
+.PHONY: all law-eval test test-double test-float test-sanitize test-fast-math cross bench clean \
+    fuzz fuzz-smoke m4f-count
 all: test
 
 $(BUILD)/double/tests: $(SRC) $(TESTS) $(HDRS)
@@ -65,7 +70,16 @@ $(BUILD)/arm/tests.elf: $(ARM_OBJ) $(TESTS) arm/startup.c arm/mps2.ld $(HDRS)
 	$(ARM_CC) $(WARN) -Wdouble-promotion $(ARM_FLAGS) -O2 $(CPPFLAGS) --specs=rdimon.specs -T arm/mps2.ld \
 	    -o $@ arm/startup.c $(TESTS) $(ARM_OBJ) -lm
 
-cross: $(BUILD)/arm/tests.elf
+$(BUILD)/arm/bench_m4f.elf: $(ARM_OBJ) bench/bench_m4f.c bench/scenario.h arm/startup.c arm/mps2.ld $(HDRS)
+	$(ARM_CC) $(WARN) -Wdouble-promotion $(ARM_FLAGS) -O2 $(CPPFLAGS) --specs=rdimon.specs -T arm/mps2.ld \
+	    -o $@ arm/startup.c bench/bench_m4f.c $(ARM_OBJ) -lm
+# instructions per cycle on the M4F: qemu -icount makes guest time count instructions
+m4f-count: $(BUILD)/arm/bench_m4f.elf
+	@echo "== Cortex-M4F instructions per cycle (qemu-system-arm -icount shift=0, float build, -O2)"
+	@timeout $(QEMU_TIMEOUT) $(QEMU) -M mps2-an386 -cpu cortex-m4 -icount shift=0 -nographic -monitor none \
+	    -serial none -semihosting-config enable=on,target=native -kernel $<
+
+cross: $(BUILD)/arm/tests.elf $(BUILD)/arm/bench_m4f.elf
 	@echo "== Cortex-M4F core size (arm-none-eabi-size, bytes)"
 	@$(ARM_SIZE) -t $(ARM_OBJ)
 	@echo "== Cortex-M4F worst stack use per function (-fstack-usage, bytes)"
@@ -73,6 +87,7 @@ cross: $(BUILD)/arm/tests.elf
 	@echo "== C tests on qemu-system-arm -M mps2-an386 (float build)"
 	timeout $(QEMU_TIMEOUT) $(QEMU) -M mps2-an386 -cpu cortex-m4 -nographic -monitor none -serial none \
 	    -semihosting-config enable=on,target=native -kernel $(BUILD)/arm/tests.elf
+	@$(MAKE) --no-print-directory m4f-count
 
 # --- benchmark: the optimisation level CPython builds its extensions with (so the Python binding) ---
 BENCH_OPT ?= -O3
@@ -82,6 +97,41 @@ $(BUILD)/bench/bench_core: $(SRC) bench/bench_core.c $(HDRS)
 	$(CC) $(WARN) $(BENCH_OPT) $(CPPFLAGS) -o $@ $(SRC) bench/bench_core.c $(LDLIBS)
 bench: $(BUILD)/bench/bench_core
 	./$<
+
+# --- libFuzzer: the frame decoder, every init, the coordinator and supervisor steps -------------
+# fuzz/run.sh runs each for a while, then reports the lines and branches of the code under test
+# (fuzz/<target>.allow, which also limits the fuzzer's coverage guidance to it) that the corpus
+# reaches, from a second build of the harness with source-based coverage. step_float: the float build.
+FUZZ_CC ?= clang
+FUZZ_FLAGS := -std=c99 -g -O1 -fsanitize=fuzzer,address,undefined,float-divide-by-zero \
+    -fno-sanitize-recover=all
+COV_FLAGS := -std=c99 -O1 -fsanitize=fuzzer -fprofile-instr-generate -fcoverage-mapping
+FUZZ_TARGETS := frame init step step_float
+FUZZ_SMOKE_S ?= 15
+FUZZ_S ?= 300
+fuzz_src = fuzz/fuzz_$(patsubst %_float,%,$(1)).c
+fuzz_def = $(if $(filter %_float,$(1)),-DCAIC_REAL_FLOAT)
+fuzz_allow = fuzz/$(patsubst %_float,%,$(1)).allow
+.SECONDEXPANSION:
+$(BUILD)/fuzz/fuzz_%: $$(call fuzz_src,$$*) fuzz/fuzz.h $(SRC) $(HDRS) $$(call fuzz_allow,$$*)
+	@mkdir -p $(@D)
+	$(FUZZ_CC) $(FUZZ_FLAGS) $(call fuzz_def,$*) -fsanitize-coverage-allowlist=$(call fuzz_allow,$*) \
+	    $(CPPFLAGS) -o $@ $(call fuzz_src,$*) $(SRC) -lm
+$(BUILD)/fuzz/cov_%: $$(call fuzz_src,$$*) fuzz/fuzz.h $(SRC) $(HDRS)
+	@mkdir -p $(@D)
+	$(FUZZ_CC) $(COV_FLAGS) $(call fuzz_def,$*) $(CPPFLAGS) -o $@ $(call fuzz_src,$*) $(SRC) -lm
+FUZZ_BINS := $(foreach t,$(FUZZ_TARGETS),$(BUILD)/fuzz/fuzz_$(t) $(BUILD)/fuzz/cov_$(t))
+fuzz_run = sh fuzz/run.sh $(BUILD)/fuzz/fuzz_$(1) $(BUILD)/fuzz/cov_$(1) $(call fuzz_allow,$(1)) \
+    fuzz/corpus/$(1) $(BUILD)/fuzz/work_$(1) $(2)
+fuzz-smoke: $(FUZZ_BINS)
+	@echo "== libFuzzer, $(FUZZ_SMOKE_S) s per target on fuzz/corpus (address, undefined sanitizers)"
+	@rm -rf $(BUILD)/fuzz/work_*
+	@rc=0; $(foreach t,$(FUZZ_TARGETS),$(call fuzz_run,$(t),$(FUZZ_SMOKE_S)) || rc=1;) exit $$rc
+fuzz: $(FUZZ_BINS)
+	@rc=0; $(foreach t,$(FUZZ_TARGETS),mkdir -p fuzz/corpus/$(t); \
+	    $(call fuzz_run,$(t),$(FUZZ_S)) || rc=1; \
+	    $(BUILD)/fuzz/fuzz_$(t) -merge=1 fuzz/corpus/$(t) $(BUILD)/fuzz/work_$(t) >/dev/null 2>&1; \
+	    echo "   fuzz/corpus/$(t): $$(ls fuzz/corpus/$(t) | wc -l) inputs";) exit $$rc
 
 clean:
 	rm -rf $(BUILD)

@@ -10,6 +10,7 @@
 #include <time.h>
 
 #include "caic/caic.h"
+#include "scenario.h"
 
 #define NMAX 300
 #define STEPS 2000
@@ -47,38 +48,12 @@ static int count_only(size_t n, long steps)
     return 0;
 }
 
-/* "--count-sup M STEPS": STEPS supervisor steps for M actuators (every check on, a black box of
-   64 rows), inputs inside every bound: the per-cycle cost of the checks themselves. */
-static int count_sup(size_t m, long steps)
+/* "--count-sup M STEPS" / "--count-coord M STEPS": STEPS supervisor or coordinator steps for M
+   actuators (bench/scenario.h, the same cycles bench_m4f counts on the Cortex-M4F). */
+static int count_in(int (*setup)(size_t), int (*run)(long), size_t m, long steps)
 {
-    static caic_sup s;
-    static caic_real bb[64 * (3 + 8 * CAIC_SUP_MAX)];
-    caic_real T[CAIC_SUP_MAX], l[CAIC_SUP_MAX], cmd[CAIC_SUP_MAX], w[4 * CAIC_SUP_MAX], th[CAIC_SUP_MAX_JOINTS];
-    caic_sup_cfg c;
-    caic_sup_in in;
-    caic_sup_out out;
-    size_t i;
-    long k;
-    if (m == 0 || m > CAIC_SUP_MAX) return 1;
-    memset(&c, 0, sizeof c);
-    for (i = 0; i < CAIC_SUP_N_CHECKS; ++i) c.rule[i].debounce = 2u;   /* WARN: every check made */
-    c.tension_noise_N = 3.0; c.tension_range_N = 5000.0; c.tension_step_N = 600.0; c.length_step_m = 0.004;
-    c.stuck_band_N = 2.5; c.stuck_cmd = 0.3; c.slack_N = 5.0; c.joint_max_rad = 0.6; c.w_max = 1e4;
-    c.hold_ramp_s = 1.0; c.dt_s = 0.01;
-    for (i = 0; i < m; ++i) {
-        c.T_max_N[i] = 425.0;
-        T[i] = 100.0; l[i] = 0.03; cmd[i] = 0.0; w[4 * i] = w[4 * i + 1] = w[4 * i + 2] = 0.0; w[4 * i + 3] = 300.0;
-    }
-    for (i = 0; i < CAIC_SUP_MAX_JOINTS; ++i) th[i] = 0.0;
-    if (caic_sup_init(&s, &c, m, 2u * m / 3u, T, bb, 64u) != CAIC_OK) return 2;
-    memset(&in, 0, sizeof in);
-    memset(&out, 0, sizeof out);
-    in.T_N = T; in.l_m = l; in.cmd = cmd; in.w = w; in.theta_rad = th;
-    for (k = 0; k < steps; ++k) {
-        T[0] = 100.0 + (caic_real)(k % 7);   /* a little motion, inside every bound */
-        if (caic_sup_step(&s, &in, &out) != CAIC_OK) return 3;
-    }
-    return 0;
+    const int st = setup(m);
+    return st != 0 ? st : run(steps);
 }
 
 int main(int argc, char **argv)
@@ -99,7 +74,10 @@ int main(int argc, char **argv)
         w0[4 * i + 3] = 300.0;
     }
     if (argc == 4 && strcmp(argv[1], "--count-sup") == 0) {
-        return count_sup((size_t)strtoul(argv[2], NULL, 10), strtol(argv[3], NULL, 10));
+        return count_in(sup_setup, sup_run, (size_t)strtoul(argv[2], NULL, 10), strtol(argv[3], NULL, 10));
+    }
+    if (argc == 4 && strcmp(argv[1], "--count-coord") == 0) {
+        return count_in(coord_setup, coord_run, (size_t)strtoul(argv[2], NULL, 10), strtol(argv[3], NULL, 10));
     }
     if (argc == 4 && strcmp(argv[1], "--count") == 0) {
         return count_only((size_t)strtoul(argv[2], NULL, 10), strtol(argv[3], NULL, 10));
