@@ -9,6 +9,7 @@ Every number carries its unit in its key; errors name the file, the table and th
 """
 from __future__ import annotations
 
+import math
 import pathlib
 from dataclasses import dataclass, field
 
@@ -148,6 +149,20 @@ class SupervisorConfig:
     hold_ramp_s: float = field(metadata=check(nonneg))
     blackbox_cycles: int = field(default=500, metadata=check(lambda v: None if 1 <= v <= 100000 else "must be 1..100000"))
     rules: dict = field(default_factory=dict)
+    following: dict = field(default_factory=dict)   # [supervisor.following]: mode -> bound
+
+    def following_max(self, mode: str, source: str = "rig file") -> float | None:
+        """[supervisor.following]'s bound on the inner loop's following error for this mode (N for
+        tension-based CAIC, whose drives follow the tension set-point T_nom; m for pid and
+        position-based CAIC, whose drives follow the desired lengths); None: not checked.
+        ConfigFileError naming the key for a bad one."""
+        for name, v in self.following.items():
+            if name not in MODES:
+                raise ConfigFileError(f"{source}: [supervisor.following] {name}: not a mode (one of {', '.join(MODES)})")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ConfigFileError(f"{source}: [supervisor.following] {name}: must be a number > 0, got {v!r}")
+        v = self.following.get(mode)
+        return None if v is None else float(v)
 
     def rule_table(self, source: str = "rig file") -> dict:
         """{check: (reaction, debounce)} for every check: the defaults with [supervisor.rules]'s
@@ -229,6 +244,7 @@ def load_rig(path) -> RigConfig:
         for_command(cfg, command, str(path))   # a bad change is the file's error, at load time
     if cfg.supervisor is not None:
         cfg.supervisor.rule_table(str(path))
+        cfg.supervisor.following_max(MODES[0], str(path))
     if cfg.model_error is not None and len(cfg.model_error.attachment_offset_m) != cfg.n_cables:
         raise ConfigFileError(f"{path}: [model_error] attachment_offset_m: needs {cfg.n_cables} values "
                               f"(one per cable), got {len(cfg.model_error.attachment_offset_m)}")

@@ -12,20 +12,22 @@ from caic.errors import ConfigError
 
 # the checks, in the C core's order (the bit of each in `active` and `latched`)
 CHECKS = ("sensor_nonfinite", "tension_range", "tension_step", "length_step", "stuck", "stale",
-          "slack", "over_tension", "joint_range", "load_sum", "estimates", "cmd_sat", "ctrl_nonfinite")
+          "slack", "over_tension", "joint_range", "load_sum", "estimates", "cmd_sat", "ctrl_nonfinite",
+          "following")
 REACTIONS = ("warn", "hold", "stop", "off")
 STATES = ("RUN", "HOLD", "STOP")
 BOUNDS = ("tension_noise_N", "tension_range_N", "tension_step_N", "length_step_m", "stuck_band_N",
-          "stuck_cmd", "slack_N", "joint_max_rad", "w_max", "hold_ramp_s")
+          "stuck_cmd", "slack_N", "joint_max_rad", "w_max", "hold_ramp_s", "following_max")
 
 
 # what each check does unless the rig file's [supervisor.rules] says otherwise: (reaction, debounce
 # cycles); the reasons in README, "The supervisor"
 DEFAULT_RULES = {
     "sensor_nonfinite": ("stop", 1), "tension_range": ("stop", 3), "tension_step": ("hold", 1),
-    "length_step": ("stop", 1), "stuck": ("warn", 100), "stale": ("warn", 3), "slack": ("hold", 20),
+    "length_step": ("stop", 1), "stuck": ("stop", 100), "stale": ("warn", 3), "slack": ("hold", 20),
     "over_tension": ("stop", 2), "joint_range": ("stop", 3), "load_sum": ("warn", 10),
-    "estimates": ("hold", 1), "cmd_sat": ("warn", 100), "ctrl_nonfinite": ("stop", 1)}
+    "estimates": ("hold", 1), "cmd_sat": ("warn", 100), "ctrl_nonfinite": ("stop", 1),
+    "following": ("stop", 50)}
 
 
 class SupervisorStop(Exception):
@@ -41,6 +43,7 @@ class SupervisorOutput(NamedTuple):
     active: tuple         # the checks that fired this cycle
     latched: tuple        # the checks that fired since the last reset (sticky)
     first: dict | None    # the first fault: {"check", "index", "cycle"}
+    cause: dict | None    # the first fault that moved the state (to HOLD or STOP), the same keys
     hold_T: np.ndarray    # (m,) HOLD's tension set-points [N] (the preloads' ramp); NaN outside HOLD
 
 
@@ -100,11 +103,12 @@ class Supervisor:
         check(lib.caic_sup_configure(self._s, cfg))
         self._cfg, self.rules = cfg, dict(rules)
 
-    def _inputs(self, T, l, cmd=None, w=None, theta=None, flags=None, seq=None):  # noqa: E741
+    def _inputs(self, T, l, cmd=None, w=None, theta=None, flags=None, seq=None, following=None):  # noqa: E741
         arrs = [np.ascontiguousarray(T, dtype=float), np.ascontiguousarray(l, dtype=float)]
         cin = self._in
         cin.T_N, cin.l_m = dptr(arrs[0]), dptr(arrs[1])
-        for name, v, n in (("cmd", cmd, self.m), ("w", w, 4 * self.m), ("theta_rad", theta, self.n_joints)):
+        for name, v, n in (("cmd", cmd, self.m), ("w", w, 4 * self.m), ("theta_rad", theta, self.n_joints),
+                           ("following_e", following, self.m)):
             if v is None:
                 setattr(cin, name, ffi.NULL)
             else:
@@ -124,23 +128,27 @@ class Supervisor:
         self._keep = arrs   # alive for the call
         return cin
 
-    def step(self, T, l, cmd=None, w=None, theta=None, flags=None, seq=None) -> SupervisorOutput:  # noqa: E741
+    def step(self, T, l, cmd=None, w=None, theta=None, flags=None, seq=None,  # noqa: E741
+             following=None) -> SupervisorOutput:
         """One cycle: tensions T [N] and lengths l [m] (measured), commands, estimates (m, 4),
-        the pose estimate, the coordinator's flags, the feedback's sequence number."""
-        cin = self._inputs(T, l, cmd, w, theta, flags, seq)
+        the pose estimate, the coordinator's flags, the feedback's sequence number, and the inner
+        loop's following errors (m,) in the unit of following_max (None: not checked)."""
+        cin = self._inputs(T, l, cmd, w, theta, flags, seq, following)
         check(lib.caic_sup_step(self._s, cin, self._out))
         o = self._out
         bits = lambda mask: tuple(c for i, c in enumerate(CHECKS) if mask >> i & 1)  # noqa: E731
         first = None if o.first_check < 0 else {"check": CHECKS[o.first_check], "index": int(o.first_index),
                                                 "cycle": int(o.first_cycle)}
+        cause = None if o.cause_check < 0 else {"check": CHECKS[o.cause_check], "index": int(o.cause_index),
+                                                "cycle": int(o.cause_cycle)}
         state = STATES[o.state]
-        return SupervisorOutput(state, bits(o.active), bits(o.latched), first,
+        return SupervisorOutput(state, bits(o.active), bits(o.latched), first, cause,
                                 self._hold.copy() if state == "HOLD" else np.full(self.m, np.nan))
 
-    def reset(self, T, l, cmd=None, w=None, theta=None, flags=None) -> bool:  # noqa: E741
+    def reset(self, T, l, cmd=None, w=None, theta=None, flags=None, following=None) -> bool:  # noqa: E741
         """Back to RUN, faults cleared, if the cause is gone on these inputs; False (nothing
         changed) while a check's condition still holds."""
-        st = lib.caic_sup_reset(self._s, self._inputs(T, l, cmd, w, theta, flags))
+        st = lib.caic_sup_reset(self._s, self._inputs(T, l, cmd, w, theta, flags, following=following))
         if st == lib.CAIC_ERR_SUP_CAUSE:
             return False
         check(st)

@@ -11,7 +11,8 @@ from caic.errors import ConfigError
 from caic.sup import CHECKS, DEFAULT_RULES, STATES, Supervisor
 
 BOUNDS = dict(tension_noise_N=3.0, tension_range_N=5000.0, tension_step_N=600.0, length_step_m=0.004,
-              stuck_band_N=2.5, stuck_cmd=0.3, slack_N=5.0, joint_max_rad=0.6, w_max=1e4, hold_ramp_s=0.2)
+              stuck_band_N=2.5, stuck_cmd=0.3, slack_N=5.0, joint_max_rad=0.6, w_max=1e4, hold_ramp_s=0.2,
+              following_max=30.0)
 tension = st.one_of(st.floats(80.0, 120.0), st.floats(-50.0, 6000.0), st.just(float("nan")),
                     st.just(float("inf")))
 length = st.one_of(st.floats(0.029, 0.031), st.floats(-1.0, 1.0), st.just(float("nan")))
@@ -25,9 +26,10 @@ class SupervisorMachine(RuleBasedStateMachine):
 
     @rule(T=st.lists(tension, min_size=3, max_size=3), l=st.lists(length, min_size=3, max_size=3),
           cmd=st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3),
-          theta=st.lists(st.floats(-1.0, 1.0), min_size=2, max_size=2), seq=st.integers(0, 3))
-    def step(self, T, l, cmd, theta, seq):  # noqa: E741
-        out = self.s.step(T, l, cmd=cmd, theta=theta, seq=seq)
+          theta=st.lists(st.floats(-1.0, 1.0), min_size=2, max_size=2), seq=st.integers(0, 3),
+          following=st.one_of(st.none(), st.lists(st.floats(-60.0, 60.0), min_size=3, max_size=3)))
+    def step(self, T, l, cmd, theta, seq, following):  # noqa: E741
+        out = self.s.step(T, l, cmd=cmd, theta=theta, seq=seq, following=following)
         rank = STATES.index(out.state)
         assert rank >= self.rank, "the state went back without a reset"
         assert self.latched <= set(out.latched), "a latched fault was cleared without a reset"
@@ -53,6 +55,7 @@ class SupervisorMachine(RuleBasedStateMachine):
         assert set(self.out.active) <= set(CHECKS) and set(self.out.latched) <= set(CHECKS)
         if self.out.state == "HOLD":
             assert np.isfinite(self.out.hold_T).all()
+        assert (self.out.cause is None) == (self.out.state == "RUN"), "a HOLD or STOP without its cause"
         rows = self.s.blackbox()
         assert rows.shape[1] == 3 + 8 * 3 and len(rows) <= 16
 

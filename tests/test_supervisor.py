@@ -51,7 +51,8 @@ def test_a_hold_freezes_the_law_ramps_to_the_preloads_and_runs_to_the_end(tmp_pa
 def test_a_reset_is_refused_while_the_cause_holds():
     rules = dict(DEFAULT_RULES)
     bounds = dict(tension_noise_N=3, tension_range_N=5000, tension_step_N=600, length_step_m=0.004,
-                  stuck_band_N=2.5, stuck_cmd=0.3, slack_N=5, joint_max_rad=0.6, w_max=1e4, hold_ramp_s=1.0)
+                  stuck_band_N=2.5, stuck_cmd=0.3, slack_N=5, joint_max_rad=0.6, w_max=1e4, hold_ramp_s=1.0,
+                  following_max=30.0)
     s = Supervisor(3, 2, 0.01, 100.0, rules, bounds, 425.0)
     for _ in range(3):
         o = s.step([100.0, 500.0, 100.0], [0.03] * 3)
@@ -70,6 +71,31 @@ def test_a_bad_supervisor_rule_is_the_rig_files_error(tmp_path, capsys):
     assert main(["sim", "rig", "--config", str(rig), "--mode", "pid", "--duration", "1",
                  "--out", str(tmp_path / "o")]) == 2
     assert "[supervisor.rules] over_tension" in capsys.readouterr().err
+
+
+def test_a_bad_following_bound_is_the_rig_files_error(tmp_path, capsys):
+    rig = tmp_path / "rig.toml"
+    for table, needle in (("tension = -1", "[supervisor.following] tension: must be a number > 0"),
+                          ("torque = 1", "[supervisor.following] torque: not a mode")):
+        rig.write_text(f'extends = "{DEFAULT_RIG}"\n\n[supervisor.following]\n{table}\n')
+        assert main(["sim", "rig", "--config", str(rig), "--mode", "pid", "--duration", "1",
+                     "--out", str(tmp_path / "o")]) == 2
+        assert needle in capsys.readouterr().err
+
+
+def test_a_warning_first_does_not_hide_the_fault_that_stopped_the_run():
+    """A WARN may latch first; fault.json names the first fault that moved the state, and keeps
+    the warning beside it."""
+    rules = dict(DEFAULT_RULES, tension_step=("warn", 1), following=("stop", 4))
+    bounds = dict(tension_noise_N=3, tension_range_N=5000, tension_step_N=200, length_step_m=0.004,
+                  stuck_band_N=0.6, stuck_cmd=0.06, slack_N=5, joint_max_rad=0.6, w_max=1e4, hold_ramp_s=1.0,
+                  following_max=30.0)
+    s = Supervisor(3, 2, 0.01, 100.0, rules, bounds, 425.0)
+    s.step([100.0] * 3, [0.03] * 3)
+    for _ in range(4):
+        o = s.step([350.0, 100.0, 100.0], [0.03] * 3, following=[0.0, 0.0, -31.0])
+    assert o.state == "STOP" and o.first["check"] == "tension_step"
+    assert o.cause == {"check": "following", "index": 2, "cycle": 4}
 
 
 @pytest.mark.parametrize("fault, check, state", [

@@ -20,7 +20,7 @@ from caic.experiments.section6 import Scenario, load, simulate
 from caic.experiments.sweeps import _run_pool
 
 INJECT_AT_S = 3.0
-DURATION_S = 8.0
+DURATION_S = 12.0   # the stuck reading takes up to 6 s to show (row 7)
 
 # (fault, mode, expected check or None, bound in cycles or None, expected end state, why the bound)
 ROWS = (
@@ -33,16 +33,18 @@ ROWS = (
     ("wrong:tension1,at=3,offset=-150", "tension", "slack", 25, "STOP",
      "the offset takes the 100 N reading below 5 N at once, then 20 cycles of debounce"),
     ("creep:cable1,at=3,rate=0.001", "tension", None, None, "RUN",
-     "nothing to catch in 5 s: the tension loop winds in the 1 mm/s of creep and the cable keeps its "
+     "nothing to catch in 9 s: the tension loop winds in the 1 mm/s of creep and the cable keeps its "
      "tension (the nut's travel, 20 mm, ends it in 20 s: a drive's following-error EMCY on CAN)"),
     ("push:disc,tx=100", "tension", "over_tension", 50, "STOP",
      "the 100 N m push ramps over 2 s from 3 s; a cable passes 425 N within 0.5 s, 2 cycles of debounce"),
-    ("stuck:tension2,at=3", "tension", None, None, "RUN",
-     "not caught yet: a frozen reading whose command does not move by 0.3 never looks stuck"),
-    ("runaway:motor3,at=3", "tension", None, None, "RUN",
-     "not caught yet: on the self-locking lead screw full duty stalls at ~143 N, inside every bound"),
-    ("dead:motor1,at=3", "tension", None, None, "RUN",
-     "not caught yet: the nut stays locked by its friction, the tension within bounds"),
+    ("stuck:tension2,at=3", "tension", "stuck", 600, "STOP",
+     "once frozen the reading keeps its code while the duty drifts 0.015-0.035 per s: past the 0.06 "
+     "bound within 2-5 s, then 100 cycles of debounce"),
+    ("runaway:motor3,at=3", "tension", "following", 60, "STOP",
+     "full duty takes the tension 30 N past its set-point within a few cycles, then 50 cycles of debounce"),
+    ("dead:motor1,at=3", "tension", "following", 200, "STOP",
+     "the locked nut leaves the cable behind the trajectory: 30 N off its set-point within about 1 s, "
+     "then 50 cycles of debounce"),
 )
 
 

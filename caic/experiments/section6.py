@@ -429,18 +429,21 @@ class Supervised:
     link stops the drives)."""
 
     def __init__(self, inner: Tracking, setup: Setup, force_loop: str = "host", command: str = DUTY):
-        from caic.sup import Supervisor
+        from caic.sup import BOUNDS, Supervisor
         cfg, c = setup.config.supervisor, setup.config.controller
         self.inner = inner
+        # the following check: tension-based CAIC's drives follow T_nom, the others' the lengths
+        self.following_max = cfg.following_max(inner.mode, str(setup.path))
+        self.preload = np.array(setup.config.preloads_N)
         m, nj = inner.chain.n_cables, inner.chain.n_joints
         self.sup = Supervisor(m, nj, c.period_s, np.array(setup.config.preloads_N),
                               cfg.rule_table(str(setup.path)),
-                              {k: getattr(cfg, k) for k in ("tension_noise_N", "tension_range_N", "tension_step_N",
-                                                            "length_step_m", "stuck_band_N", "stuck_cmd", "slack_N",
-                                                            "joint_max_rad", "w_max", "hold_ramp_s")},
+                              dict({k: getattr(cfg, k) for k in BOUNDS if k != "following_max"},
+                                   following_max=self.following_max or 1.0),
                               cfg.tension_max_N, cfg.blackbox_cycles)
         self.theta = np.zeros(nj)
         self.state, self.fault, self.t0 = "RUN", None, None
+        self._named = None
         self.board = force_loop == "board"
         self.command = command
         self.hold_pid = None if self.board else ForcePID(
@@ -468,13 +471,22 @@ class Supervised:
         law = self.inner.law
         w = law.w if hasattr(law, "w") and self.state != "HOLD" else None
         duty = cyc.duty if np.isfinite(cyc.duty).all() else None
-        so = self.sup.step(cyc.T, cyc.l, cmd=duty, w=w, theta=self._pose(cyc.l), flags=self._flags)
-        if so.first is not None and self.fault is None:
-            f = so.first
+        following = None
+        if self.following_max is not None and self.state != "HOLD":
+            following = self.preload - cyc.u - cyc.T if self.inner.mode == "tension" else cyc.ld - cyc.l
+        so = self.sup.step(cyc.T, cyc.l, cmd=duty, w=w, theta=self._pose(cyc.l), flags=self._flags,
+                           following=following)
+        # the fault named: the one that moved the state (HOLD, STOP), else the first WARN
+        f = so.cause or so.first
+        if f is not None and (self.fault is None or (f["check"], f["cycle"]) != self._named):
             what = "joint" if f["check"] == "joint_range" else "cable"
             self.fault = {"check": f["check"], what: f["index"] + 1, "cycle": f["cycle"],
                           "time_s": round(self.t0 + f["cycle"] * self.sup_dt, 6), "state": so.state,
                           "reaction": self.sup.rules[f["check"]][0]}
+            if so.cause is not None and so.first is not None and so.first != so.cause:
+                w = so.first
+                self.fault["first_warning"] = {"check": w["check"], "index": w["index"] + 1, "cycle": w["cycle"]}
+            self._named = (f["check"], f["cycle"])
         if self.fault is not None:
             self.fault["state"] = so.state
             self.fault["latched"] = list(so.latched)

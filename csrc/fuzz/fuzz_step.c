@@ -78,6 +78,7 @@ static caic_sup_cfg valid_sup(fz *f, caic_real dt)
     c.joint_max_rad = fz_in(f, 0.1, 3.0);
     c.w_max = fz_in(f, 1.0, 1e6);
     c.hold_ramp_s = fz_in(f, 0.0, 2.0);
+    c.following_max = fz_in(f, 1e-4, 100.0);
     c.dt_s = dt;
     for (i = 0; i < CAIC_SUP_MAX; ++i) c.T_max_N[i] = c.slack_N + fz_in(f, 1.0, 1000.0);
     return c;
@@ -112,6 +113,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     FZ_REQUIRE(caic_coord_init(&co, &cc, m, pre, w0) == CAIC_OK);
     FZ_REQUIRE(caic_sup_init(&su, &sc, m, nj, pre, bb, 1u + (size_t)(fz_u8(&f) % 8u)) == CAIC_OK);
     memset(cmd, 0, sizeof cmd);
+    memset(Tn, 0, sizeof Tn);
+    memset(e, 0, sizeof e);
     memset(fl, 0, sizeof fl);
 
     for (k = 0; k < MAX_CYCLES && f.n > 0u; ++k) {
@@ -158,6 +161,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         sin.w = w;
         sin.theta_rad = th;
         sin.flags = fl;
+        sin.following_e = (op & 32u) ? Tn : e;   /* the force loop's set-points, or length errors */
         sin.has_seq = (uint8_t)((op >> 3) & 1u);
         seq += (op >> 4) & 1u;   /* sometimes the same sequence number twice */
         sin.seq = seq;
@@ -168,6 +172,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         FZ_REQUIRE((sout.latched & latched) == latched);       /* never cleared */
         FZ_REQUIRE((sout.active & ~sout.latched) == 0u);       /* what fired is latched */
         FZ_REQUIRE(sout.state == CAIC_SUP_RUN || sout.latched != 0u);
+        FZ_REQUIRE((sout.state == CAIC_SUP_RUN) == (sout.cause_check < 0));   /* a cause for every HOLD, STOP */
         if (sout.state == CAIC_SUP_HOLD) FZ_REQUIRE(fz_finite_all(hold, m));
         state = sout.state;
         latched = sout.latched;

@@ -27,6 +27,7 @@ caic_status caic_sup_check(const caic_sup_cfg *cfg, size_t m)
     if (!finite_pos(cfg->joint_max_rad)) return CAIC_ERR_SUP_JOINT_MAX;
     if (!finite_pos(cfg->w_max)) return CAIC_ERR_SUP_W_MAX;
     if (!finite_nonneg(cfg->hold_ramp_s)) return CAIC_ERR_SUP_HOLD_RAMP;
+    if (!finite_pos(cfg->following_max)) return CAIC_ERR_SUP_FOLLOWING;
     if (!finite_pos(cfg->dt_s)) return CAIC_ERR_DT;
     for (i = 0; i < m; ++i) {
         if (!CAIC_FINITE(cfg->T_max_N[i]) || !(cfg->T_max_N[i] > cfg->slack_N)) return CAIC_ERR_SUP_T_MAX;
@@ -54,6 +55,8 @@ caic_status caic_sup_init(caic_sup *s, const caic_sup_cfg *cfg, size_t m, size_t
     s->state = CAIC_SUP_RUN;
     s->first_check = -1;
     s->first_index = -1;
+    s->cause_check = -1;
+    s->cause_index = -1;
     s->bb = bb;
     s->bb_rows = bb_rows;
     return CAIC_OK;
@@ -125,6 +128,10 @@ static void evaluate(const caic_sup *s, const caic_sup_in *in, const caic_sup_sl
             }
             c->hit[CAIC_SUP_CTRL_NONFINITE][i] = (uint8_t)bad;
         }
+        if (in->following_e != NULL) {   /* a non-finite error is its inputs' fault: not this check's */
+            const caic_real e = in->following_e[i];
+            c->hit[CAIC_SUP_FOLLOWING][i] = (uint8_t)(CAIC_FINITE(e) && absr(e) > cfg->following_max);
+        }
         if (in->flags != NULL) {
             c->hit[CAIC_SUP_LOAD_SUM][i] = (uint8_t)((in->flags[i] & (CAIC_COORD_LOAD_SUM | CAIC_COORD_TORQUE)) != 0u);
             c->hit[CAIC_SUP_CMD_SAT][i] = (uint8_t)((in->flags[i] & CAIC_COORD_CMD_SAT) != 0u);
@@ -177,7 +184,7 @@ caic_status caic_sup_step(caic_sup *s, const caic_sup_in *in, caic_sup_out *out)
     uint32_t active = 0u;
     caic_sup_state state;
     size_t i;
-    int check;
+    int check, cause_check = -1, cause_index = -1;
     if (s == NULL || in == NULL || out == NULL || in->T_N == NULL || in->l_m == NULL) return CAIC_ERR_NULL;
     if (s->has_pending) {   /* a new config, at this cycle's boundary */
         s->cfg = s->pending;
@@ -203,7 +210,11 @@ caic_status caic_sup_step(caic_sup *s, const caic_sup_in *in, caic_sup_out *out)
                     s->first_index = (int)i;
                     s->first_cycle = s->cycle;
                 }
-                if ((caic_sup_state)r.reaction > state) state = (caic_sup_state)r.reaction;
+                if ((caic_sup_state)r.reaction > state) {
+                    state = (caic_sup_state)r.reaction;
+                    cause_check = check;
+                    cause_index = (int)i;
+                }
             }
         }
     }
@@ -212,6 +223,11 @@ caic_status caic_sup_step(caic_sup *s, const caic_sup_in *in, caic_sup_out *out)
         for (i = 0; i < s->m; ++i) {
             s->hold_from_N[i] = CAIC_FINITE(in->T_N[i]) ? in->T_N[i] : s->preload_N[i];
         }
+    }
+    if (state > s->state && s->cause_check < 0) {   /* the first fault that moved the state */
+        s->cause_check = cause_check;
+        s->cause_index = cause_index;
+        s->cause_cycle = s->cycle;
     }
     s->latched |= active;
     s->state = state;
@@ -230,6 +246,9 @@ caic_status caic_sup_step(caic_sup *s, const caic_sup_in *in, caic_sup_out *out)
     out->first_check = s->first_check;
     out->first_index = s->first_index;
     out->first_cycle = s->first_cycle;
+    out->cause_check = s->cause_check;
+    out->cause_index = s->cause_index;
+    out->cause_cycle = s->cause_cycle;
     s->cycle++;
     return CAIC_OK;
 }
@@ -251,6 +270,8 @@ caic_status caic_sup_reset(caic_sup *s, const caic_sup_in *in)
     s->latched = 0u;
     s->first_check = -1;
     s->first_index = -1;
+    s->cause_check = -1;
+    s->cause_index = -1;
     memset(s->slot[s->cur].count, 0, sizeof s->slot[s->cur].count);
     return CAIC_OK;
 }

@@ -29,6 +29,7 @@ static caic_sup_cfg base_cfg(void)
     c.joint_max_rad = CAIC_R(0.6);
     c.w_max = CAIC_R(1e6);
     c.hold_ramp_s = CAIC_R(0.1);
+    c.following_max = CAIC_R(30.0);
     c.dt_s = CAIC_R(0.01);
     for (i = 0; i < 3; ++i) c.T_max_N[i] = CAIC_R(425.0);
     return c;
@@ -163,6 +164,9 @@ static void a_bad_config_is_named_and_a_new_one_swaps_at_the_next_cycle(ctest *t
     bad = c;
     bad.slack_N = (caic_real)NAN;
     CHECK(t, caic_sup_configure(&s, &bad) == CAIC_ERR_SUP_SLACK);
+    bad = c;
+    bad.following_max = CAIC_R(0.0);
+    CHECK(t, caic_sup_configure(&s, &bad) == CAIC_ERR_SUP_FOLLOWING);
     CHECK(t, memcmp(&s, &before, sizeof s) == 0);   /* refused whole: nothing changed */
     CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK && out.state == CAIC_SUP_RUN);   /* 300 < 425 */
     bad = c;
@@ -178,7 +182,46 @@ static void a_bad_config_is_named_and_a_new_one_swaps_at_the_next_cycle(ctest *t
     CHECK_CLOSE(t, bb[first * 27u + 3u], 300.0, 0.0, 1e-9);
 }
 
+/* a drive that does not follow: the error beyond its bound for the debounce, then the reaction;
+ * no error given (NULL) or a non-finite one (another check's business) is not this check's */
+static void a_following_error_held_for_its_debounce_stops(ctest *t)
+{
+    static caic_sup s;
+    caic_sup_cfg c = base_cfg();
+    caic_real T[3] = {CAIC_R(100.0), CAIC_R(100.0), CAIC_R(100.0)};
+    caic_real l[3] = {CAIC_R(0.03), CAIC_R(0.03), CAIC_R(0.03)};
+    caic_real e[3] = {CAIC_R(5.0), CAIC_R(-29.0), CAIC_R(0.0)};
+    caic_sup_out out;
+    caic_sup_in in = input(T, l, NULL);
+    int k;
+    memset(&out, 0, sizeof out);
+    c.rule[CAIC_SUP_FOLLOWING].debounce = 4u;
+    c.rule[CAIC_SUP_FOLLOWING].reaction = CAIC_SUP_REACT_STOP;
+    CHECK(t, caic_sup_init(&s, &c, 3u, 0u, pre, NULL, 0u) == CAIC_OK);
+    in.following_e = e;
+    CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK && out.active == 0u);   /* within 30 */
+    e[2] = CAIC_R(-31.0);   /* cable 3 stops following */
+    T[0] = CAIC_R(350.0);   /* and cable 1 steps by 250 N: a WARN, the first fault */
+    for (k = 0; k < 3; ++k) {
+        CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK && out.state == CAIC_SUP_RUN);
+    }
+    CHECK(t, out.first_check == CAIC_SUP_TENSION_STEP && out.first_index == 0 && out.cause_check == -1);
+    CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK);   /* the 4th cycle in a row */
+    CHECK(t, out.state == CAIC_SUP_STOP && out.first_check == CAIC_SUP_TENSION_STEP);
+    CHECK(t, out.cause_check == CAIC_SUP_FOLLOWING && out.cause_index == 2 && out.cause_cycle == 4u);
+    T[0] = CAIC_R(100.0);
+    CHECK(t, caic_sup_init(&s, &c, 3u, 0u, pre, NULL, 0u) == CAIC_OK);
+    e[2] = (caic_real)NAN;
+    for (k = 0; k < 6; ++k) CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK);
+    CHECK(t, !(out.latched & (1u << CAIC_SUP_FOLLOWING)));
+    e[2] = CAIC_R(-31.0);
+    in.following_e = NULL;
+    for (k = 0; k < 6; ++k) CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK);
+    CHECK(t, out.state == CAIC_SUP_RUN);
+}
+
 const ctest_case sup_cases[] = {
+    {"a_following_error_held_for_its_debounce_stops", a_following_error_held_for_its_debounce_stops},
     {"over_tension_debounces_then_holds_and_stays_latched", over_tension_debounces_then_holds_and_stays_latched},
     {"a_reset_is_refused_while_the_cause_holds_and_stop_never_goes_back", a_reset_is_refused_while_the_cause_holds_and_stop_never_goes_back},
     {"sensor_steps_stale_feedback_and_a_stuck_tension_are_seen", sensor_steps_stale_feedback_and_a_stuck_tension_are_seen},

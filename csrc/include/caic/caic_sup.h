@@ -20,6 +20,10 @@
  *   controller  ESTIMATES         |w| > w_max (divergent adaptation)
  *               CMD_SAT           the command at its limit (CAIC_COORD_CMD_SAT)
  *               CTRL_NONFINITE    a command or estimate is NaN or infinite
+ *               FOLLOWING         |e| > following_max: the drive does not follow what it is asked
+ *                                 (in->following_e, the inner loop's error in its own unit: the
+ *                                 tension set-point less the tension, or the desired length less
+ *                                 the length; a motor that is dead or runs away)
  *
  * Reactions and the state machine (caic_sup_state):
  *   RUN --HOLD reaction--> HOLD --STOP reaction--> STOP; RUN --STOP reaction--> STOP.
@@ -27,7 +31,8 @@
  *   and drives every cable to out->hold_T_N, which ramps from the tensions at entry to the
  *   preloads over hold_ramp_s (through the force loop). STOP: the caller commands zero and, on
  *   CAN, quick-stops every drive. The state never goes back and fault bits stay latched (with the
- *   first fault's check, actuator or joint, and cycle) until caic_sup_reset, which succeeds only
+ *   first fault's check, actuator or joint, and cycle, and those of the first that moved the
+ *   state, which may be a later one: a WARN can come first) until caic_sup_reset, which succeeds only
  *   once no check's condition holds on the inputs it is given.
  * Online reconfiguration: caic_sup_configure validates a whole new config and swaps it in at the
  * start of the next step, or rejects it whole (the field named) and keeps the old one.
@@ -66,7 +71,8 @@ typedef enum {
     CAIC_SUP_ESTIMATES = 10,
     CAIC_SUP_CMD_SAT = 11,
     CAIC_SUP_CTRL_NONFINITE = 12,
-    CAIC_SUP_N_CHECKS = 13
+    CAIC_SUP_FOLLOWING = 13,
+    CAIC_SUP_N_CHECKS = 14
 } caic_sup_check_id;
 
 typedef enum { CAIC_SUP_RUN = 0, CAIC_SUP_HOLD = 1, CAIC_SUP_STOP = 2 } caic_sup_state;
@@ -91,6 +97,7 @@ typedef struct {
     caic_real joint_max_rad;    /**< [rad] the joints' range, > 0 */
     caic_real w_max;            /**< bound on every adaptive estimate, > 0 */
     caic_real hold_ramp_s;      /**< [s] HOLD's ramp to the preloads, >= 0 */
+    caic_real following_max;    /**< the largest following error, in its unit (N or m), > 0 */
     caic_real dt_s;             /**< [s] the cycle, > 0 */
     caic_real T_max_N[CAIC_SUP_MAX];  /**< [N] per actuator, each > slack_N */
 } caic_sup_cfg;
@@ -102,6 +109,7 @@ typedef struct {
     const caic_real *w;         /**< the adaptive estimates [4m], or NULL */
     const caic_real *theta_rad; /**< the pose estimated from the lengths [n_joints], or NULL */
     const uint16_t *flags;      /**< the coordinator's flags [m], or NULL */
+    const caic_real *following_e; /**< the inner loop's following errors [m], or NULL: not checked */
     uint32_t seq;               /**< the feedback's sequence number or time stamp, if has_seq */
     uint8_t has_seq;
 } caic_sup_in;
@@ -113,6 +121,9 @@ typedef struct {
     int first_check;       /**< the first fault since the last reset: its check, or -1 */
     int first_index;       /**< its actuator (or joint, for JOINT_RANGE; 0 for STALE) */
     uint32_t first_cycle;  /**< its cycle (cycles count from init) */
+    int cause_check;       /**< the first fault that moved the state (to HOLD or STOP): its check, or -1 */
+    int cause_index;       /**< its actuator (or joint) */
+    uint32_t cause_cycle;  /**< its cycle */
     caic_real *hold_T_N;   /**< [m] HOLD's set-points, written while in HOLD; may be NULL */
 } caic_sup_out;
 
@@ -138,6 +149,8 @@ typedef struct {
     uint32_t latched;
     int first_check, first_index;
     uint32_t first_cycle, cycle;
+    int cause_check, cause_index;
+    uint32_t cause_cycle;
     caic_real hold_from_N[CAIC_SUP_MAX];
     uint32_t hold_start;
     caic_real *bb;            /**< the black box: bb_rows rows of caic_sup_row_len(m), caller-owned */
