@@ -27,14 +27,20 @@ Board faults (the emulated CAN drives):
   reset:board<k>                            the k-th drive of the run file reboots at `at`: boot-up
                                             message, PRE-OPERATIONAL, SWITCH ON DISABLED, its motor
                                             free-wheeling and its TPDOs gone
-(A bus that goes is not here yet.) A TYPE that does not apply to its TARGET is a clear error
-(ValueError naming it).
+Bus faults (a CAN run with emulated drives, `caic run`):
+  gone:bus                                  the host's CAN adapter goes (unplugged): from `at` every
+                                            send and receive on it raises can.CanOperationError, as
+                                            python-can's interfaces do for an adapter that is gone
+                                            (socketcan: ENODEV/ENETDOWN; the drives see no more
+                                            SYNC or RPDO and stop on their own watchdogs)
+A TYPE that does not apply to its TARGET is a clear error (ValueError naming it).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
 
+import can
 import numpy as np
 
 SENSOR = {"off", "stuck", "garbage", "wrong", "slow", "delayed", "intermittent", "jump"}
@@ -42,7 +48,7 @@ APPLIES = {"off": ("tension", "encoder"), "stuck": ("tension", "encoder"), "garb
            "wrong": ("tension",), "slow": ("tension",), "delayed": ("tension",),
            "intermittent": ("tension",), "jump": ("encoder",), "snap": ("cable",), "creep": ("cable",),
            "dead": ("motor",), "runaway": ("motor",), "drop": ("frame",), "duplicate": ("frame",),
-           "delay": ("frame",), "corrupt": ("frame",), "reset": ("board",)}
+           "delay": ("frame",), "corrupt": ("frame",), "reset": ("board",), "gone": ("bus",)}
 PARAMS = {"wrong": {"offset": 0.0, "scale": 1.0}, "slow": {"every": 10.0}, "delayed": {"cycles": 1.0},
           "intermittent": {"rate": 0.5}, "jump": {"counts": 1000.0}, "creep": {"rate": 1e-4},
           "drop": {"rate": 1.0}, "duplicate": {"rate": 1.0}, "delay": {"cycles": 2.0}, "corrupt": {"rate": 1.0}}
@@ -78,10 +84,9 @@ def parse(text: str, n_cables: int) -> Fault:
         raise ValueError(f"--inject {text!r}: expected TYPE:TARGET with TYPE one of {', '.join(APPLIES)}")
     name = target.rstrip("0123456789")
     digits = target[len(name):]
-    if not (name in ("tension", "encoder", "cable", "motor", "board") and digits) and target != "frame":
+    if not (name in ("tension", "encoder", "cable", "motor", "board") and digits) and target not in ("frame", "bus"):
         raise ValueError(f"--inject {text!r}: TARGET is tension<c>, encoder<c>, cable<c>, motor<c> "
-                         f"(c the cable, from 1), board<k> (the k-th drive) or frame; bus faults are "
-                         f"not built yet")
+                         f"(c the cable, from 1), board<k> (the k-th drive), frame or bus")
     if name not in APPLIES[kind]:
         raise ValueError(f"--inject {text!r}: {kind} applies to {' or '.join(APPLIES[kind])}, not {name}")
     c = int(digits) if digits else 1
@@ -163,6 +168,10 @@ class Injector:
                 values[i] = values[i] + int(p["counts"])
         return values
 
+    def bus_gone(self, t: float) -> bool:
+        """Whether the host's CAN adapter is gone now (gone:bus)."""
+        return any(f.type == "gone" and f.active(t) for f in self.faults)
+
     def resets(self, t: float) -> list:
         """The drives (0-based) whose reset fault begins now: each once."""
         out = []
@@ -223,3 +232,31 @@ class Injector:
                 elif f.type == "runaway":
                     duty[f.index] = 1.0
         return duty, powered
+
+
+class HostBus(can.BusABC):
+    """The host's CAN adapter in a run with emulated drives: the bus it wraps, until the rig's
+    injector says the adapter is gone (gone:bus, on the plant's clock from the support's release);
+    then every send and receive raises can.CanOperationError."""
+
+    def __init__(self, bus: can.BusABC, rig):
+        self._bus, self._rig = bus, rig
+        super().__init__(channel=getattr(bus, "channel_info", "host"))
+        self.channel_info = f"{getattr(bus, 'channel_info', 'host')} (faults injected)"
+
+    def _check(self) -> None:
+        inj = self._rig.injector
+        if inj is not None and inj.bus_gone(self._rig.time - self._rig.p.plant.pretension_s):
+            raise can.CanOperationError("the CAN adapter is gone (injected gone:bus): No such device")
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._check()
+        self._bus.send(msg, timeout)
+
+    def _recv_internal(self, timeout: float | None):
+        self._check()
+        return self._bus.recv(timeout), False
+
+    def shutdown(self) -> None:
+        self._bus.shutdown()
+        super().shutdown()

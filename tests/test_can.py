@@ -693,3 +693,22 @@ def test_a_drive_that_resets_mid_run_is_named_by_its_boot_up(tmp_path, capsys):
     # at 2 s of the plant's clock from the release, which runs ahead of the run's by the SYNCs of
     # the bring-up (0.1-0.2 s)
     assert ended["how"] == "link fault" and 1.7 <= ended["at_s"] <= 2.05
+
+
+def test_a_host_adapter_that_goes_mid_run_ends_the_run_as_a_link_fault(tmp_path, capsys):
+    """gone:bus (firmware_sim.inject.HostBus): from 3 s of the plant's clock the host's adapter
+    raises on every send and receive, as python-can does for an unplugged one. The run stops with
+    exit 3 naming it, everything up to the stop written. (In a wall-clock run the drives, no longer
+    hearing SYNC or RPDO, then quick-stop on their own watchdog, as for a host that dies: the
+    test above; the host's own quick stop cannot be sent.)"""
+    out = tmp_path / "o"
+    assert main(["run", "--lockstep", "--mode", "tension", "--duration", "6", "--inject", "gone:bus,at=3",
+                 "--out", str(out)]) == 3
+    assert "the CAN adapter is gone" in capsys.readouterr().err
+    doc = __import__("json").loads((out / "metrics.json").read_text())
+    assert doc["ended"]["how"] == "link fault" and 2.5 < doc["ended"]["at_s"] < 3.05
+    t = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1, usecols=0)
+    assert abs(t[-1] - doc["ended"]["at_s"]) <= 0.011   # nothing lost up to the stop
+    assert main(["sim", "rig", "--mode", "pid", "--duration", "1", "--inject", "gone:bus",
+                 "--out", str(tmp_path / "s")]) == 2   # no bus in process: a clear error
+    assert "has no CAN bus" in capsys.readouterr().err

@@ -118,7 +118,7 @@ def test_an_injection_that_does_not_apply_is_a_clear_error(tmp_path, capsys):
     for text, needle in (("jump:tension1", "jump applies to encoder"), ("stuck:cable1", "stuck applies to"),
                          ("bogus:tension1", "TYPE one of"), ("off:tension9", "cables 1..3"),
                          ("wrong:tension1,gain=2", "not a parameter of wrong"), ("off:frame", "off applies to tension or encoder"),
-                         ("reset:tension1", "reset applies to board"), ("off:bus", "bus faults are not built yet")):
+                         ("reset:tension1", "reset applies to board"), ("off:bus", "off applies to tension or encoder, not bus")):
         assert main(["sim", "rig", "--mode", "pid", "--duration", "1", "--inject", text,
                      "--out", str(tmp_path / "o")]) == 2
         assert needle in capsys.readouterr().err

@@ -74,6 +74,13 @@ def connect(rf: RunFile, setup: section6.Setup, can_log=None, mode: str | None =
                 except (OSError, ValueError) as exc:
                     raise LinkError(f"cannot write the CAN log {can_log}: {describe(exc)}") from exc
                 cleanup.callback(_close_log, can.Notifier(tap, [_Forward(logger)]), tap, logger)
+            def host_bus():   # the host's adapter; with the drives emulated, one faults can take away
+                bus = open_bus(cfg.bus)
+                if conn.rig is None:
+                    return bus
+                from firmware_sim.inject import HostBus
+                return HostBus(bus, conn.rig)
+
             common = {"node_ids": cfg.node_ids, "heartbeat_timeout": cfg.heartbeat_timeout_s,
                       "period_s": setup.config.controller.period_s,
                       "quick_stop_option": cfg.quick_stop_option}
@@ -81,14 +88,14 @@ def connect(rf: RunFile, setup: section6.Setup, can_log=None, mode: str | None =
                 from caic.drivers.epos4 import Epos4Link
                 e = cfg.epos4
                 conn.where = f"EPOS4 {e.mode.upper()} over CANopen ({cfg.bus or 'can.conf'})"
-                conn.link = Epos4Link(open_bus(cfg.bus), mode=e.mode, m_per_count=e.m_per_count,
+                conn.link = Epos4Link(host_bus(), mode=e.mode, m_per_count=e.m_per_count,
                                       tension_N_per_mV=e.tension_N_per_mV, tension_offset_mV=e.tension_offset_mV,
                                       full_scale_rpm=e.full_scale_rpm, torque_full_scale_mNm=e.torque_full_scale_mNm,
                                       host_node_id=e.host_node_id, host_heartbeat_ms=e.host_heartbeat_ms,
                                       consumer_heartbeat_ms=e.consumer_heartbeat_ms, abort_option=e.abort_option,
                                       **common)
             else:
-                conn.link = CanLink(open_bus(cfg.bus), rpdo_timeout_ms=int(cfg.rpdo_timeout_ms),
+                conn.link = CanLink(host_bus(), rpdo_timeout_ms=int(cfg.rpdo_timeout_ms),
                                     force_loop=cfg.force_loop, board_gains=gains, **common)
         else:
             import serial
@@ -158,6 +165,8 @@ def run(rf: RunFile, sc: section6.Scenario, lockstep: bool, can_log=None, progre
     with connect(rf, setup, can_log, sc.mode, own_clock=not lockstep) as conn:
         if conn.rig is not None:
             section6.inject_faults(conn.rig, sc.inject)
+            if rf.link.type == "serial":
+                section6.no_bus_faults(conn.rig, "this run's link is serial")
         if status:
             status(f"{sc.mode} through {conn.where}, {'lock-step' if lockstep else 'wall clock'}, "
                    f"{'emulated boards' if rf.link.emulate else 'boards on the wire'}")

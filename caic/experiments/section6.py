@@ -587,6 +587,7 @@ def simulate(setup: Setup, sc: Scenario, progress=None, io_delay_cycles: int = 0
     gains = board_gains(setup, sc.mode) if force_loop == "board" else None
     rig = Rig(setup.plant())
     inject_faults(rig, sc.inject)
+    no_bus_faults(rig, "this run's link is in-process")
     return experiment(setup, sc, DirectLink(rig, io_delay_cycles, force_loop, gains, drive), rig, progress)
 
 
@@ -628,6 +629,12 @@ def inject_faults(rig, texts) -> None:
             rig.injector.faults += faults
         else:
             rig.injector = Injector(faults)
+
+
+def no_bus_faults(rig, why: str) -> None:
+    """ValueError for a gone:bus fault (from --inject or the rig file) where there is no CAN bus."""
+    if rig.injector is not None and any(f.type == "gone" for f in rig.injector.faults):
+        raise ValueError(f"--inject gone:bus: {why}, it has no CAN bus (caic run on a CAN run file has one)")
 
 
 def experiment(setup: Setup, sc: Scenario, link: Link, rig=None, progress=None,
