@@ -102,14 +102,15 @@ def faults(args) -> int:
     try:
         out = out_dir(args.out)
         section6.load(config)
-        say(f"faults: {len(fm.ROWS)} rows on {config}, each beside its unfaulted run")
+        own = sum(1 for row in fm.ROWS if len(row) > 6)
+        say(f"faults: {len(fm.ROWS) - own} rows on {config} and {own} on the snake, each beside its unfaulted run")
         doc = fm.matrix(config, out, args.jobs, bar("faults"))
     except (ConfigFileError, ValueError) as exc:
         say(f"caic faults: error: {exc}")
         return 2
     for r in doc["rows"]:
         named = r["check"] and f"{r['check']} on " + (f"joint {r['joint']}" if r["joint"] else f"cable {r['cable']}")
-        say(f"{r['row']:>2} {r['fault']:<34} {named or 'not detected':<28} after "
+        say(f"{r['row']:>2} {r['rig']:<14} {r['fault']:<34} {named or 'not detected':<28} after "
             f"{'-' if r['detected_after_cycles'] is None else r['detected_after_cycles']:>4} cycles, "
             f"{r['end_state']:<4} {'meets' if r['meets'] else 'MISSES'} (expected {r['expected_check'] or 'none'})")
     say(f"faults: {doc['met']} of {doc['of']} rows meet their bound; wrote {out}/faults.json, faults.md")

@@ -16,13 +16,14 @@ import pathlib
 
 import numpy as np
 
-from caic.experiments.section6 import Scenario, load, simulate
+from caic.experiments.section6 import DEFAULT_RIG, Scenario, load, simulate
 from caic.experiments.sweeps import _run_pool
 
 INJECT_AT_S = 3.0
 DURATION_S = 12.0   # the stuck reading takes up to 6 s to show (row 7)
 
-# (fault, mode, expected check or None, bound in cycles or None, expected end state, why the bound)
+# (fault, mode, expected check or None, bound in cycles or None, expected end state, why the bound[,
+#  the rig file, in firmware_sim/rigs, for a row that depends on it; else the matrix's])
 ROWS = (
     ("garbage:tension1,at=3", "tension", "tension_step", 1, "STOP",
      "random codes step by more than the 600 N a cycle allows at the first sample (debounce 1)"),
@@ -45,6 +46,14 @@ ROWS = (
     ("dead:motor1,at=3", "tension", "following", 200, "STOP",
      "the locked nut leaves the cable behind the trajectory: 30 N off its set-point within about 1 s, "
      "then 50 cycles of debounce"),
+    # rows that depend on the snake: its own bounds (snake10.toml's [supervisor.following])
+    ("dead:motor4,at=3", "tension", "following", 400, "STOP",
+     "the snake's following bound is 60 N (its tension loop misses by up to 40 N in normal running): "
+     "a dead motor on segment 2 passes it within about 3 s, then 50 cycles of debounce", "snake10.toml"),
+    ("snap:cable30,at=3", "tension", "slack", 25, "STOP",
+     "without its third cable the tip disc falls over: all three of its cables (20 N preload) go below "
+     "5 N in the next cycle, then 20 cycles of debounce; the first of the three (28) is named",
+     "snake10.toml"),
 )
 
 
@@ -55,8 +64,16 @@ def _scenario(fault: str, mode: str) -> Scenario:
     return Scenario(mode, DURATION_S, inject=(fault,))
 
 
+def _fault_cable(fault: str) -> int | None:
+    """The cable (from 1) a tension, encoder, cable or motor fault is on; None for the others."""
+    target = fault.split(",")[0].split(":")[1]
+    name = target.rstrip("0123456789")
+    return int(target[len(name):]) if name in ("tension", "encoder", "cable", "motor") else None
+
+
 def _row_job(config: str, index: int) -> dict:
-    fault, mode, check, bound, end, why = ROWS[index]
+    fault, mode, check, bound, end, why, *own = ROWS[index]
+    config = str(DEFAULT_RIG.with_name(own[0])) if own else config
     setup = load(config)
     run = simulate(setup, _scenario(fault, mode))
     ref = simulate(setup, Scenario(mode, DURATION_S))
@@ -78,9 +95,10 @@ def _row_job(config: str, index: int) -> dict:
     complete = bool(len(t) and abs(t[-1] - (DURATION_S - dt if run.ended.how == "completed" else run.ended.t_s - dt)) < 1e-6
                     or (run.ended.how == "supervisor" and run.fault and run.fault["state"] == "HOLD"
                         and abs(t[-1] - (DURATION_S - dt)) < 1e-6))
-    return {"row": index + 1, "fault": fault, "mode": mode, "injected_at_s": INJECT_AT_S,
+    return {"row": index + 1, "fault": fault, "rig": pathlib.Path(config).name, "mode": mode, "injected_at_s": INJECT_AT_S,
             "expected_check": check, "bound_cycles": bound, "bound_why": why, "expected_state": end,
             "check": named, "cable": (f or {}).get("cable"), "joint": (f or {}).get("joint"),
+            "fault_cable": _fault_cable(fault),
             "detected_after_cycles": detected, "reaction": (f or {}).get("reaction"), "end_state": state,
             "black_box_rows": 0 if run.blackbox is None else len(run.blackbox[1]),
             "peak_tension_after_detection_N": float(np.max(tt[after])) if after.any() else None,
@@ -89,7 +107,8 @@ def _row_job(config: str, index: int) -> dict:
 
 
 def matrix(config: str, out: pathlib.Path, workers: int = 0, progress=None) -> dict:
-    """Every row of ROWS on the rig file `config`; writes faults.json and faults.md."""
+    """Every row of ROWS on the rig file `config` (a row that names its own rig, on that one);
+    writes faults.json and faults.md."""
     workers = workers or os.cpu_count() or 1
     out.mkdir(parents=True, exist_ok=True)
     rows = _run_pool([(_row_job, (config, i)) for i in range(len(ROWS))], workers, progress)
@@ -97,18 +116,19 @@ def matrix(config: str, out: pathlib.Path, workers: int = 0, progress=None) -> d
            "met": sum(r["meets"] for r in rows), "of": len(rows)}
     (out / "faults.json").write_text(json.dumps(doc, indent=2) + "\n")
     lines = ["| row | fault | expected (bound) | detected after | check, cable | reaction -> end state | "
-             "black box | peak T after detection [N] | joint deviation [rad] | series complete | meets |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "black box | peak T after detection [N] | joint deviation [rad] | series complete | meets | rig |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         exp = f"{r['expected_check']} (<= {r['bound_cycles']} cycles)" if r["expected_check"] else "none (not caught yet)"
         where = "" if r["check"] is None else f"{r['check']}, " + (
-            f"joint {r['joint']}" if r["joint"] else f"cable {r['cable']}")
+            f"joint {r['joint']}" if r["joint"] else f"cable {r['cable']}") + (
+            f" (the fault on {r['fault_cable']})" if r["fault_cable"] not in (None, r["cable"]) and not r["joint"] else "")
         peak = "-" if r["peak_tension_after_detection_N"] is None else f"{r['peak_tension_after_detection_N']:.0f}"
         lines.append(f"| {r['row']} | `{r['fault']}` | {exp} | "
                      f"{'-' if r['detected_after_cycles'] is None else r['detected_after_cycles']} | {where or '-'} | "
                      f"{r['reaction'] or '-'} -> {r['end_state']} | {r['black_box_rows']} rows | {peak} | "
                      f"{r['joint_deviation_max_rad']:.3g} | {'yes' if r['series_complete'] else 'NO'} | "
-                     f"{'yes' if r['meets'] else 'NO'} |")
+                     f"{'yes' if r['meets'] else 'NO'} | {r['rig']} |")
     lines += ["", "Bounds: " + "; ".join(f"row {i + 1}: {row[5]}" for i, row in enumerate(ROWS))]
     (out / "faults.md").write_text("\n".join(lines) + "\n")
     return doc
