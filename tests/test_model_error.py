@@ -156,5 +156,8 @@ def test_cli_baseline_and_sweep_write_their_tables(tmp_path):
     table = json.loads((sw / "model-error.json").read_text())
     assert [r["level_percent"] for r in table["rows"]] == [0.0, 3.0]
     assert table["rows"][0]["model_error_share_N"] == 0.0
-    assert (sw / "model-error.png").stat().st_size > 10_000
+    assert (sw / "model-error.png").stat().st_size > 10_000 and table["force_loop"] == "host"
+    assert main(["sweep", "model-error", "--mode", "tension", "--levels", "0", "--duration", "7",
+                 "--force-loop", "board", "--out", str(sw)]) == 0
+    assert json.loads((sw / "model-error.json").read_text())["force_loop"] == "board"
     assert main(["sweep", "model-error", "--levels", "1,x", "--out", str(sw)]) == 2

@@ -175,6 +175,9 @@ def build_parser() -> argparse.ArgumentParser:
     me.add_argument("--mode", default="all", choices=("all", "pid", "position", "tension"))
     me.add_argument("--levels", default="0,1,2,3,5", metavar="L,...", help="percent (default 0,1,2,3,5)")
     me.add_argument("--duration", type=_positive("--duration"), default=50.0, metavar="S")
+    me.add_argument("--force-loop", choices=("host", "board"), default="host",
+                    help="where the force loop runs: host (the myRIO tick, the default) or board (each "
+                         "board's own 1 kHz loop behind a SYNC, as caic sim rig --force-loop board)")
     _sweep_common(me, "out/sweep-model-error")
     gn = swsub.add_parser(
         "gain", help="a preset's loop gain swept to the onset of oscillation (the tuning method)",

@@ -35,9 +35,9 @@ def main(args) -> int:
         if args.grid == "model-error":
             levels = numbers(args.levels, "--levels")
             modes = ("pid", "position", "tension") if args.mode == "all" else (args.mode,)
-            say(f"sweep: model error levels {levels} % for {', '.join(modes)}")
+            say(f"sweep: model error levels {levels} % for {', '.join(modes)}, the force loop on the {args.force_loop}")
             doc = sweeps.model_error(config, modes, levels, args.duration, out, args.jobs,
-                                     bar("sweep model-error"))
+                                     bar("sweep model-error"), force_loop=args.force_loop)
             say(f"{'mode':>9} {'level %':>7} {'share N':>9} {'antag mean':>10} {'joint err rad':>13} "
                 f"{'T min':>7} {'T max':>7} {'viol':>5}")
             for r in doc["rows"]:

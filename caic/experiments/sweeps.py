@@ -41,9 +41,10 @@ def _level_error(level: float) -> ModelError:
     return THREE_PERCENT.scaled(level / 3.0)
 
 
-def _model_error_job(config: str, mode: str, level: float, duration: float) -> dict:
+def _model_error_job(config: str, mode: str, level: float, duration: float, force_loop: str = "host") -> dict:
     """One run (in a worker process): its metrics and its antagonistic force over time."""
-    run = simulate(load(config), Scenario(mode, duration, model_error=_level_error(level)))
+    path = PATHS["board loop + SYNC" if force_loop == "board" else "myRIO tick"]
+    run = simulate(load(config), Scenario(mode, duration, model_error=_level_error(level)), **path)
     m = metrics(run)
     return {"row": {"mode": mode, "level_percent": level, "model_error": _level_error(level).describe(),
                     "antagonistic_force_N": m["antagonistic_force_N"],
@@ -173,15 +174,16 @@ def _run_pool(jobs: list, workers: int, progress=None):
 
 
 def model_error(config: str, modes, levels, duration: float, out: pathlib.Path, workers: int = 0,
-                progress=None) -> dict:
-    """For each mode and level (percent) the run against the same mode at level 0 (the baseline);
-    writes model-error.json and model-error.png to out and returns the table."""
+                progress=None, force_loop: str = "host") -> dict:
+    """For each mode and level (percent) the run against the same mode at level 0 (the baseline),
+    the force loop on the host (the myRIO tick) or on the boards (behind a SYNC); writes
+    model-error.json and model-error.png to out and returns the table."""
     load(config)  # fail early, in this process, on a bad rig file
     _settles(duration)
     workers = workers or os.cpu_count() or 1
     out.mkdir(parents=True, exist_ok=True)
     grid = [(m, lv) for m in modes for lv in sorted(set(levels) | {0.0})]  # level 0 is the baseline
-    results = _run_pool([(_model_error_job, (config, m, lv, duration)) for m, lv in grid],
+    results = _run_pool([(_model_error_job, (config, m, lv, duration, force_loop)) for m, lv in grid],
                         workers, progress)
     runs = {(m, lv): r for (m, lv), r in zip(grid, results)}
     rows = []
@@ -191,7 +193,8 @@ def model_error(config: str, modes, levels, duration: float, out: pathlib.Path, 
             row["model_error_share_N"] = model_error_share(runs[(m, lv)]["run"], runs[(m, 0.0)]["run"])
             rows.append(row)
     doc = {"definition": "level L: R +L%, L -L%, phi +2L/3 deg; share = max |antag - antag(L=0)| "
-                         "over t >= 5 s", "duration_s": duration, "config": config, "rows": rows}
+                         "over t >= 5 s", "duration_s": duration, "config": config, "force_loop": force_loop,
+           "rows": rows}
     (out / "model-error.json").write_text(json.dumps(doc, indent=2) + "\n")
     _plot_model_error(rows, modes, out / "model-error.png")
     return doc
