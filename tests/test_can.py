@@ -508,6 +508,58 @@ def test_a_hub_that_shuts_down_resets_its_clients_so_they_see_the_bus_go():
     bus.shutdown()
 
 
+def test_a_socketcand_server_that_closes_in_order_is_a_failed_bus_not_a_spin():
+    """python-can's stock client reads an orderly end of the connection (recv() giving b"") as
+    "no frame", so a reader polling it spins at full CPU for ever: the race that left `caic
+    boards` spinning after its hub stopped. caic's client (caic.drivers.can402.open_bus) raises
+    CanOperationError instead. A minimal socketcand server: handshake, one frame, an orderly close."""
+    import socket
+    import threading
+
+    from caic.drivers.can402 import open_bus
+    srv = socket.create_server(("127.0.0.1", 0))
+
+    def serve():   # open_bus reaches the server once first: that connection just closes
+        for _ in range(2):
+            conn, _ = srv.accept()
+            conn.settimeout(2.0)
+            conn.sendall(b"< hi >")
+            got = b""
+            try:
+                for _ in range(2):   # < open c >, then < rawmode >: each answered once in
+                    while got.count(b">") < 1:
+                        chunk = conn.recv(64)
+                        if not chunk:
+                            raise ConnectionError
+                        got += chunk
+                    got = got[got.index(b">") + 1:]
+                    conn.sendall(b"< ok >")
+            except OSError:
+                conn.close()
+                continue
+            conn.sendall(b"< frame 123 0.000000 11 >")
+            time.sleep(0.2)
+            conn.shutdown(socket.SHUT_RDWR)   # FIN, not RST
+            conn.close()
+            return
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    bus = open_bus({"interface": "socketcand", "host": "127.0.0.1", "port": srv.getsockname()[1], "channel": "c"})
+    try:
+        msg = bus.recv(1.0)
+        assert msg is not None and msg.arbitration_id == 0x123 and bytes(msg.data) == b"\x11"
+        t0 = time.process_time()
+        with pytest.raises(can.CanOperationError, match="closed the connection"):
+            for _ in range(10):   # the stock client busy-waits out each timeout here and returns None
+                bus.recv(0.5)
+        assert time.process_time() - t0 < 0.5
+    finally:
+        bus.shutdown()
+        thread.join(1.0)
+        srv.close()
+
+
 def test_the_host_downloads_the_pdo_mapping_and_a_board_refuses_one_it_does_not_implement(bench, tmp_path):
     """Bring-up writes RPDO1/TPDO1/TPDO2 in PRE-OPERATIONAL and reads them back (a real drive
     keeps its own mapping otherwise); a host whose EDS maps something else stops at that step,

@@ -46,9 +46,40 @@ def open_bus(bus_kwargs: dict) -> can.BusABC:
             raise LinkError(f"cannot reach the socketcand server at {where[0]}:{where[1]} (is `caic hub` "
                             f"running there?): {describe(exc)}") from None
     try:
+        if bus_kwargs.get("interface") == "socketcand":
+            return _socketcand_bus(**{k: v for k, v in bus_kwargs.items() if k != "interface"})
         return can.Bus(**bus_kwargs)
-    except (can.CanError, OSError, ValueError, ImportError) as exc:
+    except (can.CanError, OSError, ValueError, ImportError, TypeError) as exc:
         raise LinkError(f"cannot open the CAN bus {bus_kwargs or '(can.conf)'}: {describe(exc)}") from exc
+
+
+def _socketcand_bus(**kwargs) -> can.BusABC:
+    """python-can's socketcand client, but one that sees the server go. The stock client reads an
+    orderly end of the TCP connection (recv() giving b"") as "no frame" and returns at once, so
+    every reader polling it spins at full CPU for ever (README, `caic hub`). This one raises
+    can.CanOperationError there, as for a reset connection: the link then stops as for any bus
+    that fails."""
+    import select
+    import socket
+
+    from can.interfaces.socketcand import SocketCanDaemonBus
+
+    class Socketcand(SocketCanDaemonBus):
+        def _recv_internal(self, timeout):
+            msg, filtered = super()._recv_internal(timeout)
+            if msg is None and self._closed_by_peer():
+                raise can.CanOperationError("the socketcand server closed the connection")
+            return msg, filtered
+
+        def _closed_by_peer(self) -> bool:
+            sock = self._SocketCanDaemonBus__socket   # the stock client's own socket
+            try:
+                ready, _, _ = select.select([sock], [], [], 0)
+                return bool(ready) and sock.recv(1, socket.MSG_PEEK) == b""
+            except (OSError, ValueError):   # reset, or closed on this side
+                return True
+
+    return Socketcand(**kwargs)
 
 
 class CanLink(Link):
