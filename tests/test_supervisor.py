@@ -15,7 +15,8 @@ from caic.sup import CHECKS, DEFAULT_RULES, Supervisor
 def test_a_normal_run_latches_nothing(tmp_path):
     out = tmp_path / "o"
     assert main(["sim", "rig", "--mode", "tension", "--duration", "8", "--out", str(out)]) == 0
-    assert json.loads((out / "metrics.json").read_text())["supervisor"] == "no fault latched"
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["supervisor"] == "no fault latched" and doc["after_stop"] is None
     assert not (out / "fault.json").exists()
 
 
@@ -33,6 +34,9 @@ def test_a_push_that_overpowers_the_disc_is_stopped_naming_check_and_cable(tmp_p
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["ended"]["how"] == "supervisor" and doc["ended"]["exit_status"] == 4
     assert doc["ended"]["at_s"] == pytest.approx(fault["time_s"], abs=0.011)
+    # the second after the STOP, every drive stopped: the self-locking nuts hold and the push,
+    # still rising, takes a cable far past the bound: no controller can stop that
+    assert doc["after_stop"]["seconds"] == 1.0 and doc["after_stop"]["tension_max_N"] > 425.0
 
 
 def test_a_hold_freezes_the_law_ramps_to_the_preloads_and_runs_to_the_end(tmp_path):

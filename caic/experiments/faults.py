@@ -37,7 +37,9 @@ ROWS = (
      "nothing to catch in 9 s: the tension loop winds in the 1 mm/s of creep and the cable keeps its "
      "tension (the nut's travel, 20 mm, ends it in 20 s: a drive's following-error EMCY on CAN)"),
     ("push:disc,tx=100", "tension", "over_tension", 50, "STOP",
-     "the 100 N m push ramps over 2 s from 3 s; a cable passes 425 N within 0.5 s, 2 cycles of debounce"),
+     "the 100 N m push ramps over 2 s from 3 s; a cable passes 425 N within 0.5 s, 2 cycles of debounce. "
+     "The push overpowers any controller: after the STOP the self-locking nuts hold, so the tension "
+     "rises with the push (the peak is the second after the STOP, every drive stopped)"),
     ("stuck:tension2,at=3", "tension", "stuck", 600, "STOP",
      "once frozen the reading keeps its code while the duty drifts 0.015-0.035 per s: past the 0.06 "
      "bound within 2-5 s, then 100 cycles of debounce"),
@@ -62,6 +64,13 @@ def _scenario(fault: str, mode: str) -> Scenario:
         tx = float(fault.split("tx=")[1])
         return Scenario(mode, DURATION_S, push=(tx, 0.0, INJECT_AT_S, 2.0))
     return Scenario(mode, DURATION_S, inject=(fault,))
+
+
+def _peak_after(tt, after, stopped: dict | None) -> float | None:
+    """The largest true tension from the cycle before detection on, and through the second the
+    plant runs on after a STOP with every drive stopped (Run.after_stop)."""
+    peaks = ([float(np.max(tt[after]))] if after.any() else []) + ([stopped["tension_max_N"]] if stopped else [])
+    return max(peaks) if peaks else None
 
 
 def _fault_cable(fault: str) -> int | None:
@@ -101,7 +110,8 @@ def _row_job(config: str, index: int) -> dict:
             "fault_cable": _fault_cable(fault),
             "detected_after_cycles": detected, "reaction": (f or {}).get("reaction"), "end_state": state,
             "black_box_rows": 0 if run.blackbox is None else len(run.blackbox[1]),
-            "peak_tension_after_detection_N": float(np.max(tt[after])) if after.any() else None,
+            "peak_tension_after_detection_N": _peak_after(tt, after, run.after_stop),
+            "peak_tension_after_stop_N": None if run.after_stop is None else run.after_stop["tension_max_N"],
             "peak_tension_N": float(np.max(tt)), "joint_deviation_max_rad": dev,
             "series_complete": complete, "ended": run.ended.how, "meets": bool(meets)}
 

@@ -562,6 +562,7 @@ class Run:
     stability: dict = None   # the plant's margins at the preloads (firmware_sim.rig.Rig.stability)
     fault: dict = None       # the supervisor's first fault (fault.json), if one latched
     blackbox: tuple = None   # (columns, rows): the supervisor's last cycles (blackbox.csv)
+    after_stop: dict = None  # in process: the plant's next second after a supervisor STOP (after_stop)
 
     @property
     def mode(self) -> str:
@@ -588,7 +589,30 @@ def simulate(setup: Setup, sc: Scenario, progress=None, io_delay_cycles: int = 0
     rig = Rig(setup.plant())
     inject_faults(rig, sc.inject)
     no_bus_faults(rig, "this run's link is in-process")
-    return experiment(setup, sc, DirectLink(rig, io_delay_cycles, force_loop, gains, drive), rig, progress)
+    link = DirectLink(rig, io_delay_cycles, force_loop, gains, drive)
+    run = experiment(setup, sc, link, rig, progress)
+    if run.ended.how == "supervisor" and run.fault is not None and run.fault["state"] == "STOP":
+        run.after_stop = after_stop(rig, link, sc, run.ended.t_s, setup.config.controller.period_s)
+    return run
+
+
+def after_stop(rig, link, sc: Scenario, t_stop: float, dt: float, seconds: float = 1.0) -> dict:
+    """The plant for `seconds` after a supervisor STOP, in process: every drive commanded zero
+    (an H-bridge at zero duty shorts the winding: the quick stop's brake; a servo drive holds zero
+    speed or torque), a push still acting. What the stopped drives let each cable reach: the
+    hazard that remains once the controller has done all it can."""
+    push = Push(rig, sc.push) if sc.push is not None else None
+    zeros = np.zeros(link.n)
+    peak = np.zeros(link.n)
+    for k in range(int(round(seconds / dt))):
+        t = t_stop + (k + 1) * dt
+        if push is not None:
+            push.before_read(k, t)
+        link.write(zeros, link.command)
+        rig.sample()
+        peak = np.maximum(peak, rig.sampled["Tt"])
+    return {"seconds": seconds, "commands": "zero", "tension_max_N": float(peak.max()),
+            "cable": int(peak.argmax()) + 1, "tension_max_per_cable_N": [round(float(v), 3) for v in peak]}
 
 
 def check_scenario(setup: Setup, sc: Scenario) -> None:
@@ -801,6 +825,7 @@ def metrics(run: Run) -> dict:
                      "push": None if run.scenario.push is None
                      else dict(zip(("tx_Nm", "ty_Nm", "start_s", "ramp_s"), run.scenario.push))},
         "supervisor": run.fault if run.fault is not None else "no fault latched",
+        "after_stop": run.after_stop,
         "impedance_change": _impedance_change(run),
         "segments": [_segment_metrics(j, err, tt, theta, violated, late, c.get(f"antag_{j + 1}"))
                      for j in range(m // 3)],
