@@ -436,7 +436,7 @@ class Supervised:
         self.following_max = cfg.following_max(inner.mode, str(setup.path))
         self.preload = np.array(setup.config.preloads_N)
         m, nj = inner.chain.n_cables, inner.chain.n_joints
-        self.sup = Supervisor(m, nj, c.period_s, np.array(setup.config.preloads_N),
+        self.sup = Supervisor(m, nj, c.period_s, self.preload,
                               cfg.rule_table(str(setup.path)),
                               dict({k: getattr(cfg, k) for k in BOUNDS if k != "following_max"},
                                    following_max=self.following_max or 1.0),
@@ -484,8 +484,9 @@ class Supervised:
                           "time_s": round(self.t0 + f["cycle"] * self.sup_dt, 6), "state": so.state,
                           "reaction": self.sup.rules[f["check"]][0]}
             if so.cause is not None and so.first is not None and so.first != so.cause:
-                w = so.first
-                self.fault["first_warning"] = {"check": w["check"], "index": w["index"] + 1, "cycle": w["cycle"]}
+                warned = so.first
+                self.fault["first_warning"] = {"check": warned["check"], "index": warned["index"] + 1,
+                                               "cycle": warned["cycle"]}
             self._named = (f["check"], f["cycle"])
         if self.fault is not None:
             self.fault["state"] = so.state
