@@ -147,6 +147,7 @@ class SupervisorConfig:
     joint_max_rad: float = field(metadata=check(positive))
     w_max: float = field(metadata=check(positive))
     hold_ramp_s: float = field(metadata=check(nonneg))
+    length_fit_m: float = field(metadata=check(positive))   # the lengths' pose-fit residual bound
     blackbox_cycles: int = field(default=500, metadata=check(lambda v: None if 1 <= v <= 100000 else "must be 1..100000"))
     rules: dict = field(default_factory=dict)
     following: dict = field(default_factory=dict)   # [supervisor.following]: mode -> bound

@@ -56,7 +56,7 @@ def test_a_reset_is_refused_while_the_cause_holds():
     rules = dict(DEFAULT_RULES)
     bounds = dict(tension_noise_N=3, tension_range_N=5000, tension_step_N=600, length_step_m=0.004,
                   stuck_band_N=2.5, stuck_cmd=0.3, slack_N=5, joint_max_rad=0.6, w_max=1e4, hold_ramp_s=1.0,
-                  following_max=30.0)
+                  following_max=30.0, length_fit_m=0.0005)
     s = Supervisor(3, 2, 0.01, 100.0, rules, bounds, 425.0)
     for _ in range(3):
         o = s.step([100.0, 500.0, 100.0], [0.03] * 3)
@@ -93,7 +93,7 @@ def test_a_warning_first_does_not_hide_the_fault_that_stopped_the_run():
     rules = dict(DEFAULT_RULES, tension_step=("warn", 1), following=("stop", 4))
     bounds = dict(tension_noise_N=3, tension_range_N=5000, tension_step_N=200, length_step_m=0.004,
                   stuck_band_N=0.6, stuck_cmd=0.06, slack_N=5, joint_max_rad=0.6, w_max=1e4, hold_ramp_s=1.0,
-                  following_max=30.0)
+                  following_max=30.0, length_fit_m=0.0005)
     s = Supervisor(3, 2, 0.01, 100.0, rules, bounds, 425.0)
     s.step([100.0] * 3, [0.03] * 3)
     for _ in range(4):

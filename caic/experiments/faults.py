@@ -33,9 +33,10 @@ ROWS = (
      "the reading falls below 5 N within a few cycles, then 20 cycles of debounce"),
     ("wrong:tension1,at=3,offset=-150", "tension", "slack", 25, "STOP",
      "the offset takes the 100 N reading below 5 N at once, then 20 cycles of debounce"),
-    ("creep:cable1,at=3,rate=0.001", "tension", None, None, "RUN",
-     "nothing to catch in 9 s: the tension loop winds in the 1 mm/s of creep and the cable keeps its "
-     "tension (the nut's travel, 20 mm, ends it in 20 s: a drive's following-error EMCY on CAN)"),
+    ("creep:cable1,at=3,rate=0.001", "tension", "length_fit", 200, "STOP",
+     "the tension loop winds in the creep, so the measured lengths stop fitting any pose; a third of "
+     "the 1 mm/s shows in each of the segment's residuals (its one redundant direction): 0.5 mm after "
+     "1.5 s, then 20 cycles of debounce. Any of the segment's cables may be named"),
     ("push:disc,tx=100", "tension", "over_tension", 50, "STOP",
      "the 100 N m push ramps over 2 s from 3 s; a cable passes 425 N within 0.5 s, 2 cycles of debounce. "
      "The push overpowers any controller: after the STOP the self-locking nuts hold, so the tension "

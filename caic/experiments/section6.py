@@ -428,7 +428,8 @@ class Supervised:
     preload through the calibration tension loop; STOP raises SupervisorStop (the run ends, the
     link stops the drives)."""
 
-    def __init__(self, inner: Tracking, setup: Setup, force_loop: str = "host", command: str = DUTY):
+    def __init__(self, inner: Tracking, setup: Setup, force_loop: str = "host", command: str = DUTY,
+                 calibrated: bool = True):
         from caic.sup import BOUNDS, Supervisor
         cfg, c = setup.config.supervisor, setup.config.controller
         self.inner = inner
@@ -442,6 +443,8 @@ class Supervised:
                                    following_max=self.following_max or 1.0),
                               cfg.tension_max_N, cfg.blackbox_cycles)
         self.theta = np.zeros(nj)
+        self.fit = None   # the lengths' residual after the pose step (length_fit)
+        self.fitted = calibrated   # uncalibrated lengths (encoders not zeroed at the straight pose) fit no pose
         self.state, self.fault, self.t0 = "RUN", None, None
         self._named = None
         self.board = force_loop == "board"
@@ -453,11 +456,18 @@ class Supervised:
         self._flags = np.zeros(m, dtype=np.uint16)
 
     def _pose(self, l) -> np.ndarray:  # noqa: E741
+        """The pose estimate: one Gauss-Newton step a cycle from the last. Also keeps the
+        lengths' residual after it (the part of the length error no pose explains, to first
+        order) for the length_fit check."""
         ch = self.inner.chain
         J = ch.jacobian(self.theta)
-        step, *_ = np.linalg.lstsq(J, l - self.inner.offsets - ch.cable_lengths(self.theta), rcond=None)
+        e = l - self.inner.offsets - ch.cable_lengths(self.theta)
+        step, *_ = np.linalg.lstsq(J, e, rcond=None)
         if np.isfinite(step).all():
             self.theta = self.theta + step
+            self.fit = e - J @ step if self.fitted else None
+        else:
+            self.fit = None
         return self.theta
 
     def update(self, t: float, fb: Feedback) -> Cycle:
@@ -475,7 +485,7 @@ class Supervised:
         if self.following_max is not None and self.state != "HOLD":
             following = self.preload - cyc.u - cyc.T if self.inner.mode == "tension" else cyc.ld - cyc.l
         so = self.sup.step(cyc.T, cyc.l, cmd=duty, w=w, theta=self._pose(cyc.l), flags=self._flags,
-                           following=following)
+                           following=following, fit=self.fit)
         # the fault named: the one that moved the state (HOLD, STOP), else the first WARN
         f = so.cause or so.first
         if f is not None and (self.fault is None or (f["check"], f["cycle"]) != self._named):
@@ -712,7 +722,7 @@ def experiment(setup: Setup, sc: Scenario, link: Link, rig=None, progress=None,
         ctl = Tracking(setup, sc, chain, offsets, l_cal, counts0, link.m_per_count, link.force_loop,
                        link.command)
         if setup.config.supervisor is not None:
-            ctl = guard = Supervised(ctl, setup, link.force_loop, link.command)
+            ctl = guard = Supervised(ctl, setup, link.force_loop, link.command, calibrated=sc.calibrate)
         for k in range(n):
             t = k * dt
             rt.cycle(t, ctl, observers)

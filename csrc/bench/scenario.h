@@ -13,7 +13,7 @@
 
 static caic_sup sc_sup;
 static caic_real sc_bb[64 * (3 + 8 * CAIC_SUP_MAX)];
-static caic_real sc_T[CAIC_SUP_MAX], sc_l[CAIC_SUP_MAX], sc_cmd[CAIC_SUP_MAX], sc_e[CAIC_SUP_MAX], sc_w[4 * CAIC_SUP_MAX],
+static caic_real sc_T[CAIC_SUP_MAX], sc_l[CAIC_SUP_MAX], sc_cmd[CAIC_SUP_MAX], sc_e[CAIC_SUP_MAX], sc_r[CAIC_SUP_MAX], sc_w[4 * CAIC_SUP_MAX],
     sc_th[CAIC_SUP_MAX_JOINTS];
 static caic_sup_in sc_in;
 static caic_sup_out sc_out;
@@ -28,10 +28,11 @@ static int sup_setup(size_t m)
     c.tension_noise_N = CAIC_R(3.0); c.tension_range_N = CAIC_R(5000.0); c.tension_step_N = CAIC_R(600.0);
     c.length_step_m = CAIC_R(0.004); c.stuck_band_N = CAIC_R(2.5); c.stuck_cmd = CAIC_R(0.3);
     c.slack_N = CAIC_R(5.0); c.joint_max_rad = CAIC_R(0.6); c.w_max = CAIC_R(1e4);
-    c.hold_ramp_s = CAIC_R(1.0); c.following_max = CAIC_R(30.0); c.dt_s = CAIC_R(0.01);
+    c.hold_ramp_s = CAIC_R(1.0); c.following_max = CAIC_R(30.0); c.length_fit_m = CAIC_R(5e-4);
+    c.dt_s = CAIC_R(0.01);
     for (i = 0; i < m; ++i) {
         c.T_max_N[i] = CAIC_R(425.0);
-        sc_T[i] = CAIC_R(100.0); sc_l[i] = CAIC_R(0.03); sc_cmd[i] = CAIC_R(0.0); sc_e[i] = CAIC_R(1.0);
+        sc_T[i] = CAIC_R(100.0); sc_l[i] = CAIC_R(0.03); sc_cmd[i] = CAIC_R(0.0); sc_e[i] = CAIC_R(1.0); sc_r[i] = CAIC_R(1e-5);
         sc_w[4 * i] = sc_w[4 * i + 1] = sc_w[4 * i + 2] = CAIC_R(0.0); sc_w[4 * i + 3] = CAIC_R(300.0);
     }
     for (i = 0; i < CAIC_SUP_MAX_JOINTS; ++i) sc_th[i] = CAIC_R(0.0);
@@ -40,6 +41,7 @@ static int sup_setup(size_t m)
     memset(&sc_out, 0, sizeof sc_out);
     sc_in.T_N = sc_T; sc_in.l_m = sc_l; sc_in.cmd = sc_cmd; sc_in.w = sc_w; sc_in.theta_rad = sc_th;
     sc_in.following_e = sc_e;
+    sc_in.fit_r = sc_r;
     return 0;
 }
 

@@ -50,6 +50,7 @@ const char *caic_status_str(caic_status st)
     case CAIC_ERR_SUP_JOINTS: return "joints: at most CAIC_SUP_MAX_JOINTS";
     case CAIC_ERR_SUP_PRELOAD: return "preload: every preload must be finite";
     case CAIC_ERR_SUP_FOLLOWING: return "following_max: must be finite and > 0";
+    case CAIC_ERR_SUP_LENGTH_FIT: return "length_fit_m: must be finite and > 0";
     }
     return "unknown status";
 }

@@ -28,6 +28,7 @@ caic_status caic_sup_check(const caic_sup_cfg *cfg, size_t m)
     if (!finite_pos(cfg->w_max)) return CAIC_ERR_SUP_W_MAX;
     if (!finite_nonneg(cfg->hold_ramp_s)) return CAIC_ERR_SUP_HOLD_RAMP;
     if (!finite_pos(cfg->following_max)) return CAIC_ERR_SUP_FOLLOWING;
+    if (!finite_pos(cfg->length_fit_m)) return CAIC_ERR_SUP_LENGTH_FIT;
     if (!finite_pos(cfg->dt_s)) return CAIC_ERR_DT;
     for (i = 0; i < m; ++i) {
         if (!CAIC_FINITE(cfg->T_max_N[i]) || !(cfg->T_max_N[i] > cfg->slack_N)) return CAIC_ERR_SUP_T_MAX;
@@ -131,6 +132,10 @@ static void evaluate(const caic_sup *s, const caic_sup_in *in, const caic_sup_sl
         if (in->following_e != NULL) {   /* a non-finite error is its inputs' fault: not this check's */
             const caic_real e = in->following_e[i];
             c->hit[CAIC_SUP_FOLLOWING][i] = (uint8_t)(CAIC_FINITE(e) && absr(e) > cfg->following_max);
+        }
+        if (in->fit_r != NULL) {         /* likewise */
+            const caic_real r = in->fit_r[i];
+            c->hit[CAIC_SUP_LENGTH_FIT][i] = (uint8_t)(CAIC_FINITE(r) && absr(r) > cfg->length_fit_m);
         }
         if (in->flags != NULL) {
             c->hit[CAIC_SUP_LOAD_SUM][i] = (uint8_t)((in->flags[i] & (CAIC_COORD_LOAD_SUM | CAIC_COORD_TORQUE)) != 0u);

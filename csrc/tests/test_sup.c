@@ -30,6 +30,7 @@ static caic_sup_cfg base_cfg(void)
     c.w_max = CAIC_R(1e6);
     c.hold_ramp_s = CAIC_R(0.1);
     c.following_max = CAIC_R(30.0);
+    c.length_fit_m = CAIC_R(0.0005);
     c.dt_s = CAIC_R(0.01);
     for (i = 0; i < 3; ++i) c.T_max_N[i] = CAIC_R(425.0);
     return c;
@@ -167,6 +168,9 @@ static void a_bad_config_is_named_and_a_new_one_swaps_at_the_next_cycle(ctest *t
     bad = c;
     bad.following_max = CAIC_R(0.0);
     CHECK(t, caic_sup_configure(&s, &bad) == CAIC_ERR_SUP_FOLLOWING);
+    bad = c;
+    bad.length_fit_m = (caic_real)NAN;
+    CHECK(t, caic_sup_configure(&s, &bad) == CAIC_ERR_SUP_LENGTH_FIT);
     CHECK(t, memcmp(&s, &before, sizeof s) == 0);   /* refused whole: nothing changed */
     CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK && out.state == CAIC_SUP_RUN);   /* 300 < 425 */
     bad = c;
@@ -220,7 +224,27 @@ static void a_following_error_held_for_its_debounce_stops(ctest *t)
     CHECK(t, out.state == CAIC_SUP_RUN);
 }
 
+/* lengths that fit no pose: a residual beyond its bound fires LENGTH_FIT on that cable */
+static void lengths_that_fit_no_pose_are_seen(ctest *t)
+{
+    static caic_sup s;
+    const caic_sup_cfg c = base_cfg();   /* WARN, debounce 1 */
+    caic_real T[3] = {CAIC_R(100.0), CAIC_R(100.0), CAIC_R(100.0)};
+    caic_real l[3] = {CAIC_R(0.03), CAIC_R(0.03), CAIC_R(0.03)};
+    caic_real r[3] = {CAIC_R(0.0001), CAIC_R(-0.0004), CAIC_R(0.0)};
+    caic_sup_out out;
+    caic_sup_in in = input(T, l, NULL);
+    memset(&out, 0, sizeof out);
+    CHECK(t, caic_sup_init(&s, &c, 3u, 0u, pre, NULL, 0u) == CAIC_OK);
+    in.fit_r = r;
+    CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK && out.active == 0u);   /* within 0.5 mm */
+    r[1] = CAIC_R(-0.0006);
+    CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK);
+    CHECK(t, out.active == (1u << CAIC_SUP_LENGTH_FIT) && out.first_index == 1);
+}
+
 const ctest_case sup_cases[] = {
+    {"lengths_that_fit_no_pose_are_seen", lengths_that_fit_no_pose_are_seen},
     {"a_following_error_held_for_its_debounce_stops", a_following_error_held_for_its_debounce_stops},
     {"over_tension_debounces_then_holds_and_stays_latched", over_tension_debounces_then_holds_and_stays_latched},
     {"a_reset_is_refused_while_the_cause_holds_and_stop_never_goes_back", a_reset_is_refused_while_the_cause_holds_and_stop_never_goes_back},

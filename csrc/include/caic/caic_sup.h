@@ -20,6 +20,11 @@
  *   controller  ESTIMATES         |w| > w_max (divergent adaptation)
  *               CMD_SAT           the command at its limit (CAIC_COORD_CMD_SAT)
  *               CTRL_NONFINITE    a command or estimate is NaN or infinite
+ *               LENGTH_FIT        |r| > length_fit_m: the measured lengths fit no pose of the model
+ *                                 (in->fit_r, each cable's residual after the pose estimate: a cable
+ *                                 that creeps or slips, an encoder that miscounts; a segment of
+ *                                 three cables has one redundant direction, so its residual names
+ *                                 the segment, any of its cables first)
  *               FOLLOWING         |e| > following_max: the drive does not follow what it is asked
  *                                 (in->following_e, the inner loop's error in its own unit: the
  *                                 tension set-point less the tension, or the desired length less
@@ -72,7 +77,8 @@ typedef enum {
     CAIC_SUP_CMD_SAT = 11,
     CAIC_SUP_CTRL_NONFINITE = 12,
     CAIC_SUP_FOLLOWING = 13,
-    CAIC_SUP_N_CHECKS = 14
+    CAIC_SUP_LENGTH_FIT = 14,
+    CAIC_SUP_N_CHECKS = 15
 } caic_sup_check_id;
 
 typedef enum { CAIC_SUP_RUN = 0, CAIC_SUP_HOLD = 1, CAIC_SUP_STOP = 2 } caic_sup_state;
@@ -98,6 +104,7 @@ typedef struct {
     caic_real w_max;            /**< bound on every adaptive estimate, > 0 */
     caic_real hold_ramp_s;      /**< [s] HOLD's ramp to the preloads, >= 0 */
     caic_real following_max;    /**< the largest following error, in its unit (N or m), > 0 */
+    caic_real length_fit_m;     /**< [m] the largest residual of the lengths' pose fit, > 0 */
     caic_real dt_s;             /**< [s] the cycle, > 0 */
     caic_real T_max_N[CAIC_SUP_MAX];  /**< [N] per actuator, each > slack_N */
 } caic_sup_cfg;
@@ -110,6 +117,7 @@ typedef struct {
     const caic_real *theta_rad; /**< the pose estimated from the lengths [n_joints], or NULL */
     const uint16_t *flags;      /**< the coordinator's flags [m], or NULL */
     const caic_real *following_e; /**< the inner loop's following errors [m], or NULL: not checked */
+    const caic_real *fit_r;     /**< the lengths' residuals after the pose fit [m] (m), or NULL: not checked */
     uint32_t seq;               /**< the feedback's sequence number or time stamp, if has_seq */
     uint8_t has_seq;
 } caic_sup_in;

@@ -85,7 +85,8 @@ typedef enum {
     CAIC_ERR_SUP_T_MAX = 71,          /**< every T_max_N must be finite and above slack_N */
     CAIC_ERR_SUP_JOINTS = 72,         /**< at most CAIC_SUP_MAX_JOINTS joints */
     CAIC_ERR_SUP_PRELOAD = 73,        /**< every preload must be finite */
-    CAIC_ERR_SUP_FOLLOWING = 74       /**< following_max must be finite and > 0 */
+    CAIC_ERR_SUP_FOLLOWING = 74,      /**< following_max must be finite and > 0 */
+    CAIC_ERR_SUP_LENGTH_FIT = 75      /**< length_fit_m must be finite and > 0 */
 } caic_status;
 
 /** A short English description of a status (static storage, never NULL). */
