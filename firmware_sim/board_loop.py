@@ -122,16 +122,18 @@ class ServoDrives:
         self._counts = rig.counts().tolist()
         self._looping = False              # the velocity loop ran last period (else it restarts)
 
-    def run_period(self, kinds, targets) -> None:
-        """One control period of the plant under the drives' latched kinds and targets."""
+    def run_period(self, kinds, targets, seconds: float | None = None) -> None:
+        """One control period of the plant under the drives' latched kinds and targets (or
+        `seconds` of it, a whole number of the velocity loop's periods)."""
         rig, n = self.rig, self.n
+        per = self._per if seconds is None else max(1, round(seconds / self._period))
         velocity = [k == VELOCITY for k in kinds]
         if any(velocity) and not self._looping:
             lib.caic_pid_reset(self._pid)
         self._looping = any(velocity)
         powered = [k is not None for k in kinds]
         duty = [0.0] * n
-        for _ in range(self._per):
+        for _ in range(per):
             counts = rig.counts().tolist()
             for i in range(n):
                 w = (counts[i] - self._counts[i]) * self._rad_per_count / self._period
@@ -175,6 +177,7 @@ class Boards:
                              f"({p.plant.control_period_s:g} s)")
         self.loops = [{kind: TensionLoop(loop_period_s) for kind in LOOPS} for _ in range(n)]
         self._per, self._sub = int(round(per)), int(round(sub))
+        self.tick_s = loop_period_s   # the boards' loop period: the finest slice run_period takes
         self._n_per_code = p.tension_N_per_code
         self.kinds = [None] * n
         self.targets = np.zeros(n)
@@ -196,23 +199,26 @@ class Boards:
         self.kinds[i] = kind
         self.targets[i] = target
 
-    def run_period(self) -> None:
-        """One control period of the plant: held duties, and the tension loops at their rate on
-        each board's own sensor (the ADC read at the loop's rate)."""
+    def run_period(self, slices: int | None = None) -> None:
+        """One control period of the plant (or `slices` of the boards' loop periods, tick_s
+        each: a plant on its own clock runs in those, so a SYNC between two meets the plant as
+        it is, as on the real rig): held duties, and the tension loops at their rate on each
+        board's own sensor (the ADC read at the loop's rate)."""
         rig, kinds = self.rig, self.kinds
+        per = self._per if slices is None else slices
         rig.release_support_on_time()
         if self.servo is not None or any(k in (VELOCITY, TORQUE) for k in kinds):
             if self.servo is None:
                 self.servo = ServoDrives(rig)
-            self.servo.run_period(kinds, self.targets.tolist())
+            self.servo.run_period(kinds, self.targets.tolist(), None if slices is None else per * self.tick_s)
             return
         duty = np.array([t if k == DUTY else 0.0 for k, t in zip(kinds, self.targets)])
         powered = [k is not None for k in kinds]   # None: the power stage is off, the motor free-wheels
         looped = [(i, self.loops[i][k]) for i, k in enumerate(kinds) if k in LOOPS]
         if not looped:
-            rig.advance(duty, powered=powered)
+            rig.advance(duty, None if slices is None else per * self._sub, powered=powered)
             return
-        for _ in range(self._per):   # the duty applied is the rig's to record (Rig.sample)
+        for _ in range(per):   # the duty applied is the rig's to record (Rig.sample)
             codes = rig.read_tension()
             for i, loop in looped:
                 duty[i] = loop.step(self.targets[i], codes[i] * self._n_per_code)

@@ -244,13 +244,19 @@ class BusDrives:
             node.emcy.send(code, 0x01)
 
     def _run_clock(self) -> None:
-        """The plant on its own clock: one control period every period of wall time (absolute
-        deadlines; a period that starts late is counted and run at once), the drives' timed
-        transitions on the plant's clock, once the network is OPERATIONAL."""
+        """The plant on its own clock, in slices of the boards' loop period (1 ms) of wall time
+        (absolute deadlines; a slice that starts late is counted and run at once), so that a SYNC
+        samples the plant as it is and its commands act from the next slice, as on the real rig
+        (whole 10 ms periods would add up to a period of delay the hardware does not have: with it
+        tension-based CAIC oscillated in wall-clock runs); the drives' timed transitions on the
+        plant's clock, once the network is OPERATIONAL. on_period after each whole period."""
         period = self.rig.p.plant.control_period_s
+        tick = self.boards.tick_s
+        per = max(1, round(period / tick))
+        k = 0
         next_t = time.perf_counter()
         while not self._stop.is_set():
-            next_t += period
+            next_t += tick
             wait = next_t - time.perf_counter()
             if wait > 0:
                 if self._stop.wait(wait):
@@ -264,8 +270,9 @@ class BusDrives:
                 for d in self.drives:
                     d.tick(self.rig.time)
                 self._period_commands()
-                self.boards.run_period()
-                if self.on_period is not None:
+                self.boards.run_period(1)
+                k += 1
+                if k % per == 0 and self.on_period is not None:
                     self.on_period(self.rig)
 
     def _period_commands(self) -> None:
