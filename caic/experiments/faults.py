@@ -1,12 +1,14 @@
 """`caic faults`: the fault matrix. Each row injects one fault (firmware_sim.inject, or a push) into
-the emulated 2-DOF rig at INJECT_AT_S, runs beside the same run unfaulted, and reports what the
+the emulated 2-DOF rig (or, for a row that depends on it, the snake) at INJECT_AT_S, runs beside
+the same run unfaulted, and reports what the
 supervisor did: detected after how many cycles, the check and the cable it named, its reaction
 and end state, whether the black box was written, the peak true tension after detection, the
 largest joint deviation from the unfaulted run, and whether the time series is complete up to
-the end or the stop. Each row states its expected check and the bound on its detection, with the
-reason for the bound; a row meets when the check named is the expected one within the bound and
-the run ended in the expected state. Rows the supervisor is not built to catch yet say so
-("expected: none") and are reported, not hidden.
+the end or the stop (after a STOP, with the second the stopped plant runs on: Run.after_stop).
+Each row states its expected check and the bound on its detection, with the reason for the bound;
+a row meets when the check named is the expected one within the bound and the run ended in the
+expected state. A row the supervisor could not catch would say so (expected check None) and be
+reported, not hidden; today every row is caught.
 """
 from __future__ import annotations
 
