@@ -20,6 +20,7 @@ import numpy as np
 
 from caic.experiments.section6 import DEFAULT_RIG, Scenario, load, simulate
 from caic.experiments.sweeps import _run_pool
+from firmware_sim.inject import parse
 
 INJECT_AT_S = 3.0
 DURATION_S = 12.0   # the stuck reading takes up to 6 s to show (row 7)
@@ -76,11 +77,12 @@ def _peak_after(tt, after, stopped: dict | None) -> float | None:
     return max(peaks) if peaks else None
 
 
-def _fault_cable(fault: str) -> int | None:
+def _fault_cable(fault: str, n_cables: int) -> int | None:
     """The cable (from 1) a tension, encoder, cable or motor fault is on; None for the others."""
-    target = fault.split(",")[0].split(":")[1]
-    name = target.rstrip("0123456789")
-    return int(target[len(name):]) if name in ("tension", "encoder", "cable", "motor") else None
+    if fault.startswith("push:"):
+        return None
+    f = parse(fault, n_cables)
+    return f.index + 1 if f.target in ("tension", "encoder", "cable", "motor") else None
 
 
 def _row_job(config: str, index: int) -> dict:
@@ -110,7 +112,7 @@ def _row_job(config: str, index: int) -> dict:
     return {"row": index + 1, "fault": fault, "rig": pathlib.Path(config).name, "mode": mode, "injected_at_s": INJECT_AT_S,
             "expected_check": check, "bound_cycles": bound, "bound_why": why, "expected_state": end,
             "check": named, "cable": (f or {}).get("cable"), "joint": (f or {}).get("joint"),
-            "fault_cable": _fault_cable(fault),
+            "fault_cable": _fault_cable(fault, run.n_cables),
             "detected_after_cycles": detected, "reaction": (f or {}).get("reaction"), "end_state": state,
             "black_box_rows": 0 if run.blackbox is None else len(run.blackbox[1]),
             "peak_tension_after_detection_N": _peak_after(tt, after, run.after_stop),

@@ -371,6 +371,7 @@ class Cycle(NamedTuple):
     T: np.ndarray        # [N] measured tensions
     u: np.ndarray        # [N] AIC outputs (zero for pid)
     flags: np.ndarray    # eq. (31)/(36) monitor bits per cable
+    T_nom: np.ndarray | None = None   # [N] the coordinator's nominal tensions (CAIC modes)
 
 
 class Tracking:
@@ -415,8 +416,8 @@ class Tracking:
             return Cycle(cmd, self.command, cmd, th_d, ld, l, T, self._u0, self.monitor.monitor(T, cmd))
         out = self.law.step(l, T, ld, ld_dot)
         if self.board:
-            return Cycle(out.T_nom, TENSION, self._no_duty, th_d, ld, l, T, out.u, out.flags)
-        return Cycle(out.cmd, self.command, out.cmd, th_d, ld, l, T, out.u, out.flags)
+            return Cycle(out.T_nom, TENSION, self._no_duty, th_d, ld, l, T, out.u, out.flags, out.T_nom)
+        return Cycle(out.cmd, self.command, out.cmd, th_d, ld, l, T, out.u, out.flags, out.T_nom)
 
 
 class Supervised:
@@ -435,9 +436,8 @@ class Supervised:
         self.inner = inner
         # the following check: tension-based CAIC's drives follow T_nom, the others' the lengths
         self.following_max = cfg.following_max(inner.mode, str(setup.path))
-        self.preload = np.array(setup.config.preloads_N)
         m, nj = inner.chain.n_cables, inner.chain.n_joints
-        self.sup = Supervisor(m, nj, c.period_s, self.preload,
+        self.sup = Supervisor(m, nj, c.period_s, np.array(setup.config.preloads_N),
                               cfg.rule_table(str(setup.path)),
                               dict({k: getattr(cfg, k) for k in BOUNDS if k != "following_max"},
                                    following_max=self.following_max or 1.0),
@@ -483,7 +483,7 @@ class Supervised:
         duty = cyc.duty if np.isfinite(cyc.duty).all() else None
         following = None
         if self.following_max is not None and self.state != "HOLD":
-            following = self.preload - cyc.u - cyc.T if self.inner.mode == "tension" else cyc.ld - cyc.l
+            following = cyc.T_nom - cyc.T if self.inner.mode == "tension" else cyc.ld - cyc.l
         so = self.sup.step(cyc.T, cyc.l, cmd=duty, w=w, theta=self._pose(cyc.l), flags=self._flags,
                            following=following, fit=self.fit)
         # the fault named: the one that moved the state (HOLD, STOP), else the first WARN

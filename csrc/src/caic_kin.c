@@ -83,24 +83,27 @@ static void disc_point(const disc_frame *f, caic_real rad, caic_real ang, caic_r
     }
 }
 
-static caic_status check_chain(const caic_kin_chain *c, const caic_real *v, size_t n)
+/* 1 when every one of v[0..n) is finite (caic_nonfinite summed) */
+static int all_finite(const caic_real *v, size_t n)
 {
     size_t i;
     caic_real z = CAIC_R(0.0);
+    for (i = 0; i < n; ++i) z += caic_nonfinite(v[i]);
+    return z == CAIC_R(0.0);
+}
+
+static caic_status check_chain(const caic_kin_chain *c, const caic_real *v, size_t n)
+{
     if (c == NULL || v == NULL) {
         return CAIC_ERR_NULL;
     }
-    for (i = 0; i < n; ++i) z += caic_nonfinite(v[i]);
-    return z == CAIC_R(0.0) ? CAIC_OK : CAIC_ERR_NONFINITE;
+    return all_finite(v, n) ? CAIC_OK : CAIC_ERR_NONFINITE;
 }
 
 /* CAIC_ERR_OVERFLOW when finite inputs gave a non-finite output (a chain of absurd size) */
 static caic_status finite_out(const caic_real *v, size_t n)
 {
-    size_t i;
-    caic_real z = CAIC_R(0.0);
-    for (i = 0; i < n; ++i) z += caic_nonfinite(v[i]);
-    return z == CAIC_R(0.0) ? CAIC_OK : CAIC_ERR_OVERFLOW;
+    return all_finite(v, n) ? CAIC_OK : CAIC_ERR_OVERFLOW;
 }
 
 /* lengths (and rates if td) of every cable from the frames */
