@@ -277,9 +277,12 @@ def for_command(cfg: RigConfig, command: str, source: str = "rig file", force_lo
         return cfg
     tables = {}
     for name, values in changes.items():
-        if name not in PRESET_TABLES or not isinstance(values, dict):
+        if name not in PRESET_TABLES:
             raise ConfigFileError(f"{source}: [controller.{command}] unknown table {name!r} (one of "
                                   f"{', '.join(PRESET_TABLES)})")
+        if not isinstance(values, dict):
+            raise ConfigFileError(f"{source}: [controller.{command}] {name} must be a table of "
+                                  f"[controller.{name}]'s keys to change, got {values!r}")
         base = getattr(cfg.controller, name)
         doc = {f.name: list(v) if isinstance(v := getattr(base, f.name), tuple) else v
                for f in dataclasses.fields(base) if getattr(base, f.name) is not None}   # None: absent

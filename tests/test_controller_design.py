@@ -67,6 +67,9 @@ def test_a_board_change_serves_the_boards_loop_alone(tmp_path):
         load(rig(tmp_path, "[controller.board.position]\noutput_scale_duty_per_unit = -1e-5\n", "bad.toml"))
     with pytest.raises(ConfigFileError, match=r"\[controller.board\] unknown table 'postion'"):
         load(rig(tmp_path, "[controller.board.postion]\noutput_scale_duty_per_unit = 1e-5\n", "typo.toml"))
+    with pytest.raises(ConfigFileError, match=r"\[controller.board\] position must be a table of "
+                                              r"\[controller.position\]'s keys to change, got 3$"):
+        load(rig(tmp_path, "[controller.board]\nposition = 3\n", "scalar.toml"))
 
 
 def test_the_snakes_position_preset_through_the_boards_loop_is_half_the_scale_that_hunts():

@@ -72,3 +72,12 @@ def test_caic_hub_refuses_a_bitrate_no_can_bus_has():
     p = subprocess.run([sys.executable, "-c", "import sys; from caic.cli import main; sys.exit(main())",
                         "hub", "--port", "0", "--bitrate", "2000000"], capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and "--bitrate must be in 10000..1000000" in p.stderr
+
+
+def test_caic_hub_takes_a_bitrate_as_a_file_may_write_it():
+    """--bitrate 1e6 is the 1 Mbit/s a run file's `bitrate = 1e6` is; 12.5 is no bit rate."""
+    from caic.cli import build_parser
+    assert build_parser().parse_args(["hub", "--bitrate", "1e6"]).bitrate == 1_000_000
+    p = subprocess.run([sys.executable, "-c", "import sys; from caic.cli import main; sys.exit(main())",
+                        "hub", "--port", "0", "--bitrate", "12.5"], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "--bitrate must be an integer, got '12.5'" in p.stderr

@@ -4,6 +4,7 @@ naming it, and the help texts they share (the exit statuses, the faults --inject
 from __future__ import annotations
 
 import argparse
+import math
 
 # what --out of caic sim rig and caic run promise (caic.experiments.outputs)
 OWN_FOLDER = (" A run owns its folder: when it writes its files, those an earlier run wrote there go "
@@ -50,12 +51,19 @@ CAN_LOG_SUFFIXES = (".asc", ".blf", ".csv", ".db", ".log", ".trc", ".txt")
 
 
 def _integer(name, lo, hi=None, note=""):
-    """An argparse type: an integer in lo..hi (hi None: no upper bound), the flag named."""
+    """An argparse type: an integer in lo..hi (hi None: no upper bound), the flag named; a whole
+    number written as a float (1e6, as a file's value may be) is that integer."""
     def parse(text):
         try:
             v = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
+            try:
+                f = float(text)
+            except ValueError:
+                f = math.nan
+            if not f.is_integer():
+                raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
+            v = int(f)
         if v < lo or (hi is not None and v > hi):
             bound = f"in {lo}..{hi}" if hi is not None else f">= {lo}"
             raise argparse.ArgumentTypeError(f"{name} must be {bound}{note}, got {v}")

@@ -348,8 +348,9 @@ class Controlled:
     def describe(self) -> str:
         f = self.fault
         where = f"joint {f['joint']}" if "joint" in f else f"cable {f['cable']}"
-        return (f"{f['check']} on {where} at t = {f['time_s']:.2f} s (cycle {f['cycle']}): "
-                f"{f['reaction'].upper()}, now {f['state']}")
+        reaction = f["reaction"].upper()
+        now = "" if f["state"] == reaction else f", now {f['state']}"   # a HOLD that became a STOP says so
+        return f"{f['check']} on {where} at t = {f['time_s']:.2f} s (cycle {f['cycle']}): {reaction}{now}"
 
     def blackbox(self) -> tuple | None:
         """(columns, rows) of the supervisor's black box (blackbox.csv); None on a target (it keeps
