@@ -91,7 +91,11 @@ class TruthLog:
         self._fh.close()
 
 
-def run(run_file, out="out/boards", stop: threading.Event | None = None, own_clock: bool = False) -> int:
+def run(run_file, out="out/boards", stop: threading.Event | None = None, own_clock: bool = False,
+        claim_out=None) -> int:
+    """Serves run_file's drives until stop (or a signal); exit status. claim_out(out), when given,
+    makes the output folder once the files are read and checked (a ValueError: the folder refused),
+    so a bad file leaves no folder behind."""
     try:
         rf = load_run(run_file)
         if not isinstance(rf.link, CanLinkConfig):
@@ -127,6 +131,12 @@ def run(run_file, out="out/boards", stop: threading.Event | None = None, own_clo
               f"with emulate = true runs them in its own; across processes use `caic hub` and a run file "
               f"like run_hub.toml)", file=sys.stderr)
         return 2
+    if claim_out is not None:
+        try:
+            claim_out(out)
+        except ValueError as exc:
+            print(f"caic boards: error: {exc}", file=sys.stderr)
+            return 2
     try:
         net = canopen.Network(open_bus(rf.link.bus))
     except LinkError as exc:

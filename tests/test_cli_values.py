@@ -203,6 +203,9 @@ def test_caic_boards_refuses_its_faults_before_it_opens_the_bus(tmp_path, caplog
     gc.collect()
     assert "no serial feedback frames" in capsys.readouterr().err
     assert "not properly shut down" not in caplog.text
+    assert not (tmp_path / "b").exists()   # a file refused leaves no folder behind
+    assert main(["boards", "--config", str(tmp_path / "none.toml"), "--out", str(tmp_path / "c")]) == 2
+    assert not (tmp_path / "c").exists() and "none.toml: no such file" in capsys.readouterr().err
 
 
 def _rig_run(m: int = 3, truth: bool = True, n: int = 50) -> Run:

@@ -149,14 +149,11 @@ def pacing(st: dict, pretension_s: float) -> str:
 def boards(args) -> int:
     serve_boards = plant("boards_main").run
     quiet_bus_threads()
-    try:
-        out_dir(args.out)
-    except ValueError as exc:
-        say(f"caic boards: error: {exc}")
-        return 2
     STOP.check()
-    # the latch's event stops the boards (their orderly shutdown), and says with which signal
-    status = serve_boards(args.config, args.out, own_clock=args.plant_clock == "own", stop=STOP.event)
+    # the latch's event stops the boards (their orderly shutdown), and says with which signal; the
+    # folder is made once the run file is read and checked
+    status = serve_boards(args.config, args.out, own_clock=args.plant_clock == "own", stop=STOP.event,
+                          claim_out=out_dir)
     if status == 0 and STOP.requested:
         say(f"caic boards: {STOP.how}")
         return EXIT[STOP.how]
