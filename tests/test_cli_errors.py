@@ -160,3 +160,12 @@ def test_a_run_files_rig_that_is_not_there_names_the_run_file_and_key(tmp_path, 
     bad.write_text((RIGS / "run_virtual.toml").read_text())   # rig = "caic2dof.toml", beside it no more
     assert main(["run", "--config", str(bad)]) == 2
     assert f"{bad}: [run] rig: 'caic2dof.toml' is {tmp_path / 'caic2dof.toml'}, no such file" in capsys.readouterr().err
+
+
+def test_a_run_whose_bring_up_fails_leaves_no_folder_it_made(tmp_path, capsys):
+    """No hub to reach: exit 3 and the --out it made is gone again; a folder that was there stays."""
+    argv = ["run", "--config", str(RIGS / "run_hub.toml"), "--duration", "2", "--out"]
+    assert main([*argv, str(tmp_path / "new")]) == 3 and not (tmp_path / "new").exists()
+    (tmp_path / "mine").mkdir()
+    assert main([*argv, str(tmp_path / "mine")]) == 3 and (tmp_path / "mine").is_dir()
+    assert "cannot reach the socketcand server" in capsys.readouterr().err

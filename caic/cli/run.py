@@ -59,9 +59,7 @@ def quiet_bus_threads() -> None:
 
 def run(args) -> int:
     from caic.experiments import hardware, section6
-    from caic.experiments.checks import (check_faults, check_room, check_scenario, force_loop_warning,
-                                         short_run_note, supervisor_note)
-    from caic.experiments.outputs import OutputsInterrupted, write_outputs
+    from caic.experiments.checks import check_faults, check_room, check_scenario
     quiet_bus_threads()
     # what the links log as they stop (logging's last resort would print it) is raised to here too,
     # and printed once below ("caic run: stopped: ...")
@@ -91,11 +89,23 @@ def run(args) -> int:
                 require(rf.run.controller)
             except TargetError as exc:
                 raise ValueError(f"{rf.path}: [run] controller = {rf.run.controller!r}: {exc}") from None
+        fresh = not pathlib.Path(args.out or f"out/run-{mode}").exists()
         out = out_dir(args.out or f"out/run-{mode}")
         check_room(section6.load(rf.rig_path), sc, out)
     except (ConfigFileError, ValueError) as exc:
         say(f"caic run: error: {exc}")
         return 2
+    try:
+        return _run(args, rf, mode, sc, setup, out)
+    finally:   # a folder this run made and a bring-up that failed left empty goes again
+        if fresh and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+
+
+def _run(args, rf, mode, sc, setup, out) -> int:
+    from caic.experiments import hardware, section6
+    from caic.experiments.checks import force_loop_warning, short_run_note, supervisor_note
+    from caic.experiments.outputs import OutputsInterrupted, write_outputs
     if short_run_note(sc.duration):
         say(f"run: note: {short_run_note(sc.duration)}")
     if supervisor_note(setup):
