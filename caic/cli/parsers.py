@@ -301,6 +301,7 @@ def _sweep_parser(sub) -> None:
     _gain_parser(swsub)
     _stiffness_parser(swsub)
     _montecarlo_parser(swsub)
+    _tune_parser(swsub)
 
 
 def _model_error_parser(swsub) -> None:
@@ -388,6 +389,42 @@ def _montecarlo_parser(swsub) -> None:
                     help="per run (default 50, one period of eq. (32); more than 6)")
     _sweep_common(mc, "out/sweep-montecarlo")
     _study_flags(mc)
+
+
+def _tune_parser(swsub) -> None:
+    tu = swsub.add_parser(
+        "tune", help="a mode's gains searched with Optuna on four objectives: the Pareto front",
+        description="Searches the mode's gains (CAIC: the force PID's output scale, its integral per sample "
+                    "at that scale, the AIC's gamma1 and gamma2; pid: kp, ki, kd) with Optuna's TPE sampler, "
+                    "log-uniform around the rig file's values, each trial's runs a job on Dask: the run along "
+                    "eq. (32) (tracking, the antagonistic force's range, the tension spread, over t >= 5 s) "
+                    "and the straight pose pushed (the tip's stiffness). A trial the supervisor stops fails. "
+                    "The trials are asked in batches and told in order, so the seed and --batch fix them on "
+                    "any cluster. Prints and writes (tune.json, tune.png) every trial, the Pareto front, "
+                    "the rig file's own preset beside it, and the trial closest to --tradeoff as rig-file "
+                    "lines; Optuna's journal (OUT/optuna.journal) and runs.jsonl let --resume go on.")
+    tu.add_argument("--mode", required=True, choices=("pid", "position", "tension"),
+                    help="the mode whose preset is tuned")
+    tu.add_argument("--trials", type=_integer("--trials", 1, 100000), default=40, metavar="K",
+                    help="trials (default 40)")
+    tu.add_argument("--seed", type=_integer("--seed", 0), default=1, metavar="S",
+                    help="the sampler's seed (default 1)")
+    tu.add_argument("--batch", type=_integer("--batch", 1, 1000), default=4, metavar="B",
+                    help="trials asked together and run in parallel (default 4); with the seed it fixes the "
+                         "trials, whatever the cluster")
+    tu.add_argument("--tradeoff", type=_text("--tradeoff"), metavar="tracking=W,antag=W,spread=W,stiffness=W",
+                    help="the weights of the objectives (each >= 0, default 1) for the chosen trial: the "
+                         "front's trial nearest the best of each, each scaled over the front")
+    tu.add_argument("--push", type=_text("--push"), default="0.2,0,3,2", metavar="TX,TY[,START[,RAMP]]",
+                    help="the push on the straight pose for the stiffness [N m, s] (default 0.2,0,3,2; the "
+                         "pushed runs last START + RAMP + 3 s)")
+    tu.add_argument("--duration", type=_positive("--duration"), default=30.0, metavar="S",
+                    help="the run along eq. (32) (default 30; more than 6)")
+    tu.add_argument("--force-loop", choices=("host", "board"), default="host",
+                    help="where the force loop runs: host (the myRIO tick, the default) or board (each "
+                         "board's own 1 kHz loop behind a SYNC)")
+    _sweep_common(tu, "out/sweep-tune")
+    _study_flags(tu)
 
 
 def _faults_parser(sub) -> None:

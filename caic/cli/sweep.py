@@ -1,5 +1,5 @@
-"""`caic sweep model-error`, `caic sweep gain` and `caic sweep stiffness`: arguments, progress, tables, exit codes
-over caic.experiments.sweeps (studies on Dask, caic.experiments.study)."""
+"""`caic sweep model-error`, `gain`, `stiffness`, `montecarlo` and `tune`: arguments, progress, tables,
+exit codes over caic.experiments.sweeps, montecarlo and tune (studies on Dask, caic.experiments.study)."""
 from __future__ import annotations
 
 import math
@@ -87,80 +87,7 @@ def main(args) -> int:
         if args.scheduler and args.jobs:
             raise ValueError("--jobs: the cluster at --scheduler has its own workers (leave --jobs out)")
         out = out_dir(args.out)
-        if args.grid == "model-error":
-            levels = numbers(args.levels, "--levels")
-            check_levels(config, levels)
-            modes = ("pid", "position", "tension") if args.mode == "all" else (args.mode,)
-            say(f"sweep: model error levels {levels} % for {', '.join(modes)}, the force loop on the {args.force_loop}")
-            doc = sweeps.model_error(config, modes, levels, args.duration, out, args.jobs,
-                                     progress, force_loop=args.force_loop, **on)
-            say(f"{'mode':>9} {'level %':>7} {'share N':>9} {'antag mean':>10} {'joint err rad':>13} "
-                f"{'T min':>7} {'T max':>7} {'viol':>5}")
-            for r in doc["rows"]:
-                say(f"{r['mode']:>9} {r['level_percent']:>7g} {r['model_error_share_N']:>9.2f} "
-                    f"{r['antagonistic_force_N']['mean']:>10.1f} {r['joint_error_max_rad']:>13.4f} "
-                    f"{r['tension_min_N']:>7.1f} {r['tension_max_N']:>7.1f} {r['constraint_violations']:>5}")
-            say(f"sweep: wrote {out}/runs.jsonl, model-error.json, model-error.png")
-        elif args.grid == "gain":
-            values = None if args.values is None else numbers(args.values, "--values")
-            paths = sweeps.DEFAULT_PATHS
-            if args.paths is not None:
-                names = [x.strip() for x in args.paths.split(",") if x.strip()]
-                bad = [x for x in names if x not in sweeps.PATH_NAMES]
-                if bad or not names:
-                    raise ValueError(f"--paths: {', '.join(bad) or 'none given'}: one or more of "
-                                     f"{', '.join(sweeps.PATH_NAMES)}")
-                paths = tuple(sweeps.PATH_NAMES[x] for x in names)
-            say(f"sweep: {args.mode}'s loop gain over "
-                + (f"{values}" if values else f"the rig file's value x {sweeps.DEFAULT_FACTORS}")
-                + f" on {', '.join(paths)}")
-            doc = sweeps.gain(config, args.mode, values, args.duration, out, paths=paths, workers=args.jobs,
-                              progress=progress, **on)
-            say(f"{doc['key']} (the rig file's: " + ", ".join(f"{v:g} ({p})" for p, v in
-                                                           doc["rig_value_per_path"].items()) + "):")
-            say(f"{'path':>21} {'value':>9} {'tracking m':>11} {'T min':>7} {'T max':>7} {'viol':>5} {'oscillates':>10}")
-            for r in doc["rows"]:
-                say(f"{r['path']:>21} {r['value']:>9g} {fmt(r['tracking_error_max_m']):>11} "
-                    f"{r['tension_min_N']:>7.1f} {r['tension_max_N']:>7.1f} {r['constraint_violations']:>5} "
-                    f"{'YES' if r['oscillates'] else 'no':>10}")
-            for p, o in doc["onset"].items():
-                say(f"sweep: {p}: " + (f"oscillates from {o:g}, margin {doc['margin'][p]:.2g} to the rig file's value"
-                                       if o else "no value swept oscillates"))
-            say(f"sweep: wrote {out}/runs.jsonl, gain.json, gain.png")
-        elif args.grid == "montecarlo":
-            from caic.experiments import montecarlo as mc
-            sweeps._settles(args.duration)
-            widths = mc.parse_widths(args.widths)
-            modes = ("pid", "position", "tension") if args.mode == "all" else (args.mode,)
-            say(f"sweep: {args.samples} model errors (seed {args.seed}) for {', '.join(modes)}, each with its "
-                f"baseline")
-            doc = mc.montecarlo(config, modes, args.samples, args.seed, args.duration, out, widths,
-                                args.jobs, progress, **on)
-            say(f"{'mode':>9} {'share N p50/p90/p99/max':>28} {'joint err rad p99':>17} {'T min p50':>9} "
-                f"{'T max max':>9} {'viol':>5} {'trips':>5}")
-            for m, s in doc["summary"].items():
-                sh = s["model_error_share_N"]
-                say(f"{m:>9} {' / '.join(fmt(sh[k]) for k in ('p50', 'p90', 'p99', 'max')):>28} "
-                    f"{fmt(s['joint_error_max_rad']['p99']):>17} "
-                    f"{fmt(s['tension_min_N']['p50']):>9} {fmt(s['tension_max_N']['max']):>9} "
-                    f"{fmt(s['constraint_violations']['max']):>5} {fmt(s['supervisor_trips']['max']):>5}")
-            say(f"sweep: wrote {out}/runs.jsonl, summary.json, montecarlo.png")
-        else:
-            kbars = numbers(args.kbar, "--kbar", positive=True)   # refused before the progress line
-            push = parse_push(args.push)
-            modes = ("position", "tension") if args.mode == "all" else (args.mode,)
-            say(f"sweep: stiffness for Kbar {kbars} with the {', '.join(modes)} presets")
-            doc = sweeps.stiffness(config, modes, kbars, push, args.duration, out, args.jobs, progress, **on)
-            say(f"{'mode':>9} {'Kbar':>7} {'stiffness N m/rad':>18} {'range':>19} {'settled':>8} "
-                f"{'tension change N':>22}")
-            for r in doc["rows"]:
-                say(f"{r['mode']:>9} {r['Kbar']:>7g} {fmt(r['stiffness_Nm_per_rad']):>18} "
-                    f"{fmt_range(r['stiffness_range_Nm_per_rad']):>19} "
-                    f"{'yes' if r['settled'] else 'NO':>8} {str([round(x, 1) for x in r['tension_change_N']]):>22}")
-            if not all(r["settled"] for r in doc["rows"]):
-                say("sweep: NO = the deflection still drifts or oscillates over the last 2 s (the adaptation "
-                    "rejects a held load over time): that figure is a transient's, not a stiffness")
-            say(f"sweep: wrote {out}/runs.jsonl, stiffness.json, stiffness.png")
+        doc = GRIDS[args.grid](args, config, out, progress, on)
     except (ConfigFileError, ValueError) as exc:
         progress.end()
         say(f"caic sweep {args.grid}: error: {exc}")
@@ -177,6 +104,131 @@ def main(args) -> int:
             f"lacks their rows; runs.jsonl names their errors and --resume runs them again")
         return 1
     return 0
+
+
+def _modes(args, every=("pid", "position", "tension")) -> tuple:
+    return every if args.mode == "all" else (args.mode,)
+
+
+def model_error(args, config, out, progress, on) -> dict:
+    levels = numbers(args.levels, "--levels")
+    check_levels(config, levels)
+    modes = _modes(args)
+    say(f"sweep: model error levels {levels} % for {', '.join(modes)}, the force loop on the {args.force_loop}")
+    doc = sweeps.model_error(config, modes, levels, args.duration, out, args.jobs,
+                             progress, force_loop=args.force_loop, **on)
+    say(f"{'mode':>9} {'level %':>7} {'share N':>9} {'antag mean':>10} {'joint err rad':>13} "
+        f"{'T min':>7} {'T max':>7} {'viol':>5}")
+    for r in doc["rows"]:
+        say(f"{r['mode']:>9} {r['level_percent']:>7g} {r['model_error_share_N']:>9.2f} "
+            f"{r['antagonistic_force_N']['mean']:>10.1f} {r['joint_error_max_rad']:>13.4f} "
+            f"{r['tension_min_N']:>7.1f} {r['tension_max_N']:>7.1f} {r['constraint_violations']:>5}")
+    say(f"sweep: wrote {out}/runs.jsonl, model-error.json, model-error.png")
+    return doc
+
+
+def gain(args, config, out, progress, on) -> dict:
+    values = None if args.values is None else numbers(args.values, "--values")
+    paths = sweeps.DEFAULT_PATHS
+    if args.paths is not None:
+        names = [x.strip() for x in args.paths.split(",") if x.strip()]
+        bad = [x for x in names if x not in sweeps.PATH_NAMES]
+        if bad or not names:
+            raise ValueError(f"--paths: {', '.join(bad) or 'none given'}: one or more of "
+                             f"{', '.join(sweeps.PATH_NAMES)}")
+        paths = tuple(sweeps.PATH_NAMES[x] for x in names)
+    say(f"sweep: {args.mode}'s loop gain over "
+        + (f"{values}" if values else f"the rig file's value x {sweeps.DEFAULT_FACTORS}")
+        + f" on {', '.join(paths)}")
+    doc = sweeps.gain(config, args.mode, values, args.duration, out, paths=paths, workers=args.jobs,
+                      progress=progress, **on)
+    say(f"{doc['key']} (the rig file's: " + ", ".join(f"{v:g} ({p})" for p, v in
+                                                   doc["rig_value_per_path"].items()) + "):")
+    say(f"{'path':>21} {'value':>9} {'tracking m':>11} {'T min':>7} {'T max':>7} {'viol':>5} {'oscillates':>10}")
+    for r in doc["rows"]:
+        say(f"{r['path']:>21} {r['value']:>9g} {fmt(r['tracking_error_max_m']):>11} "
+            f"{r['tension_min_N']:>7.1f} {r['tension_max_N']:>7.1f} {r['constraint_violations']:>5} "
+            f"{'YES' if r['oscillates'] else 'no':>10}")
+    for p, o in doc["onset"].items():
+        say(f"sweep: {p}: " + (f"oscillates from {o:g}, margin {doc['margin'][p]:.2g} to the rig file's value"
+                               if o else "no value swept oscillates"))
+    say(f"sweep: wrote {out}/runs.jsonl, gain.json, gain.png")
+    return doc
+
+
+def montecarlo(args, config, out, progress, on) -> dict:
+    from caic.experiments import montecarlo as mc
+    sweeps._settles(args.duration)
+    widths = mc.parse_widths(args.widths)
+    modes = _modes(args)
+    say(f"sweep: {args.samples} model errors (seed {args.seed}) for {', '.join(modes)}, each with its "
+        f"baseline")
+    doc = mc.montecarlo(config, modes, args.samples, args.seed, args.duration, out, widths,
+                        args.jobs, progress, **on)
+    say(f"{'mode':>9} {'share N p50/p90/p99/max':>28} {'joint err rad p99':>17} {'T min p50':>9} "
+        f"{'T max max':>9} {'viol':>5} {'trips':>5}")
+    for m, s in doc["summary"].items():
+        sh = s["model_error_share_N"]
+        say(f"{m:>9} {' / '.join(fmt(sh[k]) for k in ('p50', 'p90', 'p99', 'max')):>28} "
+            f"{fmt(s['joint_error_max_rad']['p99']):>17} "
+            f"{fmt(s['tension_min_N']['p50']):>9} {fmt(s['tension_max_N']['max']):>9} "
+            f"{fmt(s['constraint_violations']['max']):>5} {fmt(s['supervisor_trips']['max']):>5}")
+    say(f"sweep: wrote {out}/runs.jsonl, summary.json, montecarlo.png")
+    return doc
+
+
+def stiffness(args, config, out, progress, on) -> dict:
+    kbars = numbers(args.kbar, "--kbar", positive=True)   # refused before the progress line
+    push = parse_push(args.push)
+    modes = _modes(args, ("position", "tension"))
+    say(f"sweep: stiffness for Kbar {kbars} with the {', '.join(modes)} presets")
+    doc = sweeps.stiffness(config, modes, kbars, push, args.duration, out, args.jobs, progress, **on)
+    say(f"{'mode':>9} {'Kbar':>7} {'stiffness N m/rad':>18} {'range':>19} {'settled':>8} "
+        f"{'tension change N':>22}")
+    for r in doc["rows"]:
+        say(f"{r['mode']:>9} {r['Kbar']:>7g} {fmt(r['stiffness_Nm_per_rad']):>18} "
+            f"{fmt_range(r['stiffness_range_Nm_per_rad']):>19} "
+            f"{'yes' if r['settled'] else 'NO':>8} {str([round(x, 1) for x in r['tension_change_N']]):>22}")
+    if not all(r["settled"] for r in doc["rows"]):
+        say("sweep: NO = the deflection still drifts or oscillates over the last 2 s (the adaptation "
+            "rejects a held load over time): that figure is a transient's, not a stiffness")
+    say(f"sweep: wrote {out}/runs.jsonl, stiffness.json, stiffness.png")
+    return doc
+
+
+def tune(args, config, out, progress, on) -> dict:
+    from caic.experiments import tune as tn
+    push = parse_push(args.push)
+    tradeoff = tn.parse_tradeoff(args.tradeoff)
+    say(f"sweep: tuning {args.mode} with Optuna: {args.trials} trials in batches of {args.batch} (seed "
+        f"{args.seed}), each a {args.duration:g} s run and a push, the force loop on the {args.force_loop}")
+    doc = tn.tune(config, args.mode, args.trials, args.seed, args.duration, out, push, tradeoff,
+                  batch=args.batch, force_loop=args.force_loop, workers=args.jobs, progress=progress, **on)
+    names = list(doc["space"])
+    say(f"{'trial':>5} {'state':>8} {doc['objectives'][0]['row_key']:>21} {'antag range N':>13} "
+        f"{'spread N':>8} {'stiffness':>9} {'front':>5}  " + " ".join(f"{n:>12}" for n in names))
+    ref = doc["reference"]
+    if ref is not None:
+        say(f"{'rig':>5} {'FAIL' if ref['failed'] else 'ok':>8} {fmt(ref['tracking']):>21} "
+            f"{fmt(ref['antagonistic_force_range_N']):>13} {fmt(ref['tension_std_N']):>8} "
+            f"{fmt(ref['stiffness_Nm_per_rad']):>9} {'':>5}  (the rig file's preset)")
+    for t in doc["rows"]:
+        v = t["values"] or [None] * 4
+        say(f"{t['number']:>5} {t['state']:>8} {fmt(v[0]):>21} {fmt(v[1]):>13} {fmt(v[2]):>8} {fmt(v[3]):>9} "
+            f"{'*' if t['number'] in doc['pareto'] else '':>5}  " + " ".join(f"{t['params'][n]:>12.4g}" for n in names))
+        if t["row"] and t["row"]["failed"]:
+            say(f"{'':>5} {'':>8} {t['row']['failed']}")
+    if doc["chosen"] is None:
+        say("sweep: no trial completed: no front (every trial failed; runs.jsonl says why)")
+    else:
+        say(f"sweep: chosen for the trade-off {doc['tradeoff']}: trial {doc['chosen']['number']}, as the rig file's lines:")
+        for line in tn.preset_toml(doc).splitlines():
+            say(f"  {line}")
+    say(f"sweep: wrote {out}/runs.jsonl, optuna.journal, tune.json, tune.png")
+    return doc
+
+
+GRIDS = {"model-error": model_error, "gain": gain, "montecarlo": montecarlo, "stiffness": stiffness, "tune": tune}
 
 
 def faults(args) -> int:

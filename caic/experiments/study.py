@@ -219,11 +219,13 @@ def _trace_path(out: pathlib.Path, key: str) -> pathlib.Path:
 
 
 def run(jobs, out: pathlib.Path, *, scheduler: str | None = None, workers: int = 0,
-        resume: bool = False, progress=None, report=None) -> dict:
+        resume: bool = False, progress=None, report=None, on=None) -> dict:
     """Run the jobs not yet in OUT/runs.jsonl (all of them, the file started anew, without
     resume), a line appended and flushed as each finishes. progress(done, total, elapsed_s) after
-    each; report(line) for each failed job (the study goes on). Returns {"ran", "skipped",
-    "failed": [line, ...]}. A KeyboardInterrupt stops the cluster and leaves every finished line."""
+    each; report(line) for each failed job (the study goes on). `on`: a Client already open (a
+    study that runs batch after batch, caic.experiments.tune), else one is opened and closed here.
+    Returns {"ran", "skipped", "failed": [line, ...]}. A KeyboardInterrupt stops the cluster and
+    leaves every finished line."""
     jobs = list(jobs)
     keys = [j.key for j in jobs]
     if len(set(keys)) != len(keys):
@@ -247,7 +249,7 @@ def run(jobs, out: pathlib.Path, *, scheduler: str | None = None, workers: int =
         if not todo:
             return {"ran": 0, "skipped": len(planned), "failed": failed}
         from distributed import as_completed
-        with client(scheduler, workers) as c:
+        with (contextlib.nullcontext(on) if on is not None else client(scheduler, workers)) as c:
             futures, by_key = {}, {}
             for job, digest in todo:   # in order: a job's dependencies are submitted before it
                 deps = {k: by_key[key] for k, key in job.needs.items() if key in by_key}
