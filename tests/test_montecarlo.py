@@ -1,5 +1,6 @@
 """`caic sweep montecarlo`: sampled kinematic model errors as a study on Dask (two workers, 6.5 s runs)."""
 import json
+import re
 import math
 
 import numpy as np
@@ -19,14 +20,38 @@ def test_the_draws_are_the_seeds_and_the_widths_are_three_sigma():
     assert len(a["attach_m"]) == 3
     many = [mc.draw(setup, mc.TOLERANCES, 7, k) for k in range(2000)]
     # R = 33.5 mm with +-0.3 mm as 3 sigma: sigma 0.1 mm, 0.30% of R
-    assert np.std([d["R_rel"] for d in many]) == pytest.approx(0.1e-3 / 0.0335, rel=0.06)
-    assert np.std([math.degrees(d["phi_rad"]) for d in many]) == pytest.approx(0.5 / 3, rel=0.06)
+    assert np.std([d["segments"][0][0] for d in many]) == pytest.approx(0.1e-3 / 0.0335, rel=0.06)
+    assert np.std([math.degrees(d["segments"][0][2]) for d in many]) == pytest.approx(0.5 / 3, rel=0.06)
     assert np.std([d["attach_m"][2] for d in many]) == pytest.approx(1e-3 / 3, rel=0.06)
     w = mc.parse_widths("R=0.6mm,phi=1deg")
     assert w == {**mc.TOLERANCES, "R": pytest.approx(0.6e-3), "phi": 1.0}
     for bad in ("R=0.6", "X=1mm", "phi=-1deg", "L=xmm"):
         with pytest.raises(ValueError, match="--widths"):
             mc.parse_widths(bad)
+
+
+def test_each_segment_draws_its_own_error_and_the_widths_may_be_a_toml_table(tmp_path):
+    from caic.experiments.scenario import ModelError
+    from pathlib import Path
+    snake = section6.load(Path(section6.DEFAULT_RIG).parent / "snake10.toml")
+    d = mc.draw(snake, mc.TOLERANCES, 1, 0)
+    assert len(d["segments"]) == 10 and len(d["attach_m"]) == 30 and len({g[0] for g in d["segments"]}) == 10
+    err = ModelError(segments=tuple(tuple(g) for g in d["segments"]))
+    base, model = snake.chain(), snake.chain(err)
+    for j in (0, 9):   # each segment's model changed by its own draw
+        assert model.segments[j].R == pytest.approx(base.segments[j].R * (1 + d["segments"][j][0]))
+        assert model.segments[j].phi == pytest.approx(base.segments[j].phi + d["segments"][j][2])
+    assert "per segment R" in err.describe() and err.scaled(0.0).segment(3) == (0.0, 0.0, 0.0)
+    f = tmp_path / "w.toml"
+    f.write_text("[widths]\nR_mm = 0.05   # a ground disc\nattach_mm = 0.5\n")
+    assert mc.parse_widths(str(f)) == {**mc.TOLERANCES, "R": pytest.approx(0.05e-3), "attach": pytest.approx(0.5e-3)}
+    for text, needle in (("[widths]\nR = 1\n", "R: not a width"), ("[widths]\nL_mm = -1\n", ">= 0"),
+                         ("[other]\nR_mm = 1\n", "one table [widths]")):
+        f.write_text(text)
+        with pytest.raises(ValueError, match=f"--widths: {f}.*{re.escape(needle)}"):
+            mc.parse_widths(str(f))
+    with pytest.raises(ValueError, match="--widths"):
+        mc.parse_widths(str(tmp_path / "none.toml"))
 
 
 def test_a_montecarlo_study_summarises_its_rows_and_each_replays_alone(tmp_path, capsys):

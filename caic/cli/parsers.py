@@ -371,8 +371,8 @@ def _stiffness_parser(swsub) -> None:
 def _montecarlo_parser(swsub) -> None:
     mc = swsub.add_parser(
         "montecarlo", help="each mode under sampled kinematic model errors (machining and assembly tolerances)",
-        description="Each sample draws a model error (disc radius, half-hinge length, cable offset angle, an "
-                    "attachment error per cable; normal, the tolerance as 3 sigma: ISO 2768-m for the "
+        description="Each sample draws a model error (per segment its disc radius, half-hinge length and "
+                    "cable offset angle, an attachment error per cable; normal, the tolerance as 3 sigma: ISO 2768-m for the "
                     "machined sizes, 1 mm for a hand-clamped cable) from NumPy's default_rng([SEED, k]) and "
                     "runs every mode with it and without it: the error's share of the antagonistic force, "
                     "the joint error, the tension extremes, violations and supervisor trips. Writes "
@@ -383,8 +383,9 @@ def _montecarlo_parser(swsub) -> None:
                     help="model errors drawn (default 200)")
     mc.add_argument("--seed", type=_integer("--seed", 0), default=1, metavar="S",
                     help="the draws' seed (default 1)")
-    mc.add_argument("--widths", type=_text("--widths"), metavar="R=MM,L=MM,phi=DEG,attach=MM",
-                    help="the 3-sigma tolerances, any of them (default R=0.3mm,L=0.2mm,phi=0.5deg,attach=1mm)")
+    mc.add_argument("--widths", type=_text("--widths"), metavar="R=MM,L=MM,phi=DEG,attach=MM|FILE.toml",
+                    help="the 3-sigma tolerances, any of them (default R=0.3mm,L=0.2mm,phi=0.5deg,attach=1mm), "
+                         "or a TOML file's [widths] table (R_mm, L_mm, phi_deg, attach_mm)")
     mc.add_argument("--duration", type=_positive("--duration"), default=50.0, metavar="S",
                     help="per run (default 50, one period of eq. (32); more than 6)")
     _sweep_common(mc, "out/sweep-montecarlo")

@@ -1,15 +1,18 @@
 """`caic sweep montecarlo`: the robustness of each mode to the kinematic model errors a real build
 has, as a study on Dask (caic.experiments.study).
 
-Each sample draws a model error (the controller's model wrong, the plant true): the disc radius,
-the half-hinge length and the cable offset angle (one draw each, applied to every segment: the
-scenario's ModelError holds one of each), and an attachment error per cable. Each is normal with
-sigma = tolerance / 3 (the tolerance read as a 3-sigma band), the tolerances:
+Each sample draws a model error (the controller's model wrong, the plant true): per segment its
+disc radius, half-hinge length and cable offset angle (each segment's parts machined on their own:
+ModelError.segments), and an attachment error per cable. Each is normal with sigma = tolerance / 3
+(the tolerance read as a 3-sigma band), the tolerances:
 
 - disc radius +-0.3 mm: ISO 2768-1 class m (medium), linear sizes over 30 up to 120 mm (R = 33.5 mm);
 - half-hinge length +-0.2 mm: ISO 2768-1 class m, over 6 up to 30 mm (L = 15 mm);
 - cable offset angle +-0.5 deg: ISO 2768-1 class m, angular, shorter leg over 10 up to 50 mm;
 - attachment +-1 mm per cable: assumption (a cable clamped by hand against a mark).
+
+Other widths come from --widths, inline (R=0.3mm,...) or as a TOML file's [widths] table (R_mm,
+L_mm, phi_deg, attach_mm, each with its source in a comment beside it, as the rig files do).
 
 The sample is drawn in this process from NumPy's default_rng([seed, k]) and recorded in its job's
 arguments, so a line replays alone. Every mode runs each sample and its baseline (no model error);
@@ -40,10 +43,16 @@ FIGURES = ("model_error_share_N", "joint_error_max_rad", "tension_min_N", "tensi
            "constraint_violations", "supervisor_trips")
 
 
+TOML_KEYS = {"R_mm": "R", "L_mm": "L", "phi_deg": "phi", "attach_mm": "attach"}
+
+
 def parse_widths(text: str | None) -> dict:
-    """--widths R=0.3mm,L=0.2mm,phi=0.5deg,attach=1mm (any of them; the rest default): the 3-sigma
-    tolerances in metres and degrees; ValueError naming the flag."""
+    """--widths R=0.3mm,L=0.2mm,phi=0.5deg,attach=1mm (any of them; the rest default), or a TOML
+    file's [widths] table (FILE.toml): the 3-sigma tolerances in metres and degrees; ValueError
+    naming the flag (and the file's key)."""
     widths = dict(TOLERANCES)
+    if text is not None and text.strip().endswith(".toml"):
+        return _widths_file(text.strip(), widths)
     for part in (text or "").split(","):
         if not part.strip():
             continue
@@ -61,21 +70,41 @@ def parse_widths(text: str | None) -> dict:
     return widths
 
 
+def _widths_file(path: str, widths: dict) -> dict:
+    from caic.schema import ConfigFileError, load_toml
+    try:
+        doc = load_toml(path)
+    except ConfigFileError as exc:
+        raise ValueError(f"--widths: {exc}") from None
+    table = doc.get("widths")
+    if not isinstance(table, dict) or set(doc) != {"widths"}:
+        raise ValueError(f"--widths: {path}: expected one table [widths] with {', '.join(TOML_KEYS)}")
+    for key, value in table.items():
+        if key not in TOML_KEYS:
+            raise ValueError(f"--widths: {path}: [widths] {key}: not a width (one of {', '.join(TOML_KEYS)})")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            raise ValueError(f"--widths: {path}: [widths] {key}: a finite number >= 0, got {value!r}")
+        name = TOML_KEYS[key]
+        widths[name] = value * 1e-3 if UNITS[name] == "mm" else float(value)
+    return widths
+
+
 def draw(setup, widths: dict, seed: int, k: int) -> dict:
-    """Sample k's model error as ModelError's fields (relative R and L, phi [rad], attach [m] per
-    cable), from default_rng([seed, k])."""
+    """Sample k's model error as ModelError's fields: per segment (R_rel, L_rel, phi_rad) against
+    that segment's own R and L, and attach [m] per cable, from default_rng([seed, k])."""
     rng = np.random.default_rng([seed, k])
-    seg = setup.config.controller.segment[0]   # the model's first segment: the relative errors' base
-    R, L, m = seg.disc_radius_m, seg.half_hinge_m, 3 * len(setup.config.controller.segment)
-    return {"R_rel": float(rng.normal(0.0, widths["R"] / 3) / R),
-            "L_rel": float(rng.normal(0.0, widths["L"] / 3) / L),
-            "phi_rad": float(math.radians(rng.normal(0.0, widths["phi"] / 3))),
-            "attach_m": [float(x) for x in rng.normal(0.0, widths["attach"] / 3, m)]}
+    segs = setup.config.controller.segment
+    out = []
+    for seg in segs:
+        out.append([float(rng.normal(0.0, widths["R"] / 3) / seg.disc_radius_m),
+                    float(rng.normal(0.0, widths["L"] / 3) / seg.half_hinge_m),
+                    float(math.radians(rng.normal(0.0, widths["phi"] / 3)))])
+    return {"segments": out, "attach_m": [float(x) for x in rng.normal(0.0, widths["attach"] / 3, setup.config.n_cables)]}
 
 
 def _error(fields: dict | None) -> ModelError:
-    return ModelError() if fields is None else ModelError(fields["R_rel"], fields["L_rel"], fields["phi_rad"],
-                                                          tuple(fields["attach_m"]))
+    return ModelError() if fields is None else ModelError(attach_m=tuple(fields["attach_m"]),
+                                                          segments=tuple(tuple(g) for g in fields["segments"]))
 
 
 def _sample_job(config: str, mode: str, duration: float, sample: int, model_error: dict | None,

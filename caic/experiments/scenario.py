@@ -25,6 +25,9 @@ class ModelError:
     phi_rad: float = 0.0            # added to the model's cable offset angle
     attach_m: tuple = (0.0, 0.0, 0.0)  # added to the model's length of cables 1, 2, ... (attachment
                                        # point); cables past the end get none
+    # per segment (base first), (R_rel, L_rel, phi_rad) added to the three above: each segment's
+    # parts machined on their own (caic.experiments.montecarlo); segments past the end get none
+    segments: tuple = ()
 
     UNITS = {"%": 0.01, "deg": math.pi / 180, "rad": 1.0, "mm": 1e-3, "um": 1e-6, "m": 1.0, "": 1.0}
 
@@ -100,12 +103,22 @@ class ModelError:
 
     def scaled(self, k: float) -> "ModelError":
         return ModelError(self.R_rel * k, self.L_rel * k, self.phi_rad * k,
-                          tuple(a * k for a in self.attach_m))
+                          tuple(a * k for a in self.attach_m), tuple(tuple(x * k for x in g) for g in self.segments))
+
+    def segment(self, j: int) -> tuple:
+        """Segment j's (R_rel, L_rel, phi_rad): the common three plus its own."""
+        own = self.segments[j] if j < len(self.segments) else (0.0, 0.0, 0.0)
+        return self.R_rel + own[0], self.L_rel + own[1], self.phi_rad + own[2]
 
     def describe(self) -> str:
-        return (f"R {self.R_rel * 100:+.2f}%, L {self.L_rel * 100:+.2f}%, phi "
+        text = (f"R {self.R_rel * 100:+.2f}%, L {self.L_rel * 100:+.2f}%, phi "
                 f"{math.degrees(self.phi_rad):+.2f} deg, attachment "
                 + ", ".join(f"{a * 1e3:+.3f}" for a in self.attach_m) + " mm")
+        if self.segments:
+            text += ("; per segment R " + ", ".join(f"{g[0] * 100:+.3f}" for g in self.segments) + " %, L "
+                     + ", ".join(f"{g[1] * 100:+.3f}" for g in self.segments) + " %, phi "
+                     + ", ".join(f"{math.degrees(g[2]):+.3f}" for g in self.segments) + " deg")
+        return text
 
 
 

@@ -72,8 +72,14 @@ class Setup:
     def chain(self, err: ModelError | None = None) -> Chain:
         """The controller's kinematic model, changed by err (none: as configured)."""
         err = err or ModelError()
-        return Chain([Segment(R=s.disc_radius_m * (1 + err.R_rel), L=s.half_hinge_m * (1 + err.L_rel),
-                              phi=s.cable_offset_rad + err.phi_rad) for s in self.config.controller.segment])
+        segs = self.config.controller.segment
+        if len(err.segments) > len(segs):
+            raise ValueError(f"model error: {len(err.segments)} segments' errors, the model has {len(segs)}")
+        out = []
+        for j, s in enumerate(segs):
+            dR, dL, dphi = err.segment(j)
+            out.append(Segment(R=s.disc_radius_m * (1 + dR), L=s.half_hinge_m * (1 + dL), phi=s.cable_offset_rad + dphi))
+        return Chain(out)
 
     def plant(self):
         """The true rig of the same file (loads firmware_sim and MuJoCo), checked against the
