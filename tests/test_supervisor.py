@@ -199,6 +199,16 @@ def test_the_fault_matrix_meets_every_stated_bound(tmp_path):
     caught = [r for r in doc["rows"] if r["expected_check"]]
     assert all(r["black_box_rows"] > 0 and r["peak_tension_after_detection_N"] is not None for r in caught)
     assert "| row | fault |" in (out / "faults.md").read_text()
+    # a study on Dask, as the sweeps: each row a line of runs.jsonl that replays alone, and
+    # --resume with every row there runs none and writes the same table
+    from caic.experiments import study
+    lines = study.read_lines(out / study.RUNS)
+    assert len(lines) == len(doc["rows"]) and doc["failed"] == [] and doc["jobs_run"] == doc["of"]
+    first = next(ln for ln in lines if ln["key"].startswith("row 1:"))
+    assert json.dumps(study.replay(first)) == json.dumps(first["row"])
+    assert main(["faults", "--out", str(out), "--resume"]) == 0
+    again = json.loads((out / "faults.json").read_text())
+    assert again["rows"] == doc["rows"] and again["jobs_run"] == 0 and again["jobs_skipped"] == doc["of"]
 
 
 def test_an_impedance_change_while_running_ramps_and_a_bad_one_is_refused(tmp_path):

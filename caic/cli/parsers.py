@@ -438,8 +438,11 @@ def _faults_parser(sub) -> None:
                     "the check and the cable named, the reaction and end state, the black box, the peak "
                     "tension after detection, the ropes the plant broke, the joint deviation, whether the "
                     "series is complete, and "
-                    "whether the row meets its stated bound. Exit 0 when every row meets, 1 otherwise.")
+                    "whether the row meets its stated bound. The rows run as a study on Dask, as caic "
+                    "sweep's: each row's line goes to OUT/runs.jsonl as it finishes, --resume runs only the "
+                    "missing ones. Exit 0 when every row meets, 1 otherwise.")
     _sweep_common(fm, "out/faults")
+    _study_flags(fm)
 
 
 def _mjcf_parser(sub) -> None:

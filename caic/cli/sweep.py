@@ -236,20 +236,33 @@ def faults(args) -> int:
     from caic.experiments import faults as fm
     config = str(args.config or section6.DEFAULT_RIG)
     progress = bar("faults")
+    out = None
     try:
+        if args.scheduler and args.jobs:
+            raise ValueError("--jobs: the cluster at --scheduler has its own workers (leave --jobs out)")
         out = out_dir(args.out)
         fm.check(config)
         own = sum(1 for row in fm.ROWS if len(row) > 6)
         say(f"faults: {len(fm.ROWS) - own} rows on {config} and {own} on the snake, each beside its unfaulted run")
-        doc = fm.matrix(config, out, args.jobs, progress)
+        doc = fm.matrix(config, out, args.jobs, progress, scheduler=args.scheduler, resume=args.resume,
+                        report=failed_job(progress))
     except (ConfigFileError, ValueError) as exc:
         progress.end()
         say(f"caic faults: error: {exc}")
         return 2
+    except KeyboardInterrupt:
+        progress.end()
+        kept = len(study.finished(out / study.RUNS)) if out is not None else 0
+        say(f"caic faults: interrupted; {out}/runs.jsonl keeps the {kept} finished rows (--resume runs the rest)")
+        return 130
     for r in doc["rows"]:
         named = r["check"] and f"{r['check']} on " + (f"joint {r['joint']}" if r["joint"] else f"cable {r['cable']}")
         say(f"{r['row']:>2} {r['rig']:<14} {r['fault']:<34} {named or 'not detected':<28} after "
             f"{'-' if r['detected_after_cycles'] is None else r['detected_after_cycles']:>4} cycles, "
             f"{r['end_state']:<4} {'meets' if r['meets'] else 'MISSES'} (expected {r['expected_check'] or 'none'})")
-    say(f"faults: {doc['met']} of {doc['of']} rows meet their bound; wrote {out}/faults.json, faults.md")
+    say(f"faults: {doc['met']} of {doc['of']} rows meet their bound; wrote {out}/runs.jsonl, faults.json, faults.md"
+        + (f" ({doc['jobs_skipped']} rows already in runs.jsonl)" if doc["jobs_skipped"] else ""))
+    if doc["failed"]:
+        say(f"faults: {len(doc['failed'])} rows failed to run ({', '.join(f['key'] for f in doc['failed'])}): "
+            f"runs.jsonl names their errors and --resume runs them again")
     return 0 if doc["met"] == doc["of"] else 1

@@ -16,7 +16,6 @@ would say so (expected check None) and be reported, not hidden; today every row 
 from __future__ import annotations
 
 import json
-import os
 import pathlib
 
 import numpy as np
@@ -24,7 +23,7 @@ import numpy as np
 from caic.schema import ConfigFileError
 from caic.experiments.run import simulate
 from caic.experiments.section6 import DEFAULT_RIG, Scenario, load
-from caic.experiments.sweeps import _run_pool
+from caic.experiments import study
 from caic.plugins import plant
 
 parse = plant("inject").parse   # firmware_sim.inject's, by name
@@ -215,15 +214,38 @@ def check(config: str) -> None:
                               f"and this rig runs without one")
 
 
-def matrix(config: str, out: pathlib.Path, workers: int = 0, progress=None) -> dict:
-    """Every row of ROWS on the rig file `config` (a row that names its own rig, on that one);
-    writes faults.json and faults.md."""
+def _study_job(config: str, index: int) -> dict:
+    """A row as a study's job (caic.experiments.study): its row, nothing of its runs."""
+    return {"row": _row_job(config, index)}
+
+
+def jobs(config: str) -> list:
+    """The matrix's jobs, one per row, each hashed with the rig file it runs on."""
+    config = str(pathlib.Path(config).resolve())
+    out = []
+    for i, row in enumerate(ROWS):
+        fault, mode, own = row[0], row[1], row[6:]
+        rig = str(DEFAULT_RIG.with_name(own[0]).resolve()) if own else config
+        out.append(study.Job(key=f"row {i + 1}: {fault}", fn=f"{__name__}:_study_job",
+                             kwargs={"config": config, "index": i},
+                             scenario={"fault": fault, "mode": mode, "rig": pathlib.Path(rig).name,
+                                       "inject_at_s": INJECT_AT_S}, config=rig))
+    return out
+
+
+def matrix(config: str, out: pathlib.Path, workers: int = 0, progress=None, **on) -> dict:
+    """Every row of ROWS on the rig file `config` (a row that names its own rig, on that one), as
+    a study on Dask (each row's line to OUT/runs.jsonl as it finishes; `on`: study.run's
+    scheduler, resume and report); writes faults.json and faults.md from that file."""
     check(config)
-    workers = workers or os.cpu_count() or 1
     out.mkdir(parents=True, exist_ok=True)
-    rows = _run_pool([(_row_job, (config, i)) for i in range(len(ROWS))], workers, progress)
+    js = jobs(config)
+    outcome = study.run(js, out, workers=workers, progress=progress, **on)
+    rows = study.rows(out, js)
     doc = {"config": config, "duration_s": DURATION_S, "rows": rows,
-           "met": sum(r["meets"] for r in rows), "of": len(rows)}
+           "met": sum(r["meets"] for r in rows), "of": len(ROWS), "runs": study.RUNS,
+           "jobs_run": outcome["ran"], "jobs_skipped": outcome["skipped"],
+           "failed": [{k: ln[k] for k in ("key", "scenario", "error")} for ln in outcome["failed"]]}
     (out / "faults.json").write_text(json.dumps(doc, indent=2) + "\n")
     lines = ["| row | fault | expected (bound) | detected after | check, cable | reaction -> end state | "
              "black box | peak T after detection [N] | ropes broken | joint deviation [rad] | series complete | "

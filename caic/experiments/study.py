@@ -167,6 +167,17 @@ def replay(line: dict) -> dict:
     return plain(call(line["fn"], line["kwargs"], line["config"], line["inputs_sha256"])["row"])
 
 
+# What a LocalCluster's scheduler, nannies and workers poll while the jobs run, slowed: the event
+# loop's tick (20 ms by default: only its blocked-loop warning reads it), the system monitor
+# (0.5 s: the dashboard's plots), the nannies' memory check (0.1 s; a job past its memory is still
+# caught within 1 s) and work stealing (its 0.1 s rebalancing: one thread a worker and jobs of like
+# size queue on the scheduler anyway). Measured here, a LocalCluster of 2 idle workers for 20 s:
+# 0.095-0.12 CPU s per wall s with Dask's defaults, 0.015 with these; the study's CPU beyond its
+# jobs' is that times the wall time, which a loaded machine stretches (bench/bench_study.py measures a study)
+IDLE_CONFIG = {"distributed.admin.tick.interval": "1s", "distributed.admin.system-monitor.interval": "5s",
+               "distributed.worker.memory.monitor-interval": "1s", "distributed.scheduler.work-stealing": False}
+
+
 @contextlib.contextmanager
 def client(scheduler: str | None = None, workers: int = 0):
     """A dask.distributed Client: on the cluster at `scheduler`, or on a LocalCluster of
@@ -190,9 +201,9 @@ def client(scheduler: str | None = None, workers: int = 0):
     # Dask's statistical profiler off in these workers: it samples the running job's stack every
     # 10 ms; measured here (4 gain runs of 20 s on 2 workers), a worker's CPU beyond its job
     # thread's was 19-22% of the job's with it, 9-11% without; a cluster at --scheduler keeps
-    # its own configuration
+    # its own configuration. IDLE_CONFIG: the polls of an idle cluster
     import dask
-    with _ignoring_sigint(), dask.config.set({"distributed.worker.profile.enabled": False}):
+    with _ignoring_sigint(), dask.config.set({"distributed.worker.profile.enabled": False, **IDLE_CONFIG}):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0")
     with cluster, Client(cluster) as c:
         yield c
