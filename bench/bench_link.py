@@ -42,7 +42,7 @@ STALL_S = 0.005  # a probe wake-up this late is a stall of the machine
 BUSY_S = 0.0005  # what the probe works per cycle: about what the drives' process does in one
 
 from caic.experiments.section6 import DEFAULT_RIG  # noqa: E402
-from caic.drivers import describe  # noqa: E402
+from caic.drivers import Link, LockStep, describe  # noqa: E402
 from caic.drivers.can402 import CanLink  # noqa: E402
 from firmware_sim.boards import EmulatedBoards  # noqa: E402
 from firmware_sim.rig import Rig, RigParams  # noqa: E402
@@ -63,7 +63,7 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def latency(link: CanLink, cycles: int, processes: dict | None = None) -> dict:
+def latency(link: Link, cycles: int, processes: dict | None = None) -> dict:
     """SYNC-to-feedback figures of `cycles` lock-step exchanges; with processes ({name: pid}), the
     CPU time each spent per cycle and the share of the CPUs the host stole meanwhile (figures
     that say what a cycle costs whatever else the machine is doing)."""
@@ -190,17 +190,17 @@ def virtual_latency(params: RigParams) -> dict:
     net = canopen.Network(can.Bus(interface="virtual", channel="bench"))
     boards = EmulatedBoards(Rig(params), net)
     boards.start()
-    link = CanLink(can.Bus(interface="virtual", channel="bench"))
     try:
-        link.open()
-        out["virtual_threads"] = latency(link, 2000)
-        boards.detach()
-        link.pump = boards.pump
-        out["virtual"] = latency(link, 2000)
-        link.pump = None
-        boards.attach()
+        for name, one_thread in (("virtual_threads", False), ("virtual", True)):
+            link = CanLink(can.Bus(interface="virtual", channel="bench"))
+            if one_thread:   # a master of its own, its drives run before each read (caic.drivers.LockStep)
+                link = LockStep(link, boards)
+            link.open()
+            try:
+                out[name] = latency(link, 2000)
+            finally:
+                link.close()
     finally:
-        link.close()
         boards.stop()
         net.disconnect()
     return out

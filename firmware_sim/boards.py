@@ -232,11 +232,14 @@ class BusDrives:
     machine's load. Until `detach` (the host's cycle takes over) a SYNC answers (states, TPDOs
     with the encoders as they stand and the last analog reading) but neither samples the sensors
     (their noise draws) nor advances the plant: a run's figures do not depend on its bring-up.
-    From `detach` the drives' own heartbeats (0x1017) come from their SYNCs, every 0x1017 ms of
-    the plant's time (DriveNmt), drive k's first k SYNCs after the first (as drives powered up one
-    after another: an assumption, their phases are whatever their power-up left), not from a
-    thread of the wall clock: the bus then carries the same frames every run; `attach` gives
-    them back to the thread (the host's close, with the plant standing still again)."""
+
+    From `detach` (own_clock False: the drives in the caller's thread) the drives' own heartbeats
+    (0x1017) come from their SYNCs, every 0x1017 ms of the plant's time (DriveNmt), drive k's
+    first k SYNCs after the first (as drives powered up one after another: an assumption, their
+    phases are whatever their power-up left), not from a thread of the wall clock: the bus then
+    carries the same frames every run, and a host that times them on its cycles' clock
+    (caic.drivers.LockStep) hears them at their period whatever the plant's speed; `attach`
+    gives them back to the thread (the host's close, with the plant standing still again)."""
 
     WATCH_S = 0.05   # [s] the watchdog's longest sleep (a drive enabled meanwhile waits this long)
 
@@ -303,15 +306,17 @@ class BusDrives:
 
     def detach(self) -> None:
         """Stop the reader thread: from now on `pump` delivers the frames, in the caller's thread
-        (lock-step in one thread: no hand-off between threads per cycle). With hold_until_detached
-        what the bring-up left queued (its last SYNC) is handled still held, whichever thread got
-        to it, and the plant runs from the next SYNC: the host's first cycle."""
+        (lock-step in one thread: no hand-off between threads per cycle), and the heartbeats come
+        from the SYNCs on the plant's time. With hold_until_detached what the bring-up left queued
+        (its last SYNC) is handled still held, whichever thread got to it, and the plant runs from
+        the next SYNC: the host's first cycle."""
         if self._reader is not None:
             self._reader.stop(1.0)
             self._reader = None
-        if self._held:
+        if not self.own_clock:
             with self._lock:
                 self._plant_heartbeats(True)
+        if self._held:
             self.pump()
             self._held = False
             self.pdo_syncs = 0   # a TPDO of type n goes at the run's n-th SYNC, whatever the bring-up took

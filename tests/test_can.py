@@ -12,7 +12,7 @@ from caic.cli import main
 from caic.experiments.metrics import metrics
 from caic.experiments.run import experiment, simulate
 from caic.experiments.section6 import DEFAULT_RIG, Scenario, board_gains, load
-from caic.drivers import Feedback, FeedbackTimeout, Link, LinkError
+from caic.drivers import Feedback, FeedbackTimeout, Link, LinkError, LockStep
 from caic.drivers.can402 import CanLink
 from caic.drivers.can402 import EDS
 from firmware_sim.boards import EMCY_OVER_CURRENT, EmulatedBoards
@@ -72,11 +72,13 @@ def test_pdo_layouts_match_the_eds_mapping():
 @pytest.mark.parametrize("one_thread", [False, True])
 def test_lockstep_position_run_agrees_with_caic_sim_rig_within_10_percent(bench, one_thread):
     rig, boards, link, _ = bench
-    link.open()
     if one_thread:  # the drives in this thread, as caic run --lockstep runs in-process drives
-        boards.detach()
-        link.pump = boards.pump
-    over_can = metrics(experiment(SETUP, Scenario("position", 10.0), link, rig))
+        link = LockStep(link, boards)
+    link.open()
+    try:
+        over_can = metrics(experiment(SETUP, Scenario("position", 10.0), link, rig))
+    finally:
+        link.close()
     direct = metrics(simulate(SETUP, Scenario("position", 10.0), io_delay_cycles=1, force_loop="board"))
     for key in ("tracking_error_max_m", "tension_std_N", "aic_output_range_N", "tension_max_N"):
         assert over_can[key] == pytest.approx(direct[key], rel=0.10), key

@@ -185,6 +185,7 @@ import numpy as np
 
 from caic.cli import main
 from caic.run_file import load_run
+from caic.drivers import LockStep
 from caic.drivers.can402 import CanLink
 from caic.drivers.canbuses import CanBuses, log_loads, plan
 from caic.experiments import hardware
@@ -258,11 +259,9 @@ def test_a_sync_that_overtakes_the_last_rpdo_leaves_its_drive_on_the_previous_co
     net = canopen.Network(s.party("drives"))
     boards = EmulatedBoards(rig, net)
     boards.start()
-    link = CanLink(s.party("host", tx_buffers=buffers), rpdo_timeout_ms=100)
+    link = LockStep(CanLink(s.party("host", tx_buffers=buffers), rpdo_timeout_ms=100), boards)
     try:
         link.open()
-        boards.detach()
-        link.pump = boards.pump
         link.read(0.5)
         s.restart()
         latched = []
@@ -277,8 +276,6 @@ def test_a_sync_that_overtakes_the_last_rpdo_leaves_its_drive_on_the_previous_co
             assert latched == [pytest.approx([0.1, 0.2, 0.0]), pytest.approx([0.4, 0.5, 0.3])]
             assert s.stats.late_rpdos == 2
     finally:
-        link.pump = None
-        boards.attach()
         link.close()
         boards.stop()
         net.disconnect()

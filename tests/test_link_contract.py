@@ -1,5 +1,6 @@
 """The Link contract (caic.drivers.Link), held by every link the project ships: the plant in this
-process (DirectLink), the emulated CiA 402 boards and EPOS4s on CAN, the serial board.
+process (DirectLink), the emulated CiA 402 boards and EPOS4s on CAN in lock-step (a LockStep over
+the CanLink or Epos4Link: the drives run in this thread before each read), the serial board.
 
 - a read after a read, with no write between, returns the same sample: the feedback is the
   sensors at the period's sampling instant (a SYNC, a command frame), not a new draw;
@@ -13,7 +14,7 @@ import contextlib
 import numpy as np
 import pytest
 
-from caic.drivers import DUTY, TENSION, FeedbackTimeout
+from caic.drivers import DUTY, FeedbackTimeout, LockStep
 from caic.experiments import section6
 from caic.experiments.hardware import connect
 from caic.run_file import load_run
@@ -36,19 +37,12 @@ def direct():
 def from_run_file(name):
     rf = load_run(RIGS / name)
     setup = section6.load(rf.rig_path)
-    with connect(rf, setup) as conn:
+    with connect(rf, setup) as conn:   # lock-step: emulated CAN drives run in this thread (LockStep)
         link = conn.link
         link.open()
-        boards = conn.boards
-        if boards is not None:   # lock-step: the drives run in this thread, a SYNC at a time
-            boards.detach()
-            link.pump = boards.pump
         try:
             yield link, conn.rig
         finally:
-            if boards is not None:
-                link.pump = None
-                boards.attach()
             link.close()
 
 
@@ -70,6 +64,7 @@ def _hold(link) -> np.ndarray:
 def test_every_link_keeps_the_contract(name):
     with LINKS[name]() as (link, _):
         kind = link.command
+        assert isinstance(link, LockStep) == (name in ("can boards", "epos4"))
         link.write(_hold(link), kind)              # a write before any read: taken
         first = link.read(1.0)
         again = link.read(1.0)                     # a read after a read: the same sample
@@ -84,23 +79,80 @@ def test_every_link_keeps_the_contract(name):
 
 @pytest.mark.parametrize("name", ["can boards", "epos4"])
 def test_a_read_that_times_out_leaves_the_link_as_it_was(name):
-    """The drives fall silent for a period (lock-step: nothing processes the SYNC): the read
-    raises FeedbackTimeout; once they answer again the next write and read go on, with the
-    sample of the drives' own latest SYNC and every drive still enabled."""
+    """The drives fall silent for a period (the LockStep's own link read, so nothing runs the
+    drives and no one processes the SYNC): the read raises FeedbackTimeout; once they answer
+    again the next write and read go on, with the sample of the drives' own latest SYNC and
+    every drive still enabled."""
     with LINKS[name]() as (link, rig):
         kind = link.command
         link.write(_hold(link), kind)
         before = link.read(1.0)
         t0 = rig.time
-        pump, link.pump = link.pump, None
-        try:
-            link.write(_hold(link), kind)
-            with pytest.raises(FeedbackTimeout):
-                link.read(0.05)
-        finally:
-            link.pump = pump
+        link.link.write(_hold(link), kind)
+        with pytest.raises(FeedbackTimeout):
+            link.link.read(0.05)
         assert rig.time == t0   # the plant did not move while nothing ran it
         link.write(_hold(link), kind)
         fb = link.read(1.0)
         assert rig.time > t0 and all(s == "OPERATION ENABLED" for s in fb.status)
         assert _same(fb, link.read(1.0)) and len(fb.counts) == len(before.counts)
+
+
+class _Drives:
+    """What LockStep runs, recorded: detach, pump, attach."""
+
+    def __init__(self, calls):
+        self.calls = calls
+
+    def detach(self):
+        self.calls.append("detach")
+
+    def pump(self):
+        self.calls.append("pump")
+
+    def attach(self):
+        self.calls.append("attach")
+
+
+class _Recorded(DirectLink):
+    def __init__(self, rig, calls, fail_open=False):
+        super().__init__(rig)
+        self.calls, self.fail_open = calls, fail_open
+
+    def on_cycle_clock(self, on):
+        self.calls.append(f"cycle clock {on}")
+
+    def open(self):
+        if self.fail_open:
+            raise FeedbackTimeout("no drive answered")
+        super().open()
+        self.calls.append("open")
+
+    def _receive(self, wait_s):
+        self.calls.append("receive")
+        return super()._receive(wait_s)
+
+    def close(self):
+        self.calls.append("close")
+        super().close()
+
+
+def test_lockstep_runs_the_drives_before_each_look_and_hands_them_back_at_close():
+    calls = []
+    link = LockStep(_Recorded(Rig(section6.load(section6.DEFAULT_RIG).plant()), calls), _Drives(calls))
+    with link:
+        assert calls == ["open", "cycle clock True", "detach"]
+        link.write(np.zeros(link.n), link.command)
+        link.read(1.0)
+        link.read(1.0)
+    assert calls[3:] == ["pump", "receive", "pump", "receive", "cycle clock False", "attach", "close"]
+
+
+def test_a_lockstep_whose_link_did_not_open_closes_it_and_leaves_the_drives_attached():
+    calls = []
+    link = LockStep(_Recorded(Rig(section6.load(section6.DEFAULT_RIG).plant()), calls, fail_open=True),
+                    _Drives(calls))
+    with pytest.raises(FeedbackTimeout):
+        link.open()
+    link.close()
+    assert calls == ["close"]

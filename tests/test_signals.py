@@ -143,7 +143,7 @@ def test_a_signal_just_after_the_drives_are_enabled_stops_them_and_writes_the_ru
 @pytest.mark.parametrize("run_file", ["run_virtual.toml", "run_epos4.toml"])
 def test_a_signal_during_bring_up_ends_it_at_its_next_step_with_the_drives_stopped(tmp_path, sig, how, run_file):
     """The status line before link.open, then about 0.5 s of SDO set-up and state changes, each
-    step a safe point (caic.drivers.can402: CanLink._step)."""
+    step a safe point (caic.drivers.can402_bringup: BringUp._step, CanLink's)."""
     from caic.experiments.section6 import RIGS
     p = _start("run", "--config", RIGS / run_file, "--lockstep", "--duration", "2", "--out", tmp_path / "out")
     _wait_for(p, "lock-step, emulated boards")

@@ -1,8 +1,9 @@
 """Links to motor boards: one small interface per control cycle, read the feedback, write the
 commands. Implementations: caic.drivers.can402 (CiA 402 drives through canopen on python-can) and
 caic.drivers.serial_link (the COBS board protocol over pyserial); firmware_sim.direct.DirectLink
-drives the plant in-process the same way. The drivers know the wire (caic.protocol), not the
-plant and not the controller."""
+drives the plant in-process the same way; LinkGroup is several links as one and LockStep a link
+whose emulated drives run in the cycle's own thread. The drivers know the wire (caic.protocol),
+not the plant and not the controller."""
 from __future__ import annotations
 
 import time
@@ -196,6 +197,58 @@ class LinkGroup(Link):
                 errors.append(exc)
         if errors:
             raise errors[0]
+
+
+class LockStep(Link):
+    """A link in lock-step with drives that run in this thread (`caic run --lockstep` with the
+    drives emulated in this process): before each look at the bus the drives handle what the
+    link sent them (its RPDOs and SYNC: they latch, sample, answer and run the plant one period),
+    so a cycle needs no other thread, and the bus carries the same frames every run.
+
+    drives: what runs them, as firmware_sim's emulated drives do: `detach()` takes them off their
+    reader thread (from then `pump()` handles every frame queued for them, in the caller's
+    thread), `attach()` gives them it back. `open` opens the link on the drives' threads (its
+    bring-up times its SDOs and state changes on the wall clock), then puts the link's own timers
+    on the cycles' time (`on_cycle_clock`, where the link has them) and detaches the drives;
+    `close` undoes both and closes the link, whether or not `open` got that far. The contract is
+    the wrapped link's: a read runs the drives, then looks at what they answered."""
+
+    def __init__(self, link: Link, drives):
+        self.link, self.drives = link, drives
+        self._on_cycle_clock = getattr(link, "on_cycle_clock", None)
+        self._detached = False
+
+    n = property(lambda self: self.link.n)
+    m_per_count = property(lambda self: self.link.m_per_count)
+    force_loop = property(lambda self: self.link.force_loop)
+    command = property(lambda self: self.link.command)
+
+    def open(self) -> None:
+        self.link.open()
+        if self._on_cycle_clock is not None:
+            self._on_cycle_clock(True)
+        self._detached = True
+        self.drives.detach()
+
+    def write(self, cmd, kind: str = DUTY) -> None:
+        self.link.write(cmd, kind)
+
+    def _receive(self, wait_s: float) -> Feedback | None:
+        self.drives.pump()
+        return self.link._receive(wait_s)
+
+    def _timed_out(self, timeout_s: float) -> LinkError:
+        return self.link._timed_out(timeout_s)
+
+    def close(self) -> None:
+        try:
+            if self._detached:
+                self._detached = False
+                if self._on_cycle_clock is not None:
+                    self._on_cycle_clock(False)
+                self.drives.attach()
+        finally:
+            self.link.close()
 
 
 class _Counters(NamedTuple):

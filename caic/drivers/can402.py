@@ -12,6 +12,9 @@ devices/caic_drive.eds (the drive's object dictionary and PDO mapping) and caic_
 traffic, for tools). A fault stops the run in a defined way: an EMCY, a missing heartbeat, or a
 drive leaving OPERATION ENABLED raises LinkError naming the node and the code, after every drive
 has been commanded to quick stop.
+
+The bring-up's steps are caic.drivers.can402_bringup (BringUp, a base of CanLink); here the bus
+opened, the link's state and callbacks, the cycle's PDO I/O, its faults and the defined stop.
 """
 from __future__ import annotations
 
@@ -25,12 +28,12 @@ import numpy as np
 from canopen.profiles.p402 import BaseNode402
 
 from caic.drivers import DUTY, FORCE_LOOPS, Feedback, FeedbackTimeout, Link, LinkError, describe
+from caic.drivers.can402_bringup import BringUp
 from caic.protocol import check_loop_gains
-from caic.protocol.cia402 import (CST, CW_ENABLE, CW_QUICK_STOP, EDS, LOOP_GAINS, LOOP_OBJECTS,
-                                  PDO_OBJECTS, RPDO1, SW_FOLLOWS, SYNC_COB, TENSION_MAX_N, TENSION_MODES,
-                                  TENSION_UNIT_N, TPDO1, Feed, dispatch_pending, interpolation_period,
-                                  state_of)
-from caic.stop import STOP, Terminated
+from caic.protocol.cia402 import (CST, CW_ENABLE, CW_QUICK_STOP, EDS, RPDO1, SW_FOLLOWS, TENSION_MAX_N,
+                                  TENSION_MODES, TENSION_UNIT_N, TPDO1, Feed, dispatch_pending,
+                                  interpolation_period, state_of)
+from caic.stop import Terminated
 
 log = logging.getLogger("caic.can")
 
@@ -87,17 +90,7 @@ def _socketcand_bus(**kwargs) -> can.BusABC:
     return Socketcand(**kwargs)
 
 
-def _thread(producer):
-    """The thread of a canopen producer (SYNC, a periodic PDO), to wait for once it is stopped:
-    canopen's and python-can's cyclic tasks stop without waiting for it. It is python-can's
-    ThreadBasedCyclicSendTask.thread behind canopen's PeriodicMessageTask; None where either is
-    not (another adapter's own cyclic sending: nothing to wait for)."""
-    task = getattr(getattr(producer, "_task", None), "_task", None)
-    thread = getattr(task, "thread", None)
-    return thread if isinstance(thread, threading.Thread) and thread is not threading.current_thread() else None
-
-
-class CanLink(Link):
+class CanLink(BringUp, Link):
     def __init__(self, bus: can.BusABC | None = None, node_ids=(1, 2, 3), eds=EDS,
                  heartbeat_timeout: float = 0.5, rpdo_timeout_ms: int = 100,
                  sync_during_bringup: float = 0.05, force_loop: str = "host",
@@ -151,7 +144,6 @@ class CanLink(Link):
         self.opened = False
         self._bus_ok = True  # False once the bus itself failed: nothing more is sent on it
         self._rpdo_cob = []  # the drives' RPDO1 COB-IDs, once read from the EDS
-        self.pump = None  # lock-step with the drives in this thread: read() runs them first
         self.period_s = period_s
         self._cycle_s = None   # this link's clock on the cycles' time (on_cycle_clock), else None: the wall's
 
@@ -186,16 +178,16 @@ class CanLink(Link):
         """The clock this link's own timers count [s]: the cycles' time (on_cycle_clock) or the wall's."""
         return time.monotonic() if self._cycle_s is None else self._cycle_s
 
-    def on_cycle_clock(self, pump) -> None:
-        """Lock-step with emulated drives in this thread (pump: what runs them, before each read),
-        or back to the wall clock (None). The plant advances one period per SYNC, and the drives'
-        timers and heartbeats count its time; from here this link's own timers count the cycles'
-        time (period_s a write) as well: the drives' heartbeat age, and on a profile that has one
-        this host's heartbeat (sent from the cycle). So a machine that pauses this thread or runs
-        the plant at any speed changes nothing on the bus, frame for frame."""
-        self.pump = pump
+    def on_cycle_clock(self, on: bool) -> None:
+        """This link's own timers on the cycles' time (on: lock-step with emulated drives in this
+        thread, caic.drivers.LockStep), or back on the wall's. In lock-step the plant advances one
+        period per SYNC, and the drives' timers and heartbeats count its time; from here this
+        link's own timers count the cycles' time (period_s a write) as well: the drives' heartbeat
+        age, and on a profile that has one this host's heartbeat (sent from the cycle). So a
+        machine that pauses this thread or runs the plant at any speed changes nothing on the
+        bus, frame for frame."""
         with self._lock:
-            if pump is None:
+            if not on:
                 self._cycle_s = None
             elif self._cycle_s is None:
                 self._cycle_s = 0.0
@@ -209,32 +201,6 @@ class CanLink(Link):
                 if self._fault is None:
                     self._fault = f"node {nid}: boot-up mid-run: the drive reset (now PRE-OPERATIONAL, not enabled)"
                     log.error(self._fault)
-
-    # every step of the bring-up is named before it runs (for the message if it fails); naming it
-    # is also where a signal is honoured (caic.stop): between two steps, never inside canopen
-    _step_name = "connecting to the bus"
-
-    @property
-    def _step(self) -> str:
-        return self._step_name
-
-    @_step.setter
-    def _step(self, name: str) -> None:
-        STOP.check()
-        self._step_name = name
-
-    def _wait_for_heartbeat(self, node, timeout_s: float) -> None:
-        """canopen's wait for a heartbeat (NmtError without one in timeout_s), in slices that a
-        signal ends."""
-        deadline = time.monotonic() + timeout_s
-        while True:
-            try:
-                node.nmt.wait_for_heartbeat(timeout=min(0.1, max(deadline - time.monotonic(), 0.0)))
-                return
-            except canopen.nmt.NmtError:
-                if time.monotonic() >= deadline:
-                    raise
-                STOP.check()
 
     # --- Link -------------------------------------------------------------------------------------
     def open(self) -> None:
@@ -252,173 +218,6 @@ class CanLink(Link):
                 ValueError, can.CanError, OSError) as exc:
             # drives already enabled are stopped too: a failed bring-up leaves nothing pulling
             raise self._fail(f"bring-up failed {self._step}: {describe(exc)}") from exc
-
-    # the mode every drive is set to (0x6060, read back in 0x6061), and its name for messages
-    _mode_code, _mode_label = CST, "CST"
-
-    def _bring_up(self) -> None:
-        """In PRE-OPERATIONAL, per drive: its PDOs as this host speaks them (`_configure_pdos`),
-        downloaded and read back (`_check_mapping`), the SYNC COB-ID, the period, the quick stop
-        option and the mode with its display read back, then the profile's own objects
-        (`_set_up_node`); then what the profile reads of all drives (`_after_set_up`) and NMT to
-        OPERATIONAL, every drive to OPERATION ENABLED (`_enable`)."""
-        for node in self.nodes:
-            nid = node.id
-            self._configure_pdos(node)
-            node.setup_402_state_machine(read_pdos=False)
-            node.emcy.add_callback(lambda e, nid=nid: self._on_emcy(nid, e))
-            node.nmt.add_heartbeat_callback(lambda s, nid=nid: self._on_heartbeat(nid, s))
-        self._start_producing()
-        for node in self.nodes:
-            self._step = f"at node {node.id}: waiting 2 s for its heartbeat (is it powered, on the bus, id {node.id}?)"
-            self._wait_for_heartbeat(node, 2.0)
-            self._to_pre_operational(node)
-            # in PRE-OPERATIONAL: the PDO mapping this host speaks is downloaded, not assumed
-            self._step = f"at node {node.id}: downloading its PDO mapping"
-            node.rpdo.save()
-            node.tpdo.save()
-            self._step = f"at node {node.id}: reading its PDO mapping back"
-            self._check_mapping(node)
-            self._step = f"at node {node.id}: SDO set-up (0x1005 SYNC, 0x60C2 period, 0x605A quick stop, 0x6060 mode)"
-            self._sync_cob(node)
-            node.sdo[0x60C2][1].raw, node.sdo[0x60C2][2].raw = self._interpolation
-            node.sdo[0x605A].raw = self.quick_stop_option
-            node.sdo[0x6060].raw = self._mode_code
-            if node.sdo[0x6061].raw != self._mode_code:
-                raise LinkError(f"node {node.id}: 0x6061 reads mode {node.sdo[0x6061].raw} after 0x6060 = "
-                                f"{self._mode_code} ({self._mode_label})")
-            self._set_up_node(node)
-        self._after_set_up()
-        self._enable()
-
-    PRE_OPERATIONAL_S = 2.0   # [s] a drive sent to PRE-OPERATIONAL reports it in its next heartbeat
-
-    def _to_pre_operational(self, node) -> None:
-        """A drive this host did not leave in PRE-OPERATIONAL (its last master was killed, the
-        drive still OPERATIONAL, or STOPPED) is sent there by NMT, and its heartbeat awaited until
-        it reports the state: a PDO mapping is written only in PRE-OPERATIONAL (CiA 301; abort
-        0x08000022 otherwise)."""
-        if node.nmt.state == "PRE-OPERATIONAL":   # as its last heartbeat reported
-            return
-        self._step = (f"at node {node.id}: bringing it from {node.nmt.state} back to PRE-OPERATIONAL "
-                      f"(NMT enter pre-operational, {self.PRE_OPERATIONAL_S:g} s for its heartbeat to say so)")
-        log.info("node %d is %s (a master before this one left it so): NMT to PRE-OPERATIONAL",
-                 node.id, node.nmt.state)
-        node.nmt.state = "PRE-OPERATIONAL"
-        deadline = time.monotonic() + self.PRE_OPERATIONAL_S
-        state = "silent"
-        while state != "PRE-OPERATIONAL":   # a heartbeat sent before the command may still say the old state
-            left = deadline - time.monotonic()
-            if left <= 0:
-                raise LinkError(f"node {node.id}: still {state} {self.PRE_OPERATIONAL_S:g} s after NMT enter "
-                                f"pre-operational")
-            try:
-                state = node.nmt.wait_for_heartbeat(timeout=min(left, 0.2))
-            except canopen.nmt.NmtError:   # none in this slice
-                pass
-            STOP.check()   # a signal ends the wait at its slice
-
-    def _sync_cob(self, node) -> None:
-        """0x1005, the SYNC COB-ID the drive listens to (a profile whose drive has it const reads it)."""
-        node.sdo[0x1005].raw = SYNC_COB
-
-    def _configure_pdos(self, node) -> None:
-        """The PDO maps this host speaks, before they are downloaded: the EDS's."""
-        node.tpdo.read(from_od=True)
-        node.rpdo.read(from_od=True)
-
-    def _start_producing(self) -> None:
-        """What the host starts sending before the drives are set up (nothing on this profile)."""
-
-    def _set_up_node(self, node) -> None:
-        """This project's board: its RPDO timeout and, with force_loop "board", the gains of its
-        tension loops."""
-        self._step = f"at node {node.id}: SDO set-up (0x2103 RPDO timeout)"
-        node.sdo[0x2103].raw = self.rpdo_timeout_ms
-        for kind, gains in self._board_gains.items():
-            index = LOOP_OBJECTS[kind]
-            for name, value in gains.items():
-                self._step = f"at node {node.id}: writing its {kind} loop's {name} (0x{index:04X})"
-                node.sdo[index][LOOP_GAINS[name]].raw = value
-
-    def _after_set_up(self) -> None:
-        """Each drive's own scales (n,): travel per count, tension per ADC code; the RPDO's first
-        values."""
-        self._step = "reading the drives' scales (0x2101, 0x2102)"
-        self.m_per_count = np.array([n.sdo[0x2102].raw for n in self.nodes])
-        self.N_per_code = np.array([n.sdo[0x2101].raw for n in self.nodes])
-        for node in self.nodes:
-            node.rpdo[1]["Modes of operation"].raw = CST
-            node.rpdo[1]["Target torque"].raw = 0
-            node.rpdo[1]["Target tension"].raw = 0
-
-    def _enable(self) -> None:
-        """NMT to OPERATIONAL, every drive to OPERATION ENABLED, then the cycle's own routing."""
-        self._rpdo_cob = [node.rpdo[1].cob_id for node in self.nodes]
-        self._step = "switching the network to OPERATIONAL"
-        self.network.nmt.state = "OPERATIONAL"
-        time.sleep(0.05)
-        # canopen's 402 state machine sets the controlword in the (synchronous) RPDO and waits for
-        # statuswords, which come on SYNC: keep RPDOs and SYNC running while it does
-        for node in self.nodes:
-            node.rpdo[1].start(self._bringup_period)
-        self.network.sync.start(self._bringup_period)
-        try:
-            for node in self.nodes:
-                # from SWITCH ON DISABLED: a drive that a master before this one left enabled (killed
-                # mid-run) is disabled first, so that this master's controlwords, not the dead one's
-                # last, walk it up (its RPDO otherwise carries the mapping's initial controlword, 0,
-                # which disables a drive already enabled once this master's SYNCs apply it)
-                self._step = f"at node {node.id}: 402 state machine to SWITCH ON DISABLED"
-                node.state = "SWITCH ON DISABLED"
-                self._step = f"at node {node.id}: 402 state machine to OPERATION ENABLED"
-                node.state = "OPERATION ENABLED"
-        finally:
-            producers = [self.network.sync] + [node.rpdo[1] for node in self.nodes]
-            threads = [_thread(p) for p in producers]
-            for p in producers:
-                p.stop()
-            for thread in threads:   # done: none sends a frame into the run (a thread the machine
-                if thread is not None:   # held between its check and its send could, on a loaded one)
-                    thread.join(1.0)
-        # From here on the TPDOs come to this link (canopen's own PDO maps, which decode every mapped
-        # object for BaseNode402's cache, cost about 60 us a cycle and are only needed by its state
-        # machine): Network.unsubscribe/subscribe, canopen's public routing. TPDO2 (velocity,
-        # torque every 10th SYNC) is on the bus for tools and logs; the cycle does not use it.
-        for node in self.nodes:
-            for pdo in (node.tpdo[1], node.tpdo[2]):
-                self.network.unsubscribe(pdo.cob_id, pdo.on_message)
-            self.network.subscribe(node.tpdo[1].cob_id,
-                                   lambda can_id, data, ts, nid=node.id: self._on_tpdo1(nid, data))
-        # and the cycle's own thread reads the bus: one thread hand-off less per cycle
-        self._stop_reader()
-        self.opened = True
-        self._step = "the first exchange"
-        self.write(np.zeros(self.n), self.command)  # one exchange, so the first read has feedback
-
-    PDO_VALID = 0x80000000   # a PDO COB-ID's bit 31: set, the PDO is not valid (disabled)
-
-    def _check_mapping(self, node) -> None:
-        """The PDO communication and mapping objects read back from the drive by SDO, against the
-        EDS this host speaks: every COB-ID enabled with the EDS's identifier, the rest equal."""
-        od = node.object_dictionary
-        want = {}
-        for comm, mapping in PDO_OBJECTS:
-            want[(comm, 1)] = (od[comm][1].default & 0x7FF, self.PDO_VALID | 0x7FF)
-            want[(comm, 2)] = (od[comm][2].default, None)
-            for sub in range(od[mapping][0].default + 1):
-                want[(mapping, sub)] = (od[mapping][sub].default, None)
-        self._read_back(node, want)
-
-    def _read_back(self, node, want: dict) -> None:
-        """Objects read back by SDO against want {(index, sub): (value, mask or None: all bits)};
-        LinkError naming the first that differs."""
-        for (index, sub), (value, mask) in want.items():
-            got = node.sdo[index][sub].raw
-            if (got & mask) != (value & mask) if mask is not None else got != value:
-                raise LinkError(f"node {node.id}: 0x{index:04X}:{sub:02X} reads 0x{got & 0xFFFFFFFF:X} "
-                                f"after the PDO download, 0x{value:X} expected"
-                                + (" (and the PDO enabled)" if mask is not None and mask & self.PDO_VALID else ""))
 
     def _frames(self, cmd, kind: str) -> list:
         """RPDO1 of every drive for this cycle's commands."""
@@ -488,8 +287,6 @@ class CanLink(Link):
         bus, net = self.network.bus, self.network
         try:
             while not need <= self._got and self._fault is None:
-                if self.pump is not None:
-                    self.pump()
                 msg = bus.recv(max(deadline - time.monotonic(), 0.0))
                 if msg is None:
                     break

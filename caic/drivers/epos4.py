@@ -189,11 +189,11 @@ class Epos4Link(CanLink):
         if thread is not None and thread is not threading.current_thread():
             thread.join(self._hb_ms / 1000.0 + 1.0)
 
-    def on_cycle_clock(self, pump) -> None:
+    def on_cycle_clock(self, on: bool) -> None:
         """CanLink.on_cycle_clock; lock-step: this host's heartbeat from the cycle alone (every
         host_heartbeat_ms of cycle time), its thread of the wall clock stopped."""
-        super().on_cycle_clock(pump)
-        if pump is not None:
+        super().on_cycle_clock(on)
+        if on:
             self._stop_heartbeat_thread()
 
     def _sync_cob(self, node) -> None:

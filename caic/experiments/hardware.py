@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import can
 
 from caic.run_file import CanLinkConfig, RunFile
-from caic.drivers import Link, LinkError, LinkGroup, describe
+from caic.drivers import Link, LinkError, LinkGroup, LockStep, describe
 from caic.drivers.canbuses import WARN_LOAD
 from caic.experiments import section6
 from caic.experiments.metrics import metrics
@@ -34,7 +34,7 @@ class Connection:
     link: Link
     where: str            # e.g. "CANopen ({'interface': 'virtual', ...})"
     rig: object = None    # the plant, when emulated in this process
-    boards: object = None  # the emulated CiA 402 drives, when in this process
+    boards: object = None  # the emulated CiA 402 drives, when in this process (lock-step: run by `link`, a LockStep)
     schedules: list = field(default_factory=list)   # per bus: the emulated bus (firmware_sim.canbus), or None
 
 
@@ -44,7 +44,8 @@ def connect(rf: RunFile, setup: section6.Setup, can_log=None, mode: str | None =
     """The link of the run file (not yet opened), with whatever it needs started (emulated boards,
     the bus log); everything started here is stopped on the way out. mode (default the run
     file's): the preset whose force loop the boards get where they run it. own_clock: emulated
-    CAN drives advance the plant on their own clock (a wall-clock run), not once per SYNC."""
+    CAN drives advance the plant on their own clock (a wall-clock run), not once per SYNC; without
+    it they run in this thread, the link a LockStep over theirs (caic.drivers.LockStep)."""
     cfg = rf.link
     n_cables = setup.config.n_cables
     if len(getattr(cfg, "node_ids", ())) not in (0, n_cables):
@@ -54,118 +55,136 @@ def connect(rf: RunFile, setup: section6.Setup, can_log=None, mode: str | None =
     gains = section6.board_gains(setup, mode or rf.run.mode) if cfg.force_loop == "board" else None
     cleanup = contextlib.ExitStack()
     with cleanup:
-        if isinstance(cfg, CanLinkConfig):
-            from caic.drivers.can402 import CanLink, open_bus
-            from caic.drivers.canbuses import CanBuses
-            buses = cfg.bus_list   # ((python-can keyword arguments, node ids), ...)
-            conn = Connection(None, f"CANopen ({_where(buses)})")
-            if cfg.emulate:
-                import canopen
+        make = _can_connection if isinstance(cfg, CanLinkConfig) else _serial_connection
+        yield make(rf, setup, gains, can_log, own_clock, cleanup)
 
-                Rig = plant("rig").Rig
-                conn.rig = Rig(setup.plant())
-                timed = plant("canbus")   # firmware_sim.canbus: python-can's virtual bus, taking its time
-                rig = conn.rig
-                shared = threading.Condition(threading.Lock())   # a reader of several waits on all
-                for kwargs, _ in buses:
-                    conn.schedules.append(timed.BusSchedule(
-                        float(kwargs.get("bitrate") or timed.DEFAULT_BITRATE), lockstep=not own_clock,
-                        clock=None if own_clock else (lambda: rig.time), channel=str(kwargs.get("channel", "caic")),
-                        cond=shared) if kwargs.get("interface") == "virtual" else None)
-            else:
-                conn.schedules = [None] * len(buses)
 
-            if cfg.emulate:   # several emulated buses: read together (firmware_sim.canbus.OnBuses)
-                host_merged, log_merged = timed.HostOnBuses, lambda parts: timed.OnBuses(parts, numbered=True)
-            else:
-                host_merged, log_merged = CanBuses, lambda parts: CanBuses(parts, numbered=True)
+def _can_connection(rf: RunFile, setup: section6.Setup, gains, can_log, own_clock: bool,
+                    cleanup: contextlib.ExitStack) -> Connection:
+    """connect's CAN link: the buses (emulated in this process, or adapters), the emulated drives
+    if any, the CAN log, the host's CanLink or Epos4Link (a LockStep over it in lock-step)."""
+    from caic.drivers.can402 import CanLink, open_bus
+    from caic.drivers.canbuses import CanBuses
+    cfg = rf.link
+    buses = cfg.bus_list   # ((python-can keyword arguments, node ids), ...)
+    conn = Connection(None, f"CANopen ({_where(buses)})")
+    if cfg.emulate:
+        import canopen
 
-            def side(name, tx_buffers=None, active=True, merged=CanBuses):
-                """This side's bus: on each bus its party (the emulated bus) or an adapter."""
-                parts = [(s.party(name, tx_buffers, active) if s is not None else open_bus(kwargs), ids)
-                         for s, (kwargs, ids) in zip(conn.schedules, buses)]
-                return parts[0][0] if len(parts) == 1 else merged(parts)
+        Rig = plant("rig").Rig
+        conn.rig = Rig(setup.plant())
+        timed = plant("canbus")   # firmware_sim.canbus: python-can's virtual bus, taking its time
+        rig = conn.rig
+        shared = threading.Condition(threading.Lock())   # a reader of several waits on all
+        for kwargs, _ in buses:
+            conn.schedules.append(timed.BusSchedule(
+                float(kwargs.get("bitrate") or timed.DEFAULT_BITRATE), lockstep=not own_clock,
+                clock=None if own_clock else (lambda: rig.time), channel=str(kwargs.get("channel", "caic")),
+                cond=shared) if kwargs.get("interface") == "virtual" else None)
+    else:
+        conn.schedules = [None] * len(buses)
 
-            if cfg.emulate:
-                net = canopen.Network(side("drives", merged=timed.DrivesOnBuses))
-                if cfg.profile == "epos4":
-                    Drives = plant("epos4").EmulatedEpos4
-                else:
-                    Drives = plant("boards").EmulatedBoards
-                conn.boards = Drives(conn.rig, net, node_ids=cfg.node_ids, own_clock=own_clock,
-                                     hold_until_detached=not own_clock)   # lock-step: run() detaches them
-                conn.boards.start()
-                cleanup.callback(net.disconnect)
-                cleanup.callback(conn.boards.stop)
-            if can_log:
-                pathlib.Path(can_log).parent.mkdir(parents=True, exist_ok=True)
-                tap = side("log", active=False, merged=log_merged)
-                cleanup.callback(tap.shutdown)
-                try:
-                    logger = can.Logger(str(can_log))
-                except (OSError, ValueError) as exc:
-                    raise LinkError(f"cannot write the CAN log {can_log}: {describe(exc)}") from exc
-                cleanup.callback(_close_log, can.Notifier(tap, [_Forward(logger)]), tap, logger)
-            def host_bus():   # the host's adapter; with the drives emulated, one faults can take away
-                bus = side("host", tx_buffers=cfg.host_tx_buffers, merged=host_merged)
-                if conn.rig is None:
-                    return bus
-                HostBus = plant("inject").HostBus
-                return HostBus(bus, conn.rig)
+    if cfg.emulate:   # several emulated buses: read together (firmware_sim.canbus.OnBuses)
+        host_merged, log_merged = timed.HostOnBuses, lambda parts: timed.OnBuses(parts, numbered=True)
+    else:
+        host_merged, log_merged = CanBuses, lambda parts: CanBuses(parts, numbered=True)
 
-            common = {"node_ids": cfg.node_ids, "heartbeat_timeout": cfg.heartbeat_timeout_s,
-                      "period_s": setup.config.controller.period_s,
-                      "quick_stop_option": cfg.quick_stop_option}
-            if cfg.profile == "epos4":
-                from caic.drivers.epos4 import Epos4Link
-                e = cfg.epos4
-                conn.where = f"EPOS4 {e.mode.upper()} over CANopen ({_where(buses)})"
-                conn.link = Epos4Link(host_bus(), mode=e.mode, m_per_count=e.m_per_count,
-                                      tension_N_per_mV=e.tension_N_per_mV, tension_offset_mV=e.tension_offset_mV,
-                                      full_scale_rpm=e.full_scale_rpm, torque_full_scale_mNm=e.torque_full_scale_mNm,
-                                      host_node_id=e.host_node_id, host_heartbeat_ms=e.host_heartbeat_ms,
-                                      consumer_heartbeat_ms=e.consumer_heartbeat_ms, abort_option=e.abort_option,
-                                      quick_stop_decel_rpm_per_s=e.quick_stop_decel_rpm_per_s,
-                                      zero_analog=e.zero_analog, travel_limit_m=e.travel_limit_m,
-                                      **common)
-            else:
-                conn.link = CanLink(host_bus(), rpdo_timeout_ms=int(cfg.rpdo_timeout_ms),
-                                    force_loop=cfg.force_loop, board_gains=gains, **common)
+    def side(name, tx_buffers=None, active=True, merged=CanBuses):
+        """This side's bus: on each bus its party (the emulated bus) or an adapter."""
+        parts = [(s.party(name, tx_buffers, active) if s is not None else open_bus(kwargs), ids)
+                 for s, (kwargs, ids) in zip(conn.schedules, buses)]
+        return parts[0][0] if len(parts) == 1 else merged(parts)
+
+    if cfg.emulate:
+        net = canopen.Network(side("drives", merged=timed.DrivesOnBuses))
+        if cfg.profile == "epos4":
+            Drives = plant("epos4").EmulatedEpos4
         else:
-            import serial
+            Drives = plant("boards").EmulatedBoards
+        conn.boards = Drives(conn.rig, net, node_ids=cfg.node_ids, own_clock=own_clock,
+                             hold_until_detached=not own_clock)   # lock-step: the LockStep detaches them
+        conn.boards.start()
+        cleanup.callback(net.disconnect)
+        cleanup.callback(conn.boards.stop)
+    if can_log:
+        pathlib.Path(can_log).parent.mkdir(parents=True, exist_ok=True)
+        tap = side("log", active=False, merged=log_merged)
+        cleanup.callback(tap.shutdown)
+        try:
+            logger = can.Logger(str(can_log))
+        except (OSError, ValueError) as exc:
+            raise LinkError(f"cannot write the CAN log {can_log}: {describe(exc)}") from exc
+        cleanup.callback(_close_log, can.Notifier(tap, [_Forward(logger)]), tap, logger)
 
-            from caic.drivers.serial_link import SerialLink
-            if can_log:
-                raise ValueError("--can-log: the run file's link is serial, there is no CAN bus to log")
-            m_per_count, N_per_code = cfg.m_per_count, cfg.N_per_code
-            sizes = cfg.board_actuators or (n_cables,)
-            if sum(sizes) != n_cables:
-                raise ConfigFileError(f"{rf.path}: [link] board_actuators: {list(sizes)} make {sum(sizes)} "
-                                      f"actuators, the controller's model has {n_cables} cables")
-            names = list(cfg.ports) if cfg.board_actuators else [cfg.port]
-            rig = None
-            if cfg.emulate:
-                Rig = plant("rig").Rig
-                SerialBoard = plant("serial_board").SerialBoard
-                rig = Rig(setup.plant())
-                board = SerialBoard(rig, watchdog_s=cfg.watchdog_ms / 1000.0, sizes=sizes, lockstep=not own_clock)
-                board.start()
-                cleanup.callback(board.stop)
-                names = board.paths
-                m_per_count = m_per_count or board.m_per_count   # the board's own scales
-                N_per_code = N_per_code or board.N_per_code
-            links = []
-            for name, k in zip(names, sizes):
-                try:
-                    port = serial.Serial(name, baudrate=cfg.baudrate, timeout=0.05)
-                except (serial.SerialException, OSError, ValueError) as exc:
-                    raise LinkError(f"cannot open the serial port {name}: {describe(exc)}") from exc
-                cleanup.callback(port.close)
-                links.append(SerialLink(port, n=k, m_per_count=m_per_count, N_per_code=N_per_code,
-                                        force_loop=cfg.force_loop, board_gains=gains))
-            link = links[0] if len(links) == 1 else LinkGroup(links)
-            conn = Connection(link, f"serial {', '.join(names)}", rig)
-        yield conn
+    def host_bus():   # the host's adapter; with the drives emulated, one faults can take away
+        bus = side("host", tx_buffers=cfg.host_tx_buffers, merged=host_merged)
+        if conn.rig is None:
+            return bus
+        HostBus = plant("inject").HostBus
+        return HostBus(bus, conn.rig)
+
+    common = {"node_ids": cfg.node_ids, "heartbeat_timeout": cfg.heartbeat_timeout_s,
+              "period_s": setup.config.controller.period_s,
+              "quick_stop_option": cfg.quick_stop_option}
+    if cfg.profile == "epos4":
+        from caic.drivers.epos4 import Epos4Link
+        e = cfg.epos4
+        conn.where = f"EPOS4 {e.mode.upper()} over CANopen ({_where(buses)})"
+        conn.link = Epos4Link(host_bus(), mode=e.mode, m_per_count=e.m_per_count,
+                              tension_N_per_mV=e.tension_N_per_mV, tension_offset_mV=e.tension_offset_mV,
+                              full_scale_rpm=e.full_scale_rpm, torque_full_scale_mNm=e.torque_full_scale_mNm,
+                              host_node_id=e.host_node_id, host_heartbeat_ms=e.host_heartbeat_ms,
+                              consumer_heartbeat_ms=e.consumer_heartbeat_ms, abort_option=e.abort_option,
+                              quick_stop_decel_rpm_per_s=e.quick_stop_decel_rpm_per_s,
+                              zero_analog=e.zero_analog, travel_limit_m=e.travel_limit_m,
+                              **common)
+    else:
+        conn.link = CanLink(host_bus(), rpdo_timeout_ms=int(cfg.rpdo_timeout_ms),
+                            force_loop=cfg.force_loop, board_gains=gains, **common)
+    if conn.boards is not None and not own_clock:   # lock-step: the drives run in this thread
+        conn.link = LockStep(conn.link, conn.boards)
+    return conn
+
+
+def _serial_connection(rf: RunFile, setup: section6.Setup, gains, can_log, own_clock: bool,
+                       cleanup: contextlib.ExitStack) -> Connection:
+    """connect's serial link: the emulated board if any, a SerialLink per port (a LinkGroup of
+    several boards)."""
+    import serial
+
+    from caic.drivers.serial_link import SerialLink
+    cfg, n_cables = rf.link, setup.config.n_cables
+    if can_log:
+        raise ValueError("--can-log: the run file's link is serial, there is no CAN bus to log")
+    m_per_count, N_per_code = cfg.m_per_count, cfg.N_per_code
+    sizes = cfg.board_actuators or (n_cables,)
+    if sum(sizes) != n_cables:
+        raise ConfigFileError(f"{rf.path}: [link] board_actuators: {list(sizes)} make {sum(sizes)} "
+                              f"actuators, the controller's model has {n_cables} cables")
+    names = list(cfg.ports) if cfg.board_actuators else [cfg.port]
+    rig = None
+    if cfg.emulate:
+        Rig = plant("rig").Rig
+        SerialBoard = plant("serial_board").SerialBoard
+        rig = Rig(setup.plant())
+        board = SerialBoard(rig, watchdog_s=cfg.watchdog_ms / 1000.0, sizes=sizes, lockstep=not own_clock)
+        board.start()
+        cleanup.callback(board.stop)
+        names = board.paths
+        m_per_count = m_per_count or board.m_per_count   # the board's own scales
+        N_per_code = N_per_code or board.N_per_code
+    links = []
+    for name, k in zip(names, sizes):
+        try:
+            port = serial.Serial(name, baudrate=cfg.baudrate, timeout=0.05)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise LinkError(f"cannot open the serial port {name}: {describe(exc)}") from exc
+        cleanup.callback(port.close)
+        links.append(SerialLink(port, n=k, m_per_count=m_per_count, N_per_code=N_per_code,
+                                force_loop=cfg.force_loop, board_gains=gains))
+    link = links[0] if len(links) == 1 else LinkGroup(links)
+    conn = Connection(link, f"serial {', '.join(names)}", rig)
+    return conn
 
 
 def _where(buses) -> str:
@@ -211,7 +230,6 @@ def run(rf: RunFile, sc: section6.Scenario, lockstep: bool, can_log=None, progre
             status(f"{sc.mode} through {conn.where}, {'lock-step' if lockstep else 'wall clock'}, "
                    f"{'emulated boards' if rf.link.emulate else 'boards on the wire'}")
         link = conn.link
-        one_thread = lockstep and conn.boards is not None
         try:
             link.open()
             if status:
@@ -220,9 +238,6 @@ def run(rf: RunFile, sc: section6.Scenario, lockstep: bool, can_log=None, progre
             # each): collect it once now and exempt it from later collections
             gc.collect()
             gc.freeze()
-            if one_thread:  # lock-step with the drives in this process: run them in this thread too,
-                link.on_cycle_clock(conn.boards.pump)   # every timer and heartbeat on the plant's time
-                conn.boards.detach()
             for schedule in conn.schedules:   # the run's traffic from here (the bring-up's aside)
                 if schedule is not None:
                     schedule.restart()
@@ -231,9 +246,6 @@ def run(rf: RunFile, sc: section6.Scenario, lockstep: bool, can_log=None, progre
         finally:
             # the run's traffic, before the quick stop of the close
             measured = [None if s is None else s.summary(period_s) for s in conn.schedules]
-            if one_thread:
-                link.on_cycle_clock(None)
-                conn.boards.attach()
             link.close()   # the quick stop on CAN, zero commands on serial
     doc = metrics(result)
     doc["config"] = str(rf.path)
