@@ -14,7 +14,7 @@ and it behaves as the EPOS4 firmware specification describes, as far as this pro
   the event-driven 254/255 are not emulated). SYNC COB-ID 0x80 (const); 0x60C2 must state the
   plant's control period.
 - On every SYNC (transmission type 1): the RPDO received before it is latched, the 402 state
-  machine runs on its controlword (firmware_sim.boards.Drive402, with 0x605A), the inputs are
+  machine runs on its controlword (firmware_sim.drive402.Drive402, with 0x605A), the inputs are
   sampled at the SYNC (position in increments, velocity in rpm, torque actual in per mille of
   0x6076, analog input 1: the tension amplifier's voltage on a +-10 V 12-bit input, in mV) and
   sent, then the plant runs one control period under the latched target: CSV (9) 0x60FF [rpm] for
@@ -41,7 +41,7 @@ and it behaves as the EPOS4 firmware specification describes, as far as this pro
   defaults 0 and 0 are read as off, an assumption): outside it the drive faults, EMCY 0x8A82.
 - Each drive on its own: one that is not OPERATIONAL takes no RPDO and sends no TPDO, the others
   go on answering SYNC (and the plant runs while any is OPERATIONAL).
-- Its timers count the plant's time in lock-step (firmware_sim.boards.BusDrives): the consumer
+- Its timers count the plant's time in lock-step (firmware_sim.bus_drives.BusDrives): the consumer
   time runs at each SYNC from the plant time the heartbeat came at, so a host whose thread pauses
   (no SYNC meanwhile) is never late. A host's heartbeat must then come on the plant's clock too: a
   lock-step plant runs at whatever speed the machine gives (5.7 x real time here, 0.5 x beside
@@ -64,8 +64,9 @@ from caic.drivers import TORQUE, VELOCITY
 from caic.protocol import epos4
 from caic.protocol.cia402 import SW_FOLLOWS, SYNC_COB, interpolation_period
 from firmware_sim.board_loop import Boards, ServoDrives
-from firmware_sim.boards import (NMT_COB, SDO_DEVICE_STATE, SDO_INCOMPATIBLE, SDO_NOT_MAPPABLE,
-                                 SDO_VALUE_RANGE, BusDrives, Drive402, drive_node)
+from firmware_sim.bus_drives import BusDrives
+from firmware_sim.drive402 import (NMT_COB, SDO_DEVICE_STATE, SDO_INCOMPATIBLE, SDO_NOT_MAPPABLE,
+                                   SDO_VALUE_RANGE, Drive402, drive_node)
 from firmware_sim.rig import Rig
 
 SDO_PDO_LENGTH = 0x06040042    # the number and length of the objects to be mapped exceeds the PDO length

@@ -1,4 +1,4 @@
-"""The emulated drives' clock (firmware_sim.boards.BusDrives, issue 20): in lock-step every timer a
+"""The emulated drives' clock (firmware_sim.bus_drives.BusDrives, issue 20): in lock-step every timer a
 drive keeps counts the plant's time, so the host's thread pausing (its heartbeat thread still
 sending) changes nothing; on the wall clock a frame counts as come when it came off the bus; and
 each drive answers SYNC whatever the others' NMT state."""
