@@ -91,21 +91,18 @@ class TruthLog:
         self._fh.close()
 
 
-def run(run_file, out="out/boards", stop: threading.Event | None = None, own_clock: bool = False) -> int:
-    try:
-        rf = load_run(run_file)
-        if not isinstance(rf.link, CanLinkConfig):
-            raise ConfigFileError(f"{run_file}: [link] type: caic boards emulates CAN drives, "
-                                  f"got {rf.link.type!r}")
-        params = RigParams.from_file(rf.rig_path)
-    except ConfigFileError as exc:
-        print(f"caic boards: error: {exc}", file=sys.stderr)
-        return 2
+def _checked(run_file):
+    """The run file, its rig's parameters and its [[inject]] faults, parsed, checked before any bus
+    opens: ConfigFileError (exit 2) naming what is wrong."""
+    rf = load_run(run_file)
+    if not isinstance(rf.link, CanLinkConfig):
+        raise ConfigFileError(f"{run_file}: [link] type: caic boards emulates CAN drives, "
+                              f"got {rf.link.type!r}")
+    params = RigParams.from_file(rf.rig_path)
     ids = list(rf.link.node_ids)
     if len(ids) != params.n_cables:
-        print(f"caic boards: error: {run_file}: [link] node_ids: the rig has {params.n_cables} "
-              f"cables, got {len(ids)} node ids", file=sys.stderr)
-        return 2
+        raise ConfigFileError(f"{run_file}: [link] node_ids: the rig has {params.n_cables} "
+                              f"cables, got {len(ids)} node ids")
     faults = []
     if rf.inject:   # the run file's [[inject]] faults, into this plant: checked before the bus opens
         from firmware_sim.inject import check_link, parse
@@ -113,20 +110,27 @@ def run(run_file, out="out/boards", stop: threading.Event | None = None, own_clo
             faults = [parse(x, params.n_cables) for x in rf.inject]
             check_link(faults, "can", "caic boards emulates CAN drives")
         except ValueError as exc:
-            print(f"caic boards: error: {run_file}: [[inject]]: {exc}", file=sys.stderr)
-            return 2
+            raise ConfigFileError(f"{run_file}: [[inject]]: {exc}") from None
     if rf.link.buses:   # [[link.buses]]: the drives of several buses, each its own adapter channel
-        print(f"caic boards: error: {run_file}: [[link.buses]]: caic boards serves the drives of one bus "
-              f"([link.bus]); the run files with several buses run their drives in `caic run`'s own process "
-              f"(emulate = true)", file=sys.stderr)
-        return 2
+        raise ConfigFileError(f"{run_file}: [[link.buses]]: caic boards serves the drives of one bus "
+                              f"([link.bus]); the run files with several buses run their drives in `caic run`'s "
+                              f"own process (emulate = true)")
     local = process_local(rf.link.bus)
     if local is not None:
-        print(f"caic boards: error: {run_file}: [link.bus] interface = {local!r}: python-can's {local} bus "
-              f"lives inside one process, so no master in another process can reach these drives (`caic run` "
-              f"with emulate = true runs them in its own; across processes use `caic hub` and a run file "
-              f"like run_hub.toml)", file=sys.stderr)
+        raise ConfigFileError(f"{run_file}: [link.bus] interface = {local!r}: python-can's {local} bus "
+                              f"lives inside one process, so no master in another process can reach these drives "
+                              f"(`caic run` with emulate = true runs them in its own; across processes use `caic "
+                              f"hub` and a run file like run_hub.toml)")
+    return rf, params, faults
+
+
+def run(run_file, out="out/boards", stop: threading.Event | None = None, own_clock: bool = False) -> int:
+    try:
+        rf, params, faults = _checked(run_file)
+    except ConfigFileError as exc:
+        print(f"caic boards: error: {exc}", file=sys.stderr)
         return 2
+    ids = list(rf.link.node_ids)
     try:
         net = canopen.Network(open_bus(rf.link.bus))
     except LinkError as exc:
@@ -187,26 +191,8 @@ def run(run_file, out="out/boards", stop: threading.Event | None = None, own_clo
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, handler)
     status = 0
-    sessions = 0
     try:
-        while not stop.wait(0.5):
-            if boards.sessions > max(1, sessions):
-                print(f"boards: run {boards.sessions}: a new master brought the drives up; the plant as at "
-                      f"power-on", file=sys.stderr, flush=True)
-            sessions = boards.sessions
-            if boards.duplicate is not None:   # another device took one of these ids meanwhile
-                print(f"caic boards: error: {_duplicate(boards.duplicate, rf.link.bus)}", file=sys.stderr)
-                status = 3
-                break
-            if boards.bus_error is not None:   # the bus failed under the drives
-                exc = boards.bus_error
-                # no RPDO reaches the drives any more: their watchdogs quick-stop them
-                until = time.monotonic() + 1.0
-                while "OPERATION ENABLED" in boards.states() and time.monotonic() < until:
-                    time.sleep(0.01)
-                print(f"caic boards: the CAN bus failed: {describe(exc)}", file=sys.stderr)
-                status = 3
-                break
+        status = _serve(boards, stop, rf.link.bus)
     finally:
         boards.stop()
         log.close()
@@ -214,6 +200,29 @@ def run(run_file, out="out/boards", stop: threading.Event | None = None, own_clo
               f"({log.rows} rows)", file=sys.stderr, flush=True)
         _disconnect(net)
     return 128 + got[0] if got and status == 0 else status
+
+
+def _serve(boards, stop: threading.Event, bus: dict) -> int:
+    """The drives running until `stop` (0), another device with one of their ids or the bus
+    failing under them (3, said on stderr); each new master's bring-up said too."""
+    sessions = 0
+    while not stop.wait(0.5):
+        if boards.sessions > max(1, sessions):
+            print(f"boards: run {boards.sessions}: a new master brought the drives up; the plant as at "
+                  f"power-on", file=sys.stderr, flush=True)
+        sessions = boards.sessions
+        if boards.duplicate is not None:   # another device took one of these ids meanwhile
+            print(f"caic boards: error: {_duplicate(boards.duplicate, bus)}", file=sys.stderr)
+            return 3
+        if boards.bus_error is not None:   # the bus failed under the drives
+            exc = boards.bus_error
+            # no RPDO reaches the drives any more: their watchdogs quick-stop them
+            until = time.monotonic() + 1.0
+            while "OPERATION ENABLED" in boards.states() and time.monotonic() < until:
+                time.sleep(0.01)
+            print(f"caic boards: the CAN bus failed: {describe(exc)}", file=sys.stderr)
+            return 3
+    return 0
 
 
 LISTEN_HEARTBEATS = 2.5   # heartbeat periods `caic boards` listens for its ids before announcing them

@@ -25,6 +25,7 @@ Two things differ from the stock bus:
 """
 from __future__ import annotations
 
+import functools
 import select
 import socket
 import struct
@@ -119,11 +120,10 @@ def drop_own(sock: socket.socket, own: tuple):
     return buf
 
 
-def multicast_bus(**kwargs) -> can.BusABC:
-    """python-can's UdpMulticastBus (same keyword arguments) that does not hear its own frames.
-    can.CanInitializationError naming the cause when the group cannot be reached from here."""
-    from can.interfaces.udp_multicast import UdpMulticastBus
-
+@functools.cache
+def _loopback_class():
+    """python-can's multicast socket set-up (GeneralPurposeUdpMulticastBus._create_socket), joining
+    the group on lo; a class made on first use (python-can's interface imported only then)."""
     from can.interfaces.udp_multicast.bus import SO_TIMESTAMPNS, GeneralPurposeUdpMulticastBus
 
     class Loopback(GeneralPurposeUdpMulticastBus):
@@ -146,6 +146,15 @@ def multicast_bus(**kwargs) -> can.BusABC:
             except OSError as exc:
                 sock.close()
                 raise can.CanInitializationError("could not create or configure socket") from exc
+
+    return Loopback
+
+
+@functools.cache
+def _multicast_class():
+    """python-can's UdpMulticastBus sending from a socket of its own and dropping what comes back
+    from it (on lo, with loopback True); a class made on first use."""
+    from can.interfaces.udp_multicast import UdpMulticastBus
 
     class Multicast(UdpMulticastBus):
         def __init__(self, loopback: bool = False, **kw):
@@ -176,7 +185,7 @@ def multicast_bus(**kwargs) -> can.BusABC:
             if receive_own_messages:
                 raise can.CanInterfaceNotImplementedError("receiving own messages is not yet implemented")
             can.BusABC.__init__(self, channel, **kwargs)
-            self._multicast = Loopback(channel, port, hop_limit)
+            self._multicast = _loopback_class()(channel, port, hop_limit)
             self._can_protocol = can.CanProtocol.CAN_FD if fd else can.CanProtocol.CAN_20
 
         def _recv_internal(self, timeout):
@@ -211,6 +220,13 @@ def multicast_bus(**kwargs) -> can.BusABC:
             super().shutdown()
             self._tx.close()
 
+    return Multicast
+
+
+def multicast_bus(**kwargs) -> can.BusABC:
+    """python-can's UdpMulticastBus (same keyword arguments) that does not hear its own frames.
+    can.CanInitializationError naming the cause when the group cannot be reached from here."""
+    from can.interfaces.udp_multicast import UdpMulticastBus
     from can.interfaces.udp_multicast.utils import is_msgpack_installed
     if not is_msgpack_installed(raise_exception=False):
         raise can.CanInterfaceNotImplementedError(
@@ -228,4 +244,4 @@ def multicast_bus(**kwargs) -> can.BusABC:
     if why is not None:
         raise can.CanInitializationError(f"multicast group {group} is not reachable on this machine: {why}")
     kwargs.pop("interface", None)
-    return Multicast(loopback=loopback, **kwargs)
+    return _multicast_class()(loopback=loopback, **kwargs)
