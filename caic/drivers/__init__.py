@@ -211,7 +211,8 @@ class LockStep(Link):
     bring-up times its SDOs and state changes on the wall clock), then puts the link's own timers
     on the cycles' time (`on_cycle_clock`, where the link has them) and detaches the drives;
     `close` undoes both and closes the link, whether or not `open` got that far. The contract is
-    the wrapped link's: a read runs the drives, then looks at what they answered."""
+    the wrapped link's: a read runs the drives, then looks at what they answered (one pump a
+    look: the drives answer within it, and a link sends them nothing while it reads)."""
 
     def __init__(self, link: Link, drives):
         self.link, self.drives = link, drives
