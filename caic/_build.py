@@ -57,6 +57,8 @@ caic_status caic_pid_step(caic_pid *s, const caic_real *setpoint, const caic_rea
 caic_status caic_pid_integrators(const caic_pid *s, caic_real *i_term);
 
 #define CAIC_KIN_MAX_SEG 12
+#define CAIC_KIN_CABLES_PER_SEG ...
+#define CAIC_KIN_JOINTS_PER_SEG ...
 typedef struct { caic_real R_m, L_m, phi_rad; } caic_kin_segment;
 typedef struct { size_t n_seg; caic_kin_segment seg[12]; ...; } caic_kin_chain;
 caic_status caic_kin_init(caic_kin_chain *c, const caic_kin_segment *segs, size_t n_seg);

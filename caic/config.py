@@ -22,6 +22,10 @@ from caic.schema import ConfigFileError, check, length, nonneg, one_of, positive
 MODES = ("pid", "position", "tension")
 RIG_TABLES = "caic.rig_tables"   # the entry-point group: every top-level name a rig file may hold
 MAX_SEGMENTS = 12                # caic_kin's CAIC_KIN_MAX_SEG: the controller's chain takes no more
+# caic_kin.h's CAIC_KIN_CABLES_PER_SEG and CAIC_KIN_JOINTS_PER_SEG (caic.kin's CABLES_PER_SEGMENT,
+# JOINTS_PER_SEGMENT): this layer loads no compiled controller, so it names them here and
+# tests/test_topology.py holds them equal
+CABLES_PER_SEGMENT, JOINTS_PER_SEGMENT = 3, 2
 # [s] a calibration (the support in, the cables pretensioned) longer than this is a typo: the
 # shipped rigs take 3 s (2-DOF) and 5 s (the 10-segment snake)
 MAX_PRETENSION_S = 120.0
@@ -249,16 +253,17 @@ class RigConfig:
 
     @property
     def n_cables(self) -> int:
-        return 3 * len(self.controller.segment)
+        return CABLES_PER_SEGMENT * len(self.controller.segment)
 
     @property
     def preloads_N(self) -> tuple:
         """Every cable's preload [N], segment by segment (three per segment)."""
-        return tuple(s.preload_N or self.controller.preload_N for s in self.controller.segment for _ in range(3))
+        return tuple(s.preload_N or self.controller.preload_N for s in self.controller.segment
+                     for _ in range(CABLES_PER_SEGMENT))
 
     @property
     def n_joints(self) -> int:
-        return 2 * len(self.controller.segment)
+        return JOINTS_PER_SEGMENT * len(self.controller.segment)
 
 
 PRESET_TABLES = ("pretension", "pid", "position", "tension")

@@ -13,6 +13,7 @@ import numpy as np
 
 from caic._native import check, dptr, ffi, lib
 from caic.errors import ConfigError
+from caic.kin import CABLES_PER_SEGMENT, JOINTS_PER_SEGMENT
 from caic.sup import CHECKS, STATES
 
 PHASES = ("pretension", "calibrate", "track", "hold", "stop")
@@ -115,7 +116,7 @@ class Controller:
     def __init__(self, blackbox_rows: int = 0, **fields):
         self._cfg = ffi.new("caic_ctl_cfg *")
         _fill(self._cfg, fields, "")
-        self.m, self.n_joints = 3 * int(self._cfg.n_seg), 2 * int(self._cfg.n_seg)
+        self.m, self.n_joints = CABLES_PER_SEGMENT * int(self._cfg.n_seg), JOINTS_PER_SEGMENT * int(self._cfg.n_seg)
         self._s = ffi.new("caic_ctl *")
         rows = int(blackbox_rows)
         self._bb = np.zeros(max(1, rows * int(lib.caic_sup_row_len(self.m))))

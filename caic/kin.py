@@ -9,6 +9,27 @@ import numpy as np
 from caic._native import check, dptr, ffi, lib
 from caic.errors import ConfigError
 
+#: the topology, named once in caic_kin.h: each segment's cables (120 degrees apart), cable c of
+#: segment j at index CABLES_PER_SEGMENT * j + c, and its joints (theta1, theta2), at
+#: JOINTS_PER_SEGMENT * j + 0, 1. Every size and index of caic's arrays follows from these.
+CABLES_PER_SEGMENT = int(lib.CAIC_KIN_CABLES_PER_SEG)
+JOINTS_PER_SEGMENT = int(lib.CAIC_KIN_JOINTS_PER_SEG)
+
+
+def segment_cables(j: int) -> slice:
+    """Segment j's (0-based) cables, as a slice of an array in cable order."""
+    return slice(CABLES_PER_SEGMENT * j, CABLES_PER_SEGMENT * (j + 1))
+
+
+def segment_joints(j: int) -> slice:
+    """Segment j's (0-based) joints, as a slice of an array in joint order."""
+    return slice(JOINTS_PER_SEGMENT * j, JOINTS_PER_SEGMENT * (j + 1))
+
+
+#: [m/s^2] the gravity of the controller's statics model: its belief, as the plant's [mechanism]
+#: gravity_mps2
+GRAVITY_MPS2 = 9.81
+
 
 @dataclass(frozen=True)
 class Statics:
@@ -44,8 +65,8 @@ class Chain:
                               f"got {len(segments)}")
         self.segments = tuple(segments)
         self.n_seg = len(segments)
-        self.n_joints = 2 * self.n_seg
-        self.n_cables = 3 * self.n_seg
+        self.n_joints = JOINTS_PER_SEGMENT * self.n_seg
+        self.n_cables = CABLES_PER_SEGMENT * self.n_seg
         segs = ffi.new("caic_kin_segment[]", self.n_seg)
         for i, s in enumerate(segments):
             if not isinstance(s, Segment):
@@ -115,7 +136,7 @@ class Chain:
               {"lengths": l, "theta": th})
         return th, r
 
-    def static_torques(self, theta, statics, gravity_mps2: float = 9.81) -> np.ndarray:
+    def static_torques(self, theta, statics, gravity_mps2: float = GRAVITY_MPS2) -> np.ndarray:
         """The joint torques [N m] the cables must give to hold the chain still at theta
         (caic_kin_static_torques): at rest J'T = tau = gravity's generalised force - K theta.
         statics: one caic.kin.Statics per segment."""
@@ -170,23 +191,15 @@ class Chain:
         return T
 
     def hole_bends(self, theta) -> np.ndarray:
-        """Each cable's bend over its guide holes [rad], (3n,): at the base's hole from the axis
-        (the wire comes up from its nut along it) to the run to the next disc, and at every disc
-        it passes the angle between the run into and the run out of its hole, summed; what the
-        capstan e^(mu sum) of the holes' friction acts over (firmware_sim's plant lumps it so)."""
-        T = self.disc_poses(theta)
-        n = self.n_seg
+        """Each cable's bend over its guide holes [rad], (3n,) (caic_kin_hole_bends): at the base's
+        hole from the axis (the wire comes up from its nut along it) to the run to the next disc,
+        and at every disc it passes the angle between the run into and the run out of its hole,
+        summed; what the capstan e^(mu sum) of the holes' friction acts over (firmware_sim's plant
+        lumps it so)."""
+        th = self._joints("theta", theta)
+        T = np.empty((self.n_seg, 4, 4))   # the C function's work memory: the discs' frames
         out = np.empty(self.n_cables)
-        for c in range(self.n_cables):
-            s = c // 3
-            phi = self.segments[s].phi + 2.0 * np.pi * (c % 3) / 3.0
-            hole = np.array([np.cos(phi), np.sin(phi), 0.0])
-            pts = [self.segments[0].R * hole] + [
-                T[k, :3, :3] @ (self.segments[min(k + 1, n - 1)].R * hole) + T[k, :3, 3] for k in range(s + 1)]
-            runs = np.diff(np.array([pts[0] - (0.0, 0.0, 1.0)] + pts), axis=0)
-            u, v = runs[:-1], runs[1:]
-            cos = np.einsum("ij,ij->i", u, v) / (np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1))
-            out[c] = float(np.arccos(np.clip(cos, -1.0, 1.0)).sum())
+        check(lib.caic_kin_hole_bends(self._c, dptr(th), dptr(T), dptr(out)), {"theta": th})
         return out
 
     def tip_position(self, theta) -> np.ndarray:
@@ -227,7 +240,7 @@ class Chain:
         of every tension through it. Below zero that segment buckles with the others held; the
         whole chain's margin is `chain_margin`."""
         K = self.geometric_stiffness(theta, tension) + np.diag(self._support(support_Nm_per_rad))
-        return np.array([np.linalg.eigvalsh(K[2 * j:2 * j + 2, 2 * j:2 * j + 2])[0] for j in range(self.n_seg)])
+        return np.array([np.linalg.eigvalsh(K[segment_joints(j), segment_joints(j)])[0] for j in range(self.n_seg)])
 
     def chain_margin(self, theta, tension, support_Nm_per_rad) -> float:
         """The smallest eigenvalue [N m/rad] of the whole chain's stiffness (supports plus the
@@ -239,7 +252,7 @@ class Chain:
         k = np.broadcast_to(np.asarray(k, dtype=float), (self.n_seg,)) if np.ndim(k) == 0 else np.asarray(k, float)
         if k.shape != (self.n_seg,):
             raise ValueError(f"support stiffness: a number or {self.n_seg} values, got shape {k.shape}")
-        return np.repeat(k, 2)
+        return np.repeat(k, JOINTS_PER_SEGMENT)
 
     def tip_jacobian(self, theta) -> np.ndarray:
         """d(tip position)/dtheta [m/rad], (3, 2*n_seg), by central differences of the poses."""

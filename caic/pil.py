@@ -30,6 +30,7 @@ import numpy as np
 from caic._native import check, ffi, lib
 from caic.ctl import CAUSES, PHASES, UNITS, Step, _fill, sup_record
 from caic.errors import CaicError, ConfigError
+from caic.kin import CABLES_PER_SEGMENT, JOINTS_PER_SEGMENT
 from caic.protocol import pil as proto
 from caic.sup import STATES
 
@@ -106,7 +107,7 @@ class TargetController:
         self._cfg = ffi.new("caic_ctl_cfg *")
         _fill(self._cfg, fields, "")
         check(lib.caic_ctl_check(self._cfg))   # the bad field named before anything is started
-        self.m, self.n_joints = 3 * int(self._cfg.n_seg), 2 * int(self._cfg.n_seg)
+        self.m, self.n_joints = CABLES_PER_SEGMENT * int(self._cfg.n_seg), JOINTS_PER_SEGMENT * int(self._cfg.n_seg)
         self.runner, self.timeout_s = runner, float(timeout_s)
         cmd = qemu_command(path) if runner == "m4f" else [str(path)]
         self._err = tempfile.TemporaryFile()

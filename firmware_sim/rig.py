@@ -52,8 +52,8 @@ from firmware_sim.rig_friction import Capstan, NutFriction
 from firmware_sim.rig_model import cable_angle, mjcf  # noqa: F401 (cable_angle: by its old name)
 # the plant's parameters, by their old names too (pyproject.toml's caic.rig_tables and caic.plant
 # entry points name firmware_sim.rig)
-from firmware_sim.rig_params import (MAX_PRETENSION_S, MAX_SEGMENTS, MAX_SUBSTEPS, RIG_TABLES, Cable,  # noqa: F401
-                                     Friction, InjectTable, Mechanism, Motor, Plant, RigParams, Screw,
+from firmware_sim.rig_params import (JOINTS_PER_SEGMENT, MAX_PRETENSION_S, MAX_SEGMENTS, MAX_SUBSTEPS,  # noqa: F401
+                                     RIG_TABLES, Cable, Friction, InjectTable, Mechanism, Motor, Plant, RigParams, Screw,
                                      SegmentPlant, Sensors, Servo)
 
 
@@ -134,7 +134,7 @@ class Rig:
         self._code_per_N = 1.0 / p.tension_N_per_code
         self.nut_friction = NutFriction(p, m, self.data, self._nut_q, self._nut_dof, self._lock_eq)
         # each cable's path: nut, the guide holes (base disc first), its attachment
-        paths = [[int(self._nut_site[i])] + [m.site(f"hole{i}_{k}").id for k in range(i // 3 + 1)]
+        paths = [[int(self._nut_site[i])] + [m.site(f"hole{i}_{k}").id for k in range(p.cable_segment(i) + 1)]
                  + [int(self._att[i])] for i in range(n)]
         self.capstan = Capstan(p, m, self.data, paths)
         self._rest = self.capstan.rest_below   # the nut's side's rest length (firmware_sim.inject's creep moves it)
@@ -385,15 +385,16 @@ class Rig:
         supports, the tensions and gravity contribute to each segment's first axis."""
         K = self.stiffness(tensions)
         n_seg = self.p.n_seg
-        K_support = np.diag(np.repeat([s.support_stiffness_Nm_per_rad for s in self.p.segments], 2))
+        K_support = np.diag(np.repeat([s.support_stiffness_Nm_per_rad for s in self.p.segments], JOINTS_PER_SEGMENT))
         K_cables = self.stiffness(tensions) - self.stiffness(np.zeros(self.n))   # the tensions' part
         K_gravity = self.stiffness(np.zeros(self.n)) - K_support
-        return {"segment_margin_Nm_per_rad": [float(np.linalg.eigvalsh(K[2 * j:2 * j + 2, 2 * j:2 * j + 2])[0])
-                                              for j in range(n_seg)],
+        own = [slice(JOINTS_PER_SEGMENT * j, JOINTS_PER_SEGMENT * (j + 1)) for j in range(n_seg)]
+        first = [JOINTS_PER_SEGMENT * j for j in range(n_seg)]   # each segment's first axis
+        return {"segment_margin_Nm_per_rad": [float(np.linalg.eigvalsh(K[q, q])[0]) for q in own],
                 "chain_margin_Nm_per_rad": float(np.linalg.eigvalsh(K)[0]),
-                "support_Nm_per_rad": [float(K_support[2 * j, 2 * j]) for j in range(n_seg)],
-                "tensions_Nm_per_rad": [float(K_cables[2 * j, 2 * j]) for j in range(n_seg)],
-                "gravity_Nm_per_rad": [float(K_gravity[2 * j, 2 * j]) for j in range(n_seg)],
+                "support_Nm_per_rad": [float(K_support[a, a]) for a in first],
+                "tensions_Nm_per_rad": [float(K_cables[a, a]) for a in first],
+                "gravity_Nm_per_rad": [float(K_gravity[a, a]) for a in first],
                 "stands": bool(np.linalg.eigvalsh(K)[0] > 0)}
 
     def truth(self) -> dict:

@@ -3,12 +3,13 @@ from __future__ import annotations
 
 import math
 
-from firmware_sim.rig_params import RigParams
+from firmware_sim.rig_params import CABLES_PER_SEGMENT, RigParams
 
 
 def cable_angle(p: RigParams, c: int) -> float:
     """The angle [rad] from x of cable c: its segment's cable_offset_rad plus 120 deg steps."""
-    return p.segments[c // 3].cable_offset_rad + 2 * math.pi * (c % 3) / 3
+    return (p.segments[p.cable_segment(c)].cable_offset_rad
+            + 2 * math.pi * (c % CABLES_PER_SEGMENT) / CABLES_PER_SEGMENT)
 
 
 def mjcf(p: RigParams) -> str:
@@ -20,7 +21,7 @@ def mjcf(p: RigParams) -> str:
     (elastic, EA over each part's rest length, slack below it); the guide holes' friction lies
     between them (the rest lengths move with the wire that slides through, firmware_sim.rig_friction)."""
     segs = p.segments
-    n, m = len(segs), 3 * len(segs)
+    n, m = len(segs), CABLES_PER_SEGMENT * len(segs)
     below, above = p.wire_rest_lengths_m
     EA = p.cable_EA_N
     drop = p.cable.length_m - 2 * segs[0].half_hinge_m  # nut to base hole: the rest of the wire
@@ -69,7 +70,7 @@ def mjcf(p: RigParams) -> str:
                    f'pos="0 0 {L + sg.disc_thickness_m / 2!r}" mass="{sg.disc_mass_kg!r}" '
                    'contype="0" conaffinity="0" rgba=".8 .6 .3 1"/>')
         for c, a in enumerate(ang):
-            seg_c = c // 3
+            seg_c = p.cable_segment(c)
             if seg_c == j:     # the cable ends here
                 out.append(f'{pad}    <site name="att{c}" pos="{R * math.cos(a)!r} {R * math.sin(a)!r} {L!r}"/>')
             elif seg_c > j:    # it passes through this disc's guide hole
@@ -85,7 +86,7 @@ def mjcf(p: RigParams) -> str:
         out.append(f'    <spatial name="cable{c}" stiffness="{float(EA / below[c])!r}" springlength="0 {float(below[c])!r}">'
                    f'<site site="nut{c}"/><site site="hole{c}_0"/></spatial>')
     for c in range(m):   # and from there through every hole above to the disc (firmware_sim.rig_friction.Capstan)
-        holes = "".join(f'<site site="hole{c}_{k}"/>' for k in range(c // 3 + 1))
+        holes = "".join(f'<site site="hole{c}_{k}"/>' for k in range(p.cable_segment(c) + 1))
         out.append(f'    <spatial name="wire{c}" stiffness="{float(EA / above[c])!r}" springlength="0 {float(above[c])!r}">'
                    f'{holes}<site site="att{c}"/></spatial>')
     out += ['  </tendon>', '  <equality>']

@@ -50,6 +50,11 @@ class SegmentPlant:
 
 
 MAX_SEGMENTS = 12   # caic_kin's CAIC_KIN_MAX_SEG: the controller's chain takes no more
+# the plant's build (firmware_sim/rigs/*.toml, README "the snake"): each segment a universal joint's
+# two axes (theta1, theta2) and three wires 120 degrees apart; cable c of segment j is
+# CABLES_PER_SEGMENT * j + c. The controller models the same (caic_kin.h's CAIC_KIN_CABLES_PER_SEG,
+# CAIC_KIN_JOINTS_PER_SEG; tests/test_topology.py holds them equal)
+CABLES_PER_SEGMENT, JOINTS_PER_SEGMENT = 3, 2
 
 
 @dataclass(frozen=True)
@@ -175,7 +180,7 @@ class RigParams:
             from firmware_sim.inject import parse
             for k, t in enumerate(self.inject):
                 try:
-                    parse(t.spec, 3 * max(1, len(self.segment)))
+                    parse(t.spec, CABLES_PER_SEGMENT * max(1, len(self.segment)))
                 except ValueError as exc:
                     raise schema.ConfigFileError(f"[inject #{k + 1}] spec: {exc}") from None
         if len(self.segment) > MAX_SEGMENTS:
@@ -241,15 +246,15 @@ class RigParams:
 
     @property
     def n_cables(self) -> int:
-        return 3 * self.n_seg
+        return CABLES_PER_SEGMENT * self.n_seg
 
     @property
     def n_joints(self) -> int:
-        return 2 * self.n_seg
+        return JOINTS_PER_SEGMENT * self.n_seg
 
     def cable_segment(self, c: int) -> int:
-        """The segment (0-based) cable c ends on: three per segment, base to tip."""
-        return c // 3
+        """The segment (0-based) cable c ends on: CABLES_PER_SEGMENT per segment, base to tip."""
+        return c // CABLES_PER_SEGMENT
 
     @property
     def rest_lengths_m(self) -> np.ndarray:
@@ -259,7 +264,7 @@ class RigParams:
         segs = self.segments
         drop = self.cable.length_m - 2 * segs[0].half_hinge_m
         return np.array([drop + sum(2 * s.half_hinge_m for s in segs[:j + 1])
-                         for j in range(len(segs)) for _ in range(3)])
+                         for j in range(len(segs)) for _ in range(CABLES_PER_SEGMENT)])
 
     @property
     def nut_run_m(self) -> float:

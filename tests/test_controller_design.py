@@ -5,9 +5,8 @@ stiffness) the design tracks better than the preset without it."""
 import numpy as np
 import pytest
 
-from caic import CAIC, AICParams, PIDParams
 from caic.experiments import section6
-from caic.experiments.design import MotionSpace, variant
+from caic.experiments.design import statics_model, variant
 from caic.experiments.metrics import metrics
 from caic.experiments.run import simulate
 from caic.experiments.section6 import DEFAULT_RIG, Scenario, force_pid_params, load
@@ -91,26 +90,30 @@ def test_the_integral_gain_apart_from_the_scale_replaces_the_scaled_kI():
 
 
 def test_the_feedforward_carries_the_statics_and_the_null_space_of_t_nom_is_the_preload(tmp_path):
-    """At a bent pose: J^T (preload + T_ff) = the model's static torques, and with the projector
-    the coordinator's T_nom differs from the preload only in the motion space, whatever u is."""
+    """The controller every run steps (section6.controller: caic_ctl with the rig file's statics
+    model, design keys on), tracking the wave: at each bent desired pose J^T (preload + T_ff) = the
+    model's static torques there, and its T_nom differs from the preload only in the motion space,
+    whatever u is (the lengths it reads are held while the desired ones move)."""
     st = load(rig(tmp_path, SEGMENT + "[controller.tension]\nmotion_space = true\nstatic_feedforward = true\n"))
     chain = st.chain()
-    ms = MotionSpace(st, st.config.controller.tension, chain)
-    th = np.array([0.3, -0.2])
-    P, T_ff = ms.at(th)
+    ctl = section6.controller(st, Scenario("tension", 5.0), chain, np.zeros(3), 1e-6)
     pre = np.array(st.config.preloads_N)
-    tau = chain.static_torques(th, ms.statics)
-    np.testing.assert_allclose(chain.jacobian(th).T @ (pre + T_ff), tau, atol=1e-9)
-    assert np.linalg.norm(T_ff) > 1.0   # the preloads' own torque away from the straight pose
-    law = CAIC(AICParams(Kbar=0.1, Dbar=1.0, gamma1=20.0, gamma2=20.0), PIDParams(kp=1e-3), n=3, dt=0.01,
-               preload=pre, w0=(0.0, 0.0, 0.0, 300.0))
-    ld = chain.cable_lengths(th)
-    for k in range(20):   # length errors and rates of every direction, null space included
-        e = np.array([1e-3, -3e-3, 2e-3]) * np.sin(0.3 * k)
-        out = law.step(ld + e, pre, ld, np.zeros(3), P=P, T_ff=T_ff)
-    N = np.eye(3) - P
-    assert np.linalg.norm(P @ out.u) > 1e-3   # the law acts in the motion space
-    np.testing.assert_allclose(N @ out.T_nom, N @ pre, atol=1e-9)
+    statics = statics_model(st)
+    counts = np.zeros(3, dtype=np.int32)
+    bent = 0
+    for _ in range(int(round((st.config.controller.pretension.duration_s + 1.5) / st.config.controller.period_s))):
+        s = ctl.step(counts, pre)
+        if s.phase != "track" or np.abs(s.theta_d).max() < 0.05:
+            continue
+        bent += 1
+        th = s.theta_d
+        tau = chain.static_torques(th, statics)
+        np.testing.assert_allclose(chain.jacobian(th).T @ (pre + s.T_ff), tau, atol=1e-9)
+        assert np.linalg.norm(s.T_ff) > 1.0   # the preloads' own torque away from the straight pose
+        assert np.linalg.norm(s.u) > 1e-3     # the law acts ...
+        N = np.eye(3) - chain.motion_space(th)[1]
+        np.testing.assert_allclose(N @ s.sp, N @ pre, atol=1e-9)   # ... in the motion space only
+    assert bent > 20
 
 
 def test_motion_space_needs_one_impedance_for_the_chain(tmp_path):

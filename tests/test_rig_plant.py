@@ -311,6 +311,26 @@ def test_the_plant_routes_every_cable_as_the_controllers_chain_does(tmp_path):
     assert all(g < 0 for g in st["gravity_Nm_per_rad"]) and st["stands"]
 
 
+@pytest.mark.parametrize("n_seg", [1, 3])
+def test_the_controllers_hole_bends_are_the_plants(tmp_path, n_seg):
+    """caic.Chain.hole_bends (caic_kin_hole_bends, the capstan band of the controller's statics
+    check) at random poses is each wire's bend over its holes in the plant (Capstan.bends, from
+    MuJoCo's sites: the nut's run, every hole, the attachment), to 1e-6 rad (measured: 7e-8)."""
+    import caic
+    p = RigParams.from_file(chain_rig(tmp_path, n_seg) if n_seg > 1 else DEFAULT_RIG)
+    rig = Rig(p)
+    rig.support(False)
+    chain = caic.Chain([caic.Segment(s.disc_radius_m, s.half_hinge_m, s.cable_offset_rad) for s in p.segments])
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        th = rng.uniform(-0.3, 0.3, p.n_joints)
+        rig.data.qpos[rig._theta_q] = th
+        mujoco.mj_forward(rig.model, rig.data)
+        rig.capstan.bends()
+        assert rig.capstan.bend.min() > 0.01   # bent: the comparison is not of zeros
+        np.testing.assert_allclose(chain.hole_bends(th), rig.capstan.bend, atol=1e-6)
+
+
 def test_one_segment_through_the_chain_code_is_the_2dof_rig():
     """caic2dof.toml has no [[segment]]: one segment, [mechanism]'s, the rest length and stiffness
     of [cable], the margin of its 3 N m/rad support less 2.25 N m/rad of tensions and gravity."""

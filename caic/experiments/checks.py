@@ -70,9 +70,9 @@ def check_room(setup: Setup, sc: Scenario, out: pathlib.Path) -> None:
     import shutil
     import tempfile
     c = setup.config
-    m, nj = c.n_cables, 2 * len(c.controller.segment)
+    m, nj, n_seg = c.n_cables, c.n_joints, len(c.controller.segment)
     rows = int(round(sc.duration / c.controller.period_s))
-    csv_b = rows * CSV_BYTES_PER_VALUE * (2 + 2 * nj + 7 * m + m // 3)
+    csv_b = rows * CSV_BYTES_PER_VALUE * (2 + 2 * nj + 7 * m + n_seg)
     rec_b = rows * 8 * (1 + 2 * nj + 9 * m + m * nj)
     tmp = pathlib.Path(tempfile.gettempdir())
     need = {out: csv_b, tmp: rec_b}

@@ -10,15 +10,14 @@ At the desired pose theta_d, from the controller's own chain and its statics mod
   also carries the preloads' own torques away from the straight pose.
 P goes to the coordinator as its projector (the AIC sees and gives only P e, P u) and dT as T_ff
 (T_nom = preload - P u + dT, whose null-space part is the preload exactly). The arithmetic is the
-two C functions' and the coordinator's; this class only holds the model and passes arrays.
+two C functions' and the coordinator's, composed in caic_ctl's step (statics_ff, projector);
+this module gives that step its statics model and holds the study of the design points.
 """
 from __future__ import annotations
 
 import math
 
-import numpy as np
-
-from caic.kin import Chain, Statics
+from caic.kin import Statics
 
 
 def statics_model(setup) -> list:
@@ -26,31 +25,6 @@ def statics_model(setup) -> list:
     return [Statics(support_Nm_per_rad=s.support_Nm_per_rad or 0.0, disc_mass_kg=s.disc_mass_kg or 0.0,
                     disc_com_m=s.disc_com_m or 0.0, cross_mass_kg=s.cross_mass_kg or 0.0)   # none given: none believed
             for s in setup.config.controller.segment]
-
-
-class MotionSpace:
-    """Per cycle, at theta_d: (P, T_ff) for CAIC.step, each None where the preset does not ask
-    for it (`motion_space`, `static_feedforward`); `active` False: neither (no C call)."""
-
-    GRAVITY_MPS2 = 9.81   # the controller's belief, as the plant's [mechanism] gravity_mps2
-
-    def __init__(self, setup, preset, chain: Chain):
-        self.project = bool(getattr(preset, "motion_space", False))
-        self.feedforward = bool(getattr(preset, "static_feedforward", False))
-        self.active = self.project or self.feedforward
-        self.chain = chain
-        self.statics = statics_model(setup)
-        self.preload = np.array(setup.config.preloads_N, dtype=float)
-
-    def at(self, theta_d) -> tuple:
-        """(P or None, T_ff or None) at the desired pose theta_d [rad]."""
-        if not self.active:
-            return None, None
-        if not self.feedforward:
-            return self.chain.motion_space(theta_d)[1], None
-        tau = self.chain.static_torques(theta_d, self.statics, self.GRAVITY_MPS2)
-        dT, P = self.chain.motion_space(theta_d, tau, self.preload)
-        return (P if self.project else None), dT
 
 
 # ----- the study of docs/controller_design.md: each design point on its own and all together -----

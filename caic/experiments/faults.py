@@ -23,6 +23,7 @@ import numpy as np
 
 from caic.schema import ConfigFileError
 from caic.experiments.run import simulate
+from caic.kin import CABLES_PER_SEGMENT, JOINTS_PER_SEGMENT
 from caic.experiments.section6 import DEFAULT_RIG, Scenario, load
 from caic.experiments.sweeps import _run_pool
 from caic.plugins import plant
@@ -136,7 +137,6 @@ def _fault_cable(fault: str, n_cables: int) -> int | None:
     return f.index + 1 if f.target in ("tension", "encoder", "cable", "motor") else None
 
 
-CABLES_PER_SEGMENT, JOINTS_PER_SEGMENT = 3, 2   # the chain's layout (cables 3j+1..3j+3, joints 2j+1, 2j+2)
 SEGMENT_CHECKS = ("length_fit",)   # checks whose named cable stands for its segment
 
 

@@ -9,6 +9,7 @@ import math
 import numpy as np
 
 from caic.coord import LOAD_SUM, TENSION_LOW, TORQUE
+from caic.kin import segment_cables, segment_joints
 from caic.experiments.record import Run, cables, rows_between
 from caic.experiments.section6 import SETTLE_S
 
@@ -87,14 +88,14 @@ class _Figures:
 
     def __init__(self, run: Run):
         self.run = run
-        m, nj = run.n_cables, run.n_joints
+        m, nj, n_seg = run.n_cables, run.n_joints, run.n_seg
         self.err, self.terr, self.theta = _Extremes(), _Extremes(), _Extremes()   # |.| over t >= 5 s
         self.tt, self.tm, self.u = _Extremes(), _Extremes(), _Extremes()   # tt, tm all rows; u late
         self.load_sum = _Extremes()
         self.spread = _Moments()             # true tension - preload, late
         self.antag = [_Moments(), _Extremes()]
-        self.seg_antag = [[_Moments(), _Extremes()] for _ in range(m // 3)]
-        self.violations, self.seg_violations = 0, np.zeros(m // 3, dtype=int)
+        self.seg_antag = [[_Moments(), _Extremes()] for _ in range(n_seg)]
+        self.violations, self.seg_violations = 0, np.zeros(n_seg, dtype=int)
         self.late = 0
         self.tracked = 0   # late rows with a reference (none from a HOLD on)
         self.jumps = _Moments()
@@ -132,11 +133,11 @@ class _Figures:
         self.spread.add(tt[late] - run.preload)
         self.violations += int(violated.any(axis=1).sum())
         for acc, a in [(self.antag, c["antag"][late])] + [
-                (self.seg_antag[j], c[f"antag_{j + 1}"][late]) for j in range(m // 3) if f"antag_{j + 1}" in c]:
+                (self.seg_antag[j], c[f"antag_{j + 1}"][late]) for j in range(self.run.n_seg) if f"antag_{j + 1}" in c]:
             acc[0].add(a)
             acc[1].add(a)
-        for j in range(m // 3):
-            self.seg_violations[j] += int(violated[:, 3 * j:3 * j + 3].any(axis=1).sum())
+        for j in range(self.run.n_seg):
+            self.seg_violations[j] += int(violated[:, segment_cables(j)].any(axis=1).sum())
 
     @staticmethod
     def force(acc, ptp: bool = False) -> dict:
@@ -192,7 +193,7 @@ def metrics(run: Run) -> dict:
         "ropes_broken": (run.ropes_broken if run.ropes_broken is not None else
                          "no plant in this process: the plant's own process knows" if not run.truth else None),
         "impedance_change": _impedance_change(run),
-        "segments": [_segment_metrics(j, fig, late) for j in range(m // 3)],
+        "segments": [_segment_metrics(j, fig, late) for j in range(run.n_seg)],
         "stability": run.stability if run.stability is not None else
         ("no plant in this process: a real rig's margins are its builder's" if not run.truth else None),
         "target": run.target,
@@ -283,7 +284,7 @@ def _segment_metrics(j: int, fig: _Figures, late: bool) -> dict:
     """Segment j's part of the figures (its three cables, its two joints; 0-based j, reported
     1-based): tracking, joint error, true tension extremes, eq. (36) monitor violations and, on a
     chain, its own antagonistic force (column antag_j)."""
-    c, q = slice(3 * j, 3 * j + 3), slice(2 * j, 2 * j + 2)
+    c, q = segment_cables(j), segment_joints(j)
     chain = f"antag_{j + 1}" in fig.run.layout.names
     return {"segment": j + 1,
             "antagonistic_force_N": _Figures.force(fig.seg_antag[j]) if chain and late else None,

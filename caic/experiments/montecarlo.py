@@ -66,7 +66,7 @@ def draw(setup, widths: dict, seed: int, k: int) -> dict:
     cable), from default_rng([seed, k])."""
     rng = np.random.default_rng([seed, k])
     seg = setup.config.controller.segment[0]   # the model's first segment: the relative errors' base
-    R, L, m = seg.disc_radius_m, seg.half_hinge_m, 3 * len(setup.config.controller.segment)
+    R, L, m = seg.disc_radius_m, seg.half_hinge_m, setup.config.n_cables
     return {"R_rel": float(rng.normal(0.0, widths["R"] / 3) / R),
             "L_rel": float(rng.normal(0.0, widths["L"] / 3) / L),
             "phi_rad": float(math.radians(rng.normal(0.0, widths["phi"] / 3))),

@@ -8,6 +8,7 @@ import pathlib
 import numpy as np
 
 from caic import Chain
+from caic.kin import CABLES_PER_SEGMENT as CPS, JOINTS_PER_SEGMENT as JPS, segment_cables, segment_joints
 from caic.experiments.record import Run, cables
 
 
@@ -24,14 +25,14 @@ def plot(run: Run, path: pathlib.Path, title: str | None = None) -> None:
     m = run.n_cables
     panels = 5 if run.mode != "pid" else 4
     fig, ax = plt.subplots(panels, 1, figsize=(11, 2.6 * panels), sharex=True)
-    chain = m > 3   # a chain: one colour and one legend entry per segment, not per cable
+    chain = m > CPS   # a chain: one colour and one legend entry per segment, not per cable
     for j in range(1, run.n_joints + 1):
-        col = f"C{((j - 1) // 2) % 10}" if chain else f"C{j - 1}"
-        named = not chain or j % 2 == 1
+        col = f"C{((j - 1) // JPS) % 10}" if chain else f"C{j - 1}"
+        named = not chain or (j - 1) % JPS == 0
         ax[0].plot(t, np.degrees(c[f"theta{j}_d"]), "--", color=col,
-                   label=(f"segment {(j + 1) // 2} desired" if chain else f"theta{j} desired") if named else None)
+                   label=(f"segment {(j - 1) // JPS + 1} desired" if chain else f"theta{j} desired") if named else None)
         ax[0].plot(t, np.degrees(c[f"theta{j}"]), color=col, alpha=0.7,
-                   label=(f"segment {(j + 1) // 2}" if chain else f"theta{j}") if named else None)
+                   label=(f"segment {(j - 1) // JPS + 1}" if chain else f"theta{j}") if named else None)
     ax[0].set_ylabel("joint [deg]")
     ax[0].set_title("(a) joint space trajectory, eq. (32)" + ("" if run.truth else
                     ": true angles only in the plant's process"))
@@ -40,8 +41,8 @@ def plot(run: Run, path: pathlib.Path, title: str | None = None) -> None:
         e = (c[f"l_{i}"] - c[f"ld_{i}"]) * 1e3
         et = (c[f"lt_{i}"] - c[f"ld_{i}"]) * 1e3
         errors += [np.nanmax(np.abs(x)) for x in (e, et) if np.isfinite(x).any()]
-        col = f"C{((i - 1) // 3) % 10}" if chain else f"C{i - 1}"
-        name = (f"segment {(i + 2) // 3}" if (i - 1) % 3 == 0 else None) if chain else f"cable {i}"
+        col = f"C{((i - 1) // CPS) % 10}" if chain else f"C{i - 1}"
+        name = (f"segment {(i - 1) // CPS + 1}" if (i - 1) % CPS == 0 else None) if chain else f"cable {i}"
         ax[1].plot(t, c[f"ld_{i}"] * 1e3, color=col, label=name)
         ax[2].plot(t, e, color=col, label=name if chain else f"cable {i} (encoder)")
         ax[2].plot(t, et, ":", color=col, alpha=0.7)
@@ -145,10 +146,10 @@ def plot_segments(run: Run, path: pathlib.Path, title: str) -> None:
     err = np.abs(_angles(run, "", c) - _angles(run, "_d", c))
     tt = cables(c, "Tt", run.n_cables)
     fig, ax = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
-    for j in range(run.n_cables // 3):
+    for j in range(run.n_seg):
         col = f"C{j % 10}"
-        ax[0].plot(t, np.degrees(err[:, 2 * j:2 * j + 2].max(axis=1)), color=col, label=f"segment {j + 1}")
-        seg = tt[:, 3 * j:3 * j + 3]
+        ax[0].plot(t, np.degrees(err[:, segment_joints(j)].max(axis=1)), color=col, label=f"segment {j + 1}")
+        seg = tt[:, segment_cables(j)]
         ax[1].fill_between(t, seg.min(axis=1), seg.max(axis=1), color=col, alpha=0.35, label=f"segment {j + 1}")
     ax[0].set_ylabel("joint error [deg]")
     ax[0].set_title("per segment: the larger joint error")

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from caic.kin import CABLES_PER_SEGMENT, segment_cables, segment_joints
 from caic.runtime import Recorder, RunEnd
 from caic.experiments.section6 import Scenario
 
@@ -23,8 +24,8 @@ class Layout:
         names = ["t"] + [f"theta{j + 1}_d" for j in range(nj)] + [f"theta{j + 1}" for j in range(nj)]
         names += [f"{key}_{i + 1}" for i in range(m) for key in ("ld", "l", "lt", "T", "u", "cmd")]
         names += [f"Tt_{i + 1}" for i in range(m)] + ["antag"]
-        if antag is not None and m > 3:
-            names += [f"antag_{j + 1}" for j in range(m // 3)]
+        if antag is not None and m > CABLES_PER_SEGMENT:
+            names += [f"antag_{j + 1}" for j in range(m // CABLES_PER_SEGMENT)]
         self.names = names
 
     def columns(self, rec: Recorder, block: np.ndarray) -> dict:
@@ -51,10 +52,10 @@ class Layout:
             J = np.ascontiguousarray(r("J")).reshape(-1, m, nj)
             Tt = np.ascontiguousarray(Tt)
             columns["antag"] = self.antag(J, Tt)
-            if m > 3:   # a chain: each segment's own, its three cables in the null space of its own
-                for j in range(m // 3):   # two joints' block of J^T (the other joints held)
-                    columns[f"antag_{j + 1}"] = self.antag(J[:, 3 * j:3 * j + 3, 2 * j:2 * j + 2],
-                                                           Tt[:, 3 * j:3 * j + 3])
+            if m > CABLES_PER_SEGMENT:   # a chain: each segment's own, its cables in the null space of its
+                for j in range(m // CABLES_PER_SEGMENT):   # own joints' block of J^T (the other joints held)
+                    c = segment_cables(j)
+                    columns[f"antag_{j + 1}"] = self.antag(J[:, c, segment_joints(j)], Tt[:, c])
         return columns
 
 
@@ -96,6 +97,10 @@ class Run:
     @property
     def n_joints(self) -> int:
         return self.layout.nj
+
+    @property
+    def n_seg(self) -> int:
+        return self.layout.m // CABLES_PER_SEGMENT
 
     @property
     def count(self) -> int:

@@ -8,6 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from caic.kin import JOINTS_PER_SEGMENT as JPS
 from caic.runtime import RunEnd, Terminated, ending
 from caic.experiments.metrics import metrics, model_error_share
 from caic.experiments.record import Run, rows_between
@@ -113,8 +114,9 @@ def push_response(pushed: Run, reference: Run, window: float = PUSH_WINDOW_S) ->
     # the push is a torque on the tip disc: to first order in the angles every segment's two
     # joints carry the same generalized torque q, and the tip turns by the sum of the segments'
     # deflections (one segment: its own); the stiffness is the tip's, |q| / that sum along q
-    per_seg = np.stack([np.stack([(c[f"theta{2 * s + j}"] - r[f"theta{2 * s + j}"])[last] for j in (1, 2)], axis=1)
-                        for s in range(pushed.n_joints // 2)])
+    per_seg = np.stack([np.stack([(c[f"theta{JPS * s + j + 1}"] - r[f"theta{JPS * s + j + 1}"])[last]
+                                  for j in range(JPS)], axis=1)
+                        for s in range(pushed.n_seg)])
     dtheta = per_seg.sum(axis=0)
     dT = [float(np.mean((c[f"Tt_{i}"] - r[f"Tt_{i}"])[last])) for i in range(1, pushed.n_cables + 1)]
     along = dtheta @ (q / qn) if qn > 0 else np.zeros(len(dtheta))

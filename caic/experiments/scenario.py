@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from caic import Chain
+from caic.kin import JOINTS_PER_SEGMENT as JPS
 
 MAX_ATTACH_M = 0.01   # [m] the largest attachment offset a model error may state
 
@@ -135,14 +136,14 @@ def trajectory(tr, t: float, hold: bool = False, n_seg: int = 1):
     so every segment starts from the straight pose of the calibration, as eq. (32) does."""
     w1, w2 = 2 * math.pi / tr.period_s, 4 * math.pi / tr.period_s
     a1, a2 = (0.0, 0.0) if hold else (tr.amplitude1_rad, tr.amplitude2_rad)
-    th, thd = np.zeros(2 * n_seg), np.zeros(2 * n_seg)
+    th, thd = np.zeros(JPS * n_seg), np.zeros(JPS * n_seg)   # (theta1, theta2) per segment
     for j in range(n_seg):
         if w1 * t < j * tr.phase_lag_rad:
             continue
         k = tr.segment_scale[j] if tr.segment_scale else 1.0
         p1, p2 = w1 * t - j * tr.phase_lag_rad, w2 * t - 2 * j * tr.phase_lag_rad
-        th[2 * j], th[2 * j + 1] = k * a1 * math.sin(p1), k * a2 * math.sin(p2)
-        thd[2 * j], thd[2 * j + 1] = k * a1 * w1 * math.cos(p1), k * a2 * w2 * math.cos(p2)
+        th[JPS * j], th[JPS * j + 1] = k * a1 * math.sin(p1), k * a2 * math.sin(p2)
+        thd[JPS * j], thd[JPS * j + 1] = k * a1 * w1 * math.cos(p1), k * a2 * w2 * math.cos(p2)
     return th, thd
 
 

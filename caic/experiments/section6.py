@@ -41,10 +41,11 @@ from caic import AICParams, Chain, PIDParams, Segment
 from caic.aic import numbers
 from caic.config import RigConfig, for_command, load_rig
 from caic.ctl import Controller
+from caic.kin import CABLES_PER_SEGMENT, GRAVITY_MPS2
 from caic.pid import pid_cfg
 from caic.schema import ConfigFileError
 from caic.drivers import DUTY, PRETENSION, TENSION, TORQUE, VELOCITY, Feedback
-from caic.experiments.design import MotionSpace, statics_model
+from caic.experiments.design import statics_model
 from caic.experiments.scenario import ModelError, Scenario, tip_trajectory, trajectory  # noqa: F401 (section6.trajectory)
 from caic.sup import BOUNDS, SupervisorStop
 from caic.plugins import plant
@@ -182,7 +183,7 @@ def controller(setup: Setup, sc: Scenario, chain: Chain, offsets, m_per_count, f
     host = force_loop == "host"
     mon = dict(tau_v_s=c.rate_filter_s, tension_min_N=c.tension_min_N, load_sum_max_N=c.load_sum_max_N,
                torque_arm_m=chain.segments[0].R, torque_tol_Nm=c.torque_tol_Nm,
-               group=3)   # eq. (36) per segment: its own three cables (README, "the snake")
+               group=CABLES_PER_SEGMENT)   # eq. (36) per segment: its own cables (README, "the snake")
     f = dict(n_seg=chain.n_seg, seg=[(g.R, g.L, g.phi) for g in chain.segments], offset_m=offsets,
              preload_N=cfg.preloads_N, m_per_count=np.broadcast_to(np.asarray(m_per_count, dtype=float), (m,)),
              pre_kp_per_N=c.pretension.kp_duty_per_N, pre_ki_per_Ns=c.pretension.ki_duty_per_Ns,
@@ -232,7 +233,7 @@ def controller(setup: Setup, sc: Scenario, chain: Chain, offsets, m_per_count, f
     statics = statics_model(setup)
     f["statics"] = dict(support_Nm_per_rad=[x.support_Nm_per_rad for x in statics],
                         disc_mass_kg=[x.disc_mass_kg for x in statics], disc_com_m=[x.disc_com_m for x in statics],
-                        cross_mass_kg=[x.cross_mass_kg for x in statics], gravity_mps2=MotionSpace.GRAVITY_MPS2)
+                        cross_mass_kg=[x.cross_mass_kg for x in statics], gravity_mps2=GRAVITY_MPS2)
     sup = cfg.supervisor
     if target is not None:
         from caic.pil import TargetController   # the target's process, started here: close() stops it

@@ -102,12 +102,12 @@ static int coord_run(long steps)
 
 static caic_kin_chain sc_chain;
 static caic_kin_fit_work sc_fw;
-static caic_real sc_fl_m[3 * CAIC_KIN_MAX_SEG], sc_fth[2 * CAIC_KIN_MAX_SEG], sc_fr[3 * CAIC_KIN_MAX_SEG];
+static caic_real sc_fl_m[CAIC_KIN_MAX_CABLES], sc_fth[CAIC_KIN_MAX_JOINTS], sc_fr[CAIC_KIN_MAX_CABLES];
 
 static int fit_setup(size_t m)
 {
     caic_kin_segment segs[CAIC_KIN_MAX_SEG];
-    caic_real th[2 * CAIC_KIN_MAX_SEG];
+    caic_real th[CAIC_KIN_MAX_JOINTS];
     size_t j, n_seg = m / 3u;
     if (m % 3u != 0u || n_seg == 0u || n_seg > CAIC_KIN_MAX_SEG) return 1;
     for (j = 0; j < n_seg; ++j) {

@@ -18,12 +18,12 @@
 
 static caic_kin_chain sk_chain;
 static caic_kin_fit_work sk_fw;
-static caic_real sk_l[3 * CAIC_KIN_MAX_SEG], sk_th[2 * CAIC_KIN_MAX_SEG], sk_r[3 * CAIC_KIN_MAX_SEG];
+static caic_real sk_l[CAIC_KIN_MAX_CABLES], sk_th[CAIC_KIN_MAX_JOINTS], sk_r[CAIC_KIN_MAX_CABLES];
 
 static int kin_setup(size_t m)
 {
     caic_kin_segment segs[CAIC_KIN_MAX_SEG];
-    caic_real th[2 * CAIC_KIN_MAX_SEG];
+    caic_real th[CAIC_KIN_MAX_JOINTS];
     size_t j, n_seg = m / 3u;
     if (m % 3u != 0u || n_seg == 0u || n_seg > CAIC_KIN_MAX_SEG) return 1;
     for (j = 0; j < n_seg; ++j) {

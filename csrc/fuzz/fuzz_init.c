@@ -93,11 +93,11 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         st = caic_kin_init(&kc, seg, n_seg);
         REFUSED_UNCHANGED(st, kc, kc_before);
         if (st == CAIC_OK) {
-            caic_real th[2 * CAIC_KIN_MAX_SEG], l[3 * CAIC_KIN_MAX_SEG];
-            caic_real J[3 * CAIC_KIN_MAX_SEG * 2 * CAIC_KIN_MAX_SEG];
+            caic_real th[CAIC_KIN_MAX_JOINTS], l[CAIC_KIN_MAX_CABLES];
+            caic_real J[CAIC_KIN_MAX_CABLES * CAIC_KIN_MAX_JOINTS];
             FZ_REQUIRE(n_seg >= 1u && n_seg <= CAIC_KIN_MAX_SEG);
             for (i = 0; i < 2u * n_seg; ++i) th[i] = fz_in(&f, -1.5, 1.5);
-            caic_real td[2 * CAIC_KIN_MAX_SEG], ldot[3 * CAIC_KIN_MAX_SEG], T[16 * CAIC_KIN_MAX_SEG];
+            caic_real td[CAIC_KIN_MAX_JOINTS], ldot[CAIC_KIN_MAX_CABLES], T[16 * CAIC_KIN_MAX_SEG];
             for (i = 0; i < 2u * n_seg; ++i) td[i] = fz_in(&f, -10.0, 10.0);
             st = caic_kin_lengths(&kc, th, l);
             FZ_REQUIRE(st == CAIC_OK || st == CAIC_ERR_OVERFLOW);

@@ -3,6 +3,10 @@
 
 #include <string.h>
 
+/* the topology (caic_kin.h): cables and joints per segment */
+#define CPS ((size_t)CAIC_KIN_CABLES_PER_SEG)
+#define JPS ((size_t)CAIC_KIN_JOINTS_PER_SEG)
+
 static int finite_nonneg(caic_real v) { return CAIC_FINITE(v) && v >= CAIC_R(0.0); }
 static int finite_pos(caic_real v) { return CAIC_FINITE(v) && v > CAIC_R(0.0); }
 static int host_loop(uint8_t unit) { return unit <= CAIC_CTL_VELOCITY; }
@@ -95,7 +99,7 @@ caic_status caic_ctl_check(const caic_ctl_cfg *cfg)
     if (cfg == NULL) return CAIC_ERR_NULL;
     st = caic_kin_init(&chain, cfg->seg, cfg->n_seg);
     if (st != CAIC_OK) return st;
-    m = 3u * cfg->n_seg;
+    m = CPS * cfg->n_seg;
     st = caic_coord_check(&cfg->coord);
     if (st != CAIC_OK) return st;
     if (cfg->coord.group != 0u && m % cfg->coord.group != 0u) return CAIC_ERR_COORD_GROUP;
@@ -148,8 +152,8 @@ caic_status caic_ctl_init(caic_ctl *s, const caic_ctl_cfg *cfg, caic_real *bb, s
         s->cfg.coord.ff_cmd_per_N = CAIC_R(0.0);
         s->cfg.pre_ff_per_N = CAIC_R(0.0);
     }
-    m = s->m = 3u * cfg->n_seg;
-    s->nj = 2u * cfg->n_seg;
+    m = s->m = CPS * cfg->n_seg;
+    s->nj = JPS * cfg->n_seg;
     s->dt = cfg->coord.aic.dt_s;
     (void)caic_kin_init(&s->chain, cfg->seg, cfg->n_seg);
     for (i = 0; i < 4u * m; ++i) w0[i] = cfg->w0[i % 4u];
@@ -161,8 +165,8 @@ caic_status caic_ctl_init(caic_ctl *s, const caic_ctl_cfg *cfg, caic_real *bb, s
     if (!one_impedance(cfg)) {
         caic_real kb[CAIC_CTL_MAX], db[CAIC_CTL_MAX];
         for (i = 0; i < m; ++i) {
-            kb[i] = seg_imp(cfg, i / 3u, 0);
-            db[i] = seg_imp(cfg, i / 3u, 1);
+            kb[i] = seg_imp(cfg, i / CPS, 0);
+            db[i] = seg_imp(cfg, i / CPS, 1);
         }
         (void)caic_coord_set_impedances(&s->coord, kb, db);
     }
@@ -255,7 +259,7 @@ static caic_status pretension(caic_ctl *s, const caic_ctl_in *in, const caic_rea
     size_t i;
     for (i = 0; i < s->m; ++i) {
         const caic_real pre = s->cfg.preload_N[i];
-        const caic_real since = t - (caic_real)(i / 3u) * s->cfg.pre_segment_delay_s;
+        const caic_real since = t - (caic_real)(i / CPS) * s->cfg.pre_segment_delay_s;
         caic_real f;
         T0[i] = s->k_phase == 0u ? (T[i] < pre ? T[i] : pre) : s->T0[i];
         if (s->cfg.pre_ramp_s <= CAIC_R(0.0)) {
@@ -298,10 +302,10 @@ static caic_status desired(const caic_ctl *s, const caic_ctl_in *in, caic_real t
             const caic_real k = c->segment_scale[j], a1 = k * c->amplitude1_rad, a2 = k * c->amplitude2_rad;
             const caic_real sn = sp * s->cs_lag[0] - cp * s->cs_lag[1], cn = cp * s->cs_lag[0] + sp * s->cs_lag[1];
             if (p0 < (caic_real)j * c->phase_lag_rad) break;   /* the wave has not reached segment j yet */
-            th[2u * j] = a1 * sp;
-            th[2u * j + 1u] = a2 * CAIC_R(2.0) * sp * cp;
-            thd[2u * j] = a1 * w1 * cp;
-            thd[2u * j + 1u] = a2 * CAIC_R(2.0) * w1 * (cp * cp - sp * sp);
+            th[JPS * j] = a1 * sp;
+            th[JPS * j + 1u] = a2 * CAIC_R(2.0) * sp * cp;
+            thd[JPS * j] = a1 * w1 * cp;
+            thd[JPS * j + 1u] = a2 * CAIC_R(2.0) * w1 * (cp * cp - sp * sp);
             sp = sn;
             cp = cn;
         }
@@ -337,10 +341,10 @@ static int statics_residual(caic_ctl *s, const caic_real *th, const caic_real *T
     }
     for (j = 0; j < nj; ++j) {   /* J is block lower triangular: joint j moves the cables from its segment's on */
         caic_real v = CAIC_R(0.0), band = CAIC_R(0.0);
-        for (i = 3u * (j / 2u); i < s->m; ++i) v += s->fw.J[i * nj + j] * T[i];
+        for (i = CPS * (j / JPS); i < s->m; ++i) v += s->fw.J[i * nj + j] * T[i];
         v -= r[j];
         if (mu > CAIC_R(0.0)) {   /* the disc's tensions lie within T/F..T F of the cells' */
-            for (i = 3u * (j / 2u); i < s->m; ++i) {
+            for (i = CPS * (j / JPS); i < s->m; ++i) {
                 const caic_real a = s->fw.J[i * nj + j];
                 band += (a < CAIC_R(0.0) ? -a : a) * s->bend[i];
             }

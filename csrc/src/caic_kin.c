@@ -1,6 +1,10 @@
 /* Chain cable kinematics; see caic_kin.h for the geometry and conventions. */
 #include "caic/caic_kin.h"
 
+/* the topology (caic_kin.h): cables and joints per segment */
+#define CPS ((size_t)CAIC_KIN_CABLES_PER_SEG)
+#define JPS ((size_t)CAIC_KIN_JOINTS_PER_SEG)
+
 #define TWO_PI_3 CAIC_R(2.0943951023931955)
 #define SIN_2PI_3 CAIC_R(0.86602540378443865) /* sin(2 pi/3) = sqrt(3)/2; cos(2 pi/3) = -1/2 */
 #define HALF CAIC_R(0.5)
@@ -86,10 +90,10 @@ typedef struct {
 
 static void joint_of(const caic_kin_chain *c, const caic_real *th, size_t t, joint_k *k)
 {
-    k->s1 = CAIC_SIN(th[2u * t]);
-    k->c1 = CAIC_COS(th[2u * t]);
-    k->s2 = CAIC_SIN(th[2u * t + 1u]);
-    k->c2 = CAIC_COS(th[2u * t + 1u]);
+    k->s1 = CAIC_SIN(th[JPS * t]);
+    k->c1 = CAIC_COS(th[JPS * t]);
+    k->s2 = CAIC_SIN(th[JPS * t + 1u]);
+    k->c2 = CAIC_COS(th[JPS * t + 1u]);
     k->L = c->seg[t].L_m;
     k->Rc = c->seg[t].R_m;
     k->Rp = c->seg[t == 0u ? 0u : t - 1u].R_m;
@@ -121,7 +125,7 @@ static inline caic_real run_of(const joint_k *k, caic_real ca, caic_real sa, cai
 static void local_pass(const caic_kin_chain *c, const caic_real *th, const caic_real *td,
                        caic_real *l, caic_real *ldot, caic_real *J)
 {
-    const size_t n = c->n_seg, nj = 2u * n, nc = 3u * n;
+    const size_t n = c->n_seg, nj = JPS * n, nc = CPS * n;
     size_t i, t;
     for (i = 0; i < nc; ++i) {
         if (l != NULL) l[i] = CAIC_R(0.0);
@@ -132,31 +136,31 @@ static void local_pass(const caic_kin_chain *c, const caic_real *th, const caic_
         caic_real j[2];
         joint_of(c, th, t, &k);
         if (J != NULL) {   /* the cables that end below joint t: zeros in its two columns */
-            for (i = 0; i < 3u * t; ++i) J[i * nj + 2u * t] = J[i * nj + 2u * t + 1u] = CAIC_R(0.0);
+            for (i = 0; i < CPS * t; ++i) J[i * nj + JPS * t] = J[i * nj + JPS * t + 1u] = CAIC_R(0.0);
         }
         /* one loop for each use the controller makes every cycle (the pose fit's lengths and
          * Jacobian, the desired lengths and rates), so that none tests what it is not given */
         if (l != NULL && J != NULL && ldot == NULL) {
-            for (i = 3u * t; i < nc; ++i) {
+            for (i = CPS * t; i < nc; ++i) {
                 l[i] += run_of(&k, c->cs_cable[i][0], c->cs_cable[i][1], j);
-                J[i * nj + 2u * t] = j[0];
-                J[i * nj + 2u * t + 1u] = j[1];
+                J[i * nj + JPS * t] = j[0];
+                J[i * nj + JPS * t + 1u] = j[1];
             }
         } else if (l != NULL && ldot != NULL && J == NULL) {
-            const caic_real td1 = td[2u * t], td2 = td[2u * t + 1u];
-            for (i = 3u * t; i < nc; ++i) {
+            const caic_real td1 = td[JPS * t], td2 = td[JPS * t + 1u];
+            for (i = CPS * t; i < nc; ++i) {
                 l[i] += run_of(&k, c->cs_cable[i][0], c->cs_cable[i][1], j);
                 ldot[i] += j[0] * td1 + j[1] * td2;
             }
         } else {
-            for (i = 3u * t; i < nc; ++i) {
+            for (i = CPS * t; i < nc; ++i) {
                 const caic_real run = run_of(&k, c->cs_cable[i][0], c->cs_cable[i][1], j);
                 if (l != NULL) l[i] += run;
                 if (J != NULL) {
-                    J[i * nj + 2u * t] = j[0];
-                    J[i * nj + 2u * t + 1u] = j[1];
+                    J[i * nj + JPS * t] = j[0];
+                    J[i * nj + JPS * t + 1u] = j[1];
                 }
-                if (ldot != NULL) ldot[i] += j[0] * td[2u * t] + j[1] * td[2u * t + 1u];
+                if (ldot != NULL) ldot[i] += j[0] * td[JPS * t] + j[1] * td[JPS * t + 1u];
             }
         }
     }
@@ -180,7 +184,7 @@ caic_status caic_kin_init(caic_kin_chain *c, const caic_kin_segment *segs, size_
     for (j = 0; j < n_seg; ++j) {
         /* the three cables' directions from the first's: rotations by 2 pi/3 (no more trig) */
         const caic_real c0 = CAIC_COS(segs[j].phi_rad), s0 = CAIC_SIN(segs[j].phi_rad);
-        caic_real *cs = c->cs_cable[3u * j];
+        caic_real *cs = c->cs_cable[CPS * j];
         c->seg[j] = segs[j];
         cs[0] = c0;
         cs[1] = s0;
@@ -194,33 +198,33 @@ caic_status caic_kin_init(caic_kin_chain *c, const caic_kin_segment *segs, size_
 
 caic_status caic_kin_lengths(const caic_kin_chain *c, const caic_real *theta, caic_real *l)
 {
-    caic_status st = check_chain(c, theta, c != NULL ? 2u * c->n_seg : 0u);
+    caic_status st = check_chain(c, theta, c != NULL ? JPS * c->n_seg : 0u);
     if (st != CAIC_OK) return st;
     if (l == NULL) return CAIC_ERR_NULL;
     local_pass(c, theta, NULL, l, NULL, NULL);
-    return finite_out(l, 3u * c->n_seg);
+    return finite_out(l, CPS * c->n_seg);
 }
 
 caic_status caic_kin_rates(const caic_kin_chain *c, const caic_real *theta,
                            const caic_real *theta_dot, caic_real *l, caic_real *ldot)
 {
-    caic_status st = check_chain(c, theta, c != NULL ? 2u * c->n_seg : 0u);
+    caic_status st = check_chain(c, theta, c != NULL ? JPS * c->n_seg : 0u);
     if (st != CAIC_OK) return st;
-    st = check_chain(c, theta_dot, 2u * c->n_seg);
+    st = check_chain(c, theta_dot, JPS * c->n_seg);
     if (st != CAIC_OK) return st;
     if (l == NULL || ldot == NULL) return CAIC_ERR_NULL;
     local_pass(c, theta, theta_dot, l, ldot, NULL);
-    st = finite_out(l, 3u * c->n_seg);
-    return st != CAIC_OK ? st : finite_out(ldot, 3u * c->n_seg);
+    st = finite_out(l, CPS * c->n_seg);
+    return st != CAIC_OK ? st : finite_out(ldot, CPS * c->n_seg);
 }
 
 caic_status caic_kin_jacobian(const caic_kin_chain *c, const caic_real *theta, caic_real *J)
 {
-    caic_status st = check_chain(c, theta, c != NULL ? 2u * c->n_seg : 0u);
+    caic_status st = check_chain(c, theta, c != NULL ? JPS * c->n_seg : 0u);
     if (st != CAIC_OK) return st;
     if (J == NULL) return CAIC_ERR_NULL;
     local_pass(c, theta, NULL, NULL, NULL, J);
-    return finite_out(J, 3u * c->n_seg * 2u * c->n_seg);
+    return finite_out(J, CPS * c->n_seg * JPS * c->n_seg);
 }
 
 /* The Cholesky factor of symmetric positive definite N (n x n, row-major, its lower triangle
@@ -269,7 +273,7 @@ static void normal_equations(const caic_real *J, const caic_real *e, size_t nc, 
     }
     for (i = 0; i < nc; ++i) {
         const caic_real *row = J + i * nj;
-        const size_t nz = 2u * (i / 3u + 1u);
+        const size_t nz = JPS * (i / CPS + 1u);
         for (j = 0; j < nz; ++j) {
             const caic_real rj = row[j];
             caic_real *Nj = N + j * nj;
@@ -285,7 +289,7 @@ static void times_J(const caic_real *J, const caic_real *x, size_t nc, size_t nj
     size_t i, j;
     for (i = 0; i < nc; ++i) {
         caic_real v = CAIC_R(0.0);
-        for (j = 0; j < 2u * (i / 3u + 1u); ++j) v += J[i * nj + j] * x[j];
+        for (j = 0; j < JPS * (i / CPS + 1u); ++j) v += J[i * nj + j] * x[j];
         y[i] = v;
     }
 }
@@ -294,10 +298,10 @@ static void times_J(const caic_real *J, const caic_real *x, size_t nc, size_t nj
 static caic_status fit_args(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
                             const caic_real *theta, const caic_kin_fit_work *w)
 {
-    caic_status st = check_chain(c, theta, c != NULL ? 2u * c->n_seg : 0u);
+    caic_status st = check_chain(c, theta, c != NULL ? JPS * c->n_seg : 0u);
     if (st != CAIC_OK) return st;
     if (l_m == NULL || w == NULL) return CAIC_ERR_NULL;
-    if (!all_finite(l_m, 3u * c->n_seg)) return CAIC_ERR_NONFINITE;
+    if (!all_finite(l_m, CPS * c->n_seg)) return CAIC_ERR_NONFINITE;
     if (iterations == 0u || iterations > CAIC_KIN_FIT_MAX_ITER) return CAIC_ERR_COUNT;
     return CAIC_OK;
 }
@@ -309,8 +313,8 @@ caic_status caic_kin_fit(const caic_kin_chain *c, const caic_real *l_m, unsigned
     unsigned it;
     caic_status st = fit_args(c, l_m, iterations, theta, w);
     if (st != CAIC_OK) return st;
-    nj = 2u * c->n_seg;
-    nc = 3u * c->n_seg;
+    nj = JPS * c->n_seg;
+    nc = CPS * c->n_seg;
     for (j = 0; j < nj; ++j) w->theta[j] = theta[j];
     for (it = 0; it < iterations; ++it) {
         local_pass(c, w->theta, NULL, w->e, NULL, w->J);
@@ -325,7 +329,7 @@ caic_status caic_kin_fit(const caic_kin_chain *c, const caic_real *l_m, unsigned
     if (residual_m != NULL) {                    /* e - J step, of the last step */
         for (i = 0; i < nc; ++i) {
             caic_real r = w->e[i];
-            for (j = 0; j < 2u * (i / 3u + 1u); ++j) r -= w->J[i * nj + j] * w->step[j];
+            for (j = 0; j < JPS * (i / CPS + 1u); ++j) r -= w->J[i * nj + j] * w->step[j];
             w->e[i] = r;
         }
         if (!all_finite(w->e, nc)) return CAIC_ERR_OVERFLOW;
@@ -342,7 +346,7 @@ caic_status caic_kin_static_torques(const caic_kin_chain *c, const caic_kin_stat
     caic_real S[2] = {CAIC_R(0.0), CAIC_R(0.0)}, M = CAIC_R(0.0);
     size_t s;
     int a, q;
-    caic_status st = check_chain(c, theta, c != NULL ? 2u * c->n_seg : 0u);
+    caic_status st = check_chain(c, theta, c != NULL ? JPS * c->n_seg : 0u);
     if (st != CAIC_OK) return st;
     if (m == NULL || tau == NULL) return CAIC_ERR_NULL;
     if (!(CAIC_FINITE(m->gravity_mps2) && m->gravity_mps2 >= CAIC_R(0.0))) return CAIC_ERR_COUNT;
@@ -372,12 +376,13 @@ caic_status caic_kin_static_torques(const caic_kin_chain *c, const caic_kin_stat
         for (q = 0; q < 2; ++q) {
             const caic_real arm0 = S[0] - M * P[0], arm1 = S[1] - M * P[1];
             const caic_real g = -(w[q][0] * arm1 - w[q][1] * arm0);
-            tau[2u * s + (size_t)q] = m->gravity_mps2 * g - m->support_Nm_per_rad[s] * theta[2u * s + (size_t)q];
+            tau[JPS * s + (size_t)q] = m->gravity_mps2 * g
+                                       - m->support_Nm_per_rad[s] * theta[JPS * s + (size_t)q];
         }
         for (a = 0; a < 2; ++a) S[a] += m->cross_mass_kg[s] * P[a];   /* cross s: above joints 0..s-1 */
         M += m->cross_mass_kg[s];
     }
-    return finite_out(tau, 2u * c->n_seg);
+    return finite_out(tau, JPS * c->n_seg);
 }
 
 caic_status caic_kin_motion_space(const caic_kin_chain *c, const caic_real *theta,
@@ -385,11 +390,11 @@ caic_status caic_kin_motion_space(const caic_kin_chain *c, const caic_real *thet
                                   caic_real *P, caic_kin_fit_work *w)
 {
     size_t nj, nc, i, j, k;
-    caic_status st = check_chain(c, theta, c != NULL ? 2u * c->n_seg : 0u);
+    caic_status st = check_chain(c, theta, c != NULL ? JPS * c->n_seg : 0u);
     if (st != CAIC_OK) return st;
     if (w == NULL || (dT != NULL && (tau == NULL || T == NULL))) return CAIC_ERR_NULL;
-    nj = 2u * c->n_seg;
-    nc = 3u * c->n_seg;
+    nj = JPS * c->n_seg;
+    nc = CPS * c->n_seg;
     if (dT != NULL && !(all_finite(tau, nj) && all_finite(T, nc))) return CAIC_ERR_NONFINITE;
     local_pass(c, theta, NULL, NULL, NULL, w->J);
     normal_equations(w->J, NULL, nc, nj, w->N, NULL);
@@ -406,7 +411,7 @@ caic_status caic_kin_motion_space(const caic_kin_chain *c, const caic_real *thet
     if (dT != NULL) {   /* x = (J'J)^-1 (tau - J'T), then dT = J x */
         for (j = 0; j < nj; ++j) {
             caic_real v = tau[j];
-            for (i = 3u * (j / 2u); i < nc; ++i) v -= w->J[i * nj + j] * T[i];
+            for (i = CPS * (j / JPS); i < nc; ++i) v -= w->J[i * nj + j] * T[i];
             w->step[j] = v;
         }
         solve_factored(w->N, w->step, nj);
@@ -424,7 +429,7 @@ caic_status caic_kin_poses(const caic_kin_chain *c, const caic_real *theta, caic
     disc_frame f[CAIC_KIN_MAX_SEG + 1];
     size_t j;
     int a, b;
-    caic_status st = check_chain(c, theta, c != NULL ? 2u * c->n_seg : 0u);
+    caic_status st = check_chain(c, theta, c != NULL ? JPS * c->n_seg : 0u);
     if (st != CAIC_OK) return st;
     if (T == NULL) return CAIC_ERR_NULL;
     chain_frames(c, theta, f);
@@ -449,11 +454,12 @@ caic_status caic_kin_hole_bends(const caic_kin_chain *c, const caic_real *theta,
     st = caic_kin_poses(c, theta, T);
     if (st != CAIC_OK) return st;
     n = c->n_seg;
-    for (cab = 0; cab < 3u * n; ++cab) {
-        const caic_real phi = c->seg[cab / 3u].phi_rad + CAIC_R(6.283185307179586) * (caic_real)(cab % 3u) / CAIC_R(3.0);
+    for (cab = 0; cab < CPS * n; ++cab) {
+        const caic_real phi = c->seg[cab / CPS].phi_rad
+                              + CAIC_R(6.283185307179586) * (caic_real)(cab % CPS) / (caic_real)CPS;
         const caic_real hole[3] = {CAIC_COS(phi), CAIC_SIN(phi), CAIC_R(0.0)};
         caic_real p[3], u[3] = {CAIC_R(0.0), CAIC_R(0.0), CAIC_R(1.0)}, sum = CAIC_R(0.0);
-        s = cab / 3u;
+        s = cab / CPS;
         for (a = 0; a < 3; ++a) p[a] = c->seg[0].R_m * hole[a];
         for (k = 0; k <= s; ++k) {   /* the run from the last hole to disc k's */
             const caic_real *m = T + 16u * k, R = c->seg[k + 1u < n ? k + 1u : n - 1u].R_m;
@@ -475,7 +481,7 @@ caic_status caic_kin_hole_bends(const caic_kin_chain *c, const caic_real *theta,
         }
         bend[cab] = sum;
     }
-    return finite_out(bend, 3u * n);
+    return finite_out(bend, CPS * n);
 }
 
 /* The per-segment pose fit: J is block lower triangular (segment s's cables run only through
@@ -492,8 +498,8 @@ caic_status caic_kin_fit_seg(const caic_kin_chain *c, const caic_real *l_m, unsi
     int cab;
     caic_status st = fit_args(c, l_m, iterations, theta, w);
     if (st != CAIC_OK) return st;
-    nj = 2u * c->n_seg;
-    nc = 3u * c->n_seg;
+    nj = JPS * c->n_seg;
+    nc = CPS * c->n_seg;
     for (j = 0; j < nj; ++j) w->theta[j] = theta[j];
     for (it = 0; it < iterations; ++it) {
         local_pass(c, w->theta, NULL, w->e, NULL, w->J);
@@ -501,21 +507,21 @@ caic_status caic_kin_fit_seg(const caic_kin_chain *c, const caic_real *l_m, unsi
         for (s = 0; s < c->n_seg; ++s) {
             caic_real a = CAIC_R(0.0), b = CAIC_R(0.0), d = CAIC_R(0.0), g0 = CAIC_R(0.0), g1 = CAIC_R(0.0), det;
             for (cab = 0; cab < 3; ++cab) {   /* e_s less the earlier joints' steps, then J_ss' J_ss */
-                const size_t r = 3u * s + (size_t)cab;
+                const size_t r = CPS * s + (size_t)cab;
                 const caic_real *row = w->J + r * nj;
                 caic_real v = w->e[r];
-                for (j = 0; j < 2u * s; ++j) v -= row[j] * w->step[j];
+                for (j = 0; j < JPS * s; ++j) v -= row[j] * w->step[j];
                 w->e[r] = v;   /* now the right-hand side of segment s's block */
-                a += row[2u * s] * row[2u * s];
-                b += row[2u * s] * row[2u * s + 1u];
-                d += row[2u * s + 1u] * row[2u * s + 1u];
-                g0 += row[2u * s] * v;
-                g1 += row[2u * s + 1u] * v;
+                a += row[JPS * s] * row[JPS * s];
+                b += row[JPS * s] * row[JPS * s + 1u];
+                d += row[JPS * s + 1u] * row[JPS * s + 1u];
+                g0 += row[JPS * s] * v;
+                g1 += row[JPS * s + 1u] * v;
             }
             det = a * d - b * b;
             if (!(a > CAIC_R(0.0)) || !(det > CAIC_R(0.0))) return CAIC_ERR_SINGULAR;
-            w->step[2u * s] = (d * g0 - b * g1) / det;
-            w->step[2u * s + 1u] = (a * g1 - b * g0) / det;
+            w->step[JPS * s] = (d * g0 - b * g1) / det;
+            w->step[JPS * s + 1u] = (a * g1 - b * g0) / det;
         }
         if (!all_finite(w->step, nj)) return CAIC_ERR_OVERFLOW;
         for (j = 0; j < nj; ++j) w->theta[j] += w->step[j];
@@ -524,9 +530,9 @@ caic_status caic_kin_fit_seg(const caic_kin_chain *c, const caic_real *l_m, unsi
     if (residual_m != NULL) {   /* each block's right-hand side less its own step's image */
         for (s = 0; s < c->n_seg; ++s) {
             for (cab = 0; cab < 3; ++cab) {
-                const size_t r = 3u * s + (size_t)cab;
+                const size_t r = CPS * s + (size_t)cab;
                 const caic_real *row = w->J + r * nj;
-                w->e[r] -= row[2u * s] * w->step[2u * s] + row[2u * s + 1u] * w->step[2u * s + 1u];
+                w->e[r] -= row[JPS * s] * w->step[JPS * s] + row[JPS * s + 1u] * w->step[JPS * s + 1u];
             }
         }
         if (!all_finite(w->e, nc)) return CAIC_ERR_OVERFLOW;

@@ -93,8 +93,8 @@
 extern "C" {
 #endif
 
-#define CAIC_CTL_MAX (3 * CAIC_KIN_MAX_SEG)          /**< cables (drives) */
-#define CAIC_CTL_MAX_JOINTS (2 * CAIC_KIN_MAX_SEG)   /**< joints */
+#define CAIC_CTL_MAX CAIC_KIN_MAX_CABLES          /**< cables (drives) */
+#define CAIC_CTL_MAX_JOINTS CAIC_KIN_MAX_JOINTS   /**< joints */
 
 typedef enum {
     CAIC_CTL_PRETENSION = 0, CAIC_CTL_CALIBRATE = 1, CAIC_CTL_TRACK = 2, CAIC_CTL_HOLD = 3, CAIC_CTL_STOP = 4

@@ -22,6 +22,11 @@ extern "C" {
 
 /** The most segments a chain may have (stack use grows with it). */
 #define CAIC_KIN_MAX_SEG 12
+/** The topology, named once: each segment's cables (120 degrees apart) and joints (theta1, theta2). */
+#define CAIC_KIN_CABLES_PER_SEG 3
+#define CAIC_KIN_JOINTS_PER_SEG 2
+#define CAIC_KIN_MAX_CABLES (CAIC_KIN_CABLES_PER_SEG * CAIC_KIN_MAX_SEG)
+#define CAIC_KIN_MAX_JOINTS (CAIC_KIN_JOINTS_PER_SEG * CAIC_KIN_MAX_SEG)
 
 typedef struct {
     caic_real R_m;     /**< [m] radius of the segment's moving disc (cable circle), > 0 */
@@ -32,7 +37,7 @@ typedef struct {
 typedef struct {
     size_t n_seg;
     caic_kin_segment seg[CAIC_KIN_MAX_SEG];
-    caic_real cs_cable[3 * CAIC_KIN_MAX_SEG][2];   /**< derived at init: cos and sin of each cable's angle */
+    caic_real cs_cable[CAIC_KIN_MAX_CABLES][2];   /**< derived at init: cos and sin of each cable's angle */
 } caic_kin_chain;
 
 /* Every function below returns CAIC_ERR_NONFINITE for a NaN or infinite input (nothing written)
@@ -54,11 +59,11 @@ caic_status caic_kin_jacobian(const caic_kin_chain *c, const caic_real *theta, c
 
 /** Work memory of caic_kin_fit for the largest chain (caller-owned: a static on a target). */
 typedef struct {
-    caic_real J[3 * CAIC_KIN_MAX_SEG * 2 * CAIC_KIN_MAX_SEG]; /**< [m/rad] the Jacobian, row-major */
-    caic_real N[2 * CAIC_KIN_MAX_SEG * 2 * CAIC_KIN_MAX_SEG]; /**< J'J, then its Cholesky factor */
-    caic_real e[3 * CAIC_KIN_MAX_SEG];                        /**< [m] length error at the estimate */
-    caic_real step[2 * CAIC_KIN_MAX_SEG];                     /**< [rad] the Gauss-Newton step */
-    caic_real theta[2 * CAIC_KIN_MAX_SEG];                    /**< [rad] the estimate being refined */
+    caic_real J[CAIC_KIN_MAX_CABLES * CAIC_KIN_MAX_JOINTS]; /**< [m/rad] the Jacobian, row-major */
+    caic_real N[CAIC_KIN_MAX_JOINTS * CAIC_KIN_MAX_JOINTS]; /**< J'J, then its Cholesky factor */
+    caic_real e[CAIC_KIN_MAX_CABLES];                        /**< [m] length error at the estimate */
+    caic_real step[CAIC_KIN_MAX_JOINTS];                     /**< [rad] the Gauss-Newton step */
+    caic_real theta[CAIC_KIN_MAX_JOINTS];                    /**< [rad] the estimate being refined */
 } caic_kin_fit_work;
 
 /**

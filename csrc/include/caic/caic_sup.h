@@ -78,7 +78,7 @@ extern "C" {
 #endif
 
 #define CAIC_SUP_MAX CAIC_COORD_MAX                  /**< actuators */
-#define CAIC_SUP_MAX_JOINTS (2 * CAIC_KIN_MAX_SEG)   /**< joints of the pose estimate */
+#define CAIC_SUP_MAX_JOINTS CAIC_KIN_MAX_JOINTS   /**< joints of the pose estimate */
 
 typedef enum {
     CAIC_SUP_SENSOR_NONFINITE = 0,
