@@ -44,6 +44,7 @@ BUSY_S = 0.0005  # what the probe works per cycle: about what the drives' proces
 from caic.experiments.section6 import DEFAULT_RIG  # noqa: E402
 from caic.drivers import describe  # noqa: E402
 from caic.drivers.can402 import CanLink  # noqa: E402
+from caic.run_file import load_run  # noqa: E402
 from firmware_sim.boards import EmulatedBoards  # noqa: E402
 from firmware_sim.rig import Rig, RigParams  # noqa: E402
 
@@ -187,10 +188,11 @@ def virtual_latency(params: RigParams) -> dict:
     notifier thread, then in this thread (as `caic run --lockstep` runs in-process drives)."""
     print("latency on the virtual bus ...", file=sys.stderr)
     out = {}
+    ids = load_run(ROOT / "firmware_sim" / "rigs" / "run_virtual.toml").link.node_ids   # its drives
     net = canopen.Network(can.Bus(interface="virtual", channel="bench"))
-    boards = EmulatedBoards(Rig(params), net)
+    boards = EmulatedBoards(Rig(params), net, node_ids=ids)
     boards.start()
-    link = CanLink(can.Bus(interface="virtual", channel="bench"))
+    link = CanLink(can.Bus(interface="virtual", channel="bench"), node_ids=ids)
     try:
         link.open()
         out["virtual_threads"] = latency(link, 2000)
@@ -251,7 +253,7 @@ def hub_latency(port: int, run_file: pathlib.Path, d: pathlib.Path, hub_pid: int
         for i in range(REPEATS):
             print(f"latency through the hub ({i + 1}/{REPEATS}) ...", file=sys.stderr)
             link = CanLink(can.Bus(interface="socketcand", host="127.0.0.1", port=port, channel="caic",
-                                   tcp_tune=True))
+                                   tcp_tune=True), node_ids=load_run(run_file).link.node_ids)
             try:
                 link.open()
                 runs.append(latency(link, 1000, {"hub": hub_pid, "boards": bp.pid}))

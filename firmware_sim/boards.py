@@ -240,9 +240,10 @@ class BusDrives:
 
     WATCH_S = 0.05   # [s] the watchdog's longest sleep (a drive enabled meanwhile waits this long)
 
-    def __init__(self, rig: Rig, network: canopen.Network, node_ids=(1, 2, 3),
+    def __init__(self, rig: Rig, network: canopen.Network, *, node_ids,
                  over_current_s: float = 0.5, travel_m: float | None = None, own_clock: bool = False,
                  hold_until_detached: bool = False):
+        """node_ids: the drives of cables 1..m, in order (the run file's [link] node_ids)."""
         self.rig, self.network = rig, network
         self.ids = tuple(node_ids)
         self.own_clock = own_clock
@@ -495,12 +496,13 @@ class BusDrives:
 
 
 class EmulatedBoards(BusDrives):
-    """The project's own cable boards (their EDS, caic_drive.eds; node ids 1..3 by default)."""
+    """The project's own cable boards (their EDS, caic_drive.eds; node ids as the run file's [link] says)."""
 
-    def __init__(self, rig: Rig, network: canopen.Network, node_ids=(1, 2, 3),
+    def __init__(self, rig: Rig, network: canopen.Network, *, node_ids,
                  over_current_s: float = 0.5, travel_m: float | None = None, own_clock: bool = False,
                  hold_until_detached: bool = False):
-        super().__init__(rig, network, node_ids, over_current_s, travel_m, own_clock, hold_until_detached)
+        super().__init__(rig, network, node_ids=node_ids, over_current_s=over_current_s, travel_m=travel_m,
+                         own_clock=own_clock, hold_until_detached=hold_until_detached)
         p = rig.p
         self.boards = Boards(rig)   # each board's latched command and tension loop
         for nid, loop in zip(self.ids, self.boards.loops):

@@ -93,13 +93,13 @@ class _Pdo:
 
 
 class EmulatedEpos4(BusDrives):
-    """The EPOS4 drives of one rig on a canopen network (node ids 1..3 by default)."""
+    """The EPOS4 drives of one rig on a canopen network (node ids as the run file's [link] says)."""
 
-    def __init__(self, rig: Rig, network: canopen.Network, node_ids=(1, 2, 3), own_clock: bool = False,
+    def __init__(self, rig: Rig, network: canopen.Network, *, node_ids, own_clock: bool = False,
                  hold_until_detached: bool = False):
         if rig.p.servo is None:
             raise ValueError("the rig file has no [servo] table: no EPOS4 parameters to emulate")
-        super().__init__(rig, network, node_ids, own_clock=own_clock, hold_until_detached=hold_until_detached)
+        super().__init__(rig, network, node_ids=node_ids, own_clock=own_clock, hold_until_detached=hold_until_detached)
         p, sv = rig.p, rig.p.servo
         self.boards = Boards(rig)
         self.boards.servo = ServoDrives(rig)   # the drives' current and velocity loops, their I2t

@@ -1,5 +1,10 @@
 """Rig files for tests, written next to the test's tmp_path."""
-from caic.experiments.section6 import DEFAULT_RIG
+from caic.experiments.section6 import DEFAULT_RIG, RIGS
+from caic.run_file import load_run
+
+#: the drives of cables 1..3 as the in-process CAN run file names them ([link] node_ids): what a
+#: test's link and emulated drives are built with
+NODE_IDS = tuple(load_run(RIGS / "run_virtual.toml").link.node_ids)
 
 
 def chain_rig(tmp_path, n: int):

@@ -21,6 +21,7 @@ from firmware_sim.boards import EmulatedBoards
 from firmware_sim.direct import DirectLink
 from firmware_sim.rig import Rig
 from firmware_sim.serial_board import SerialBoard
+from rigs import NODE_IDS
 
 SETUP = load(DEFAULT_RIG)
 PLANT = SETUP.plant()
@@ -33,12 +34,12 @@ def can_bench():
     channel = f"caic-board-test-{next(_channels)}"
     rig = Rig(PLANT)
     net = canopen.Network(can.Bus(interface="virtual", channel=channel))
-    boards = EmulatedBoards(rig, net)
+    boards = EmulatedBoards(rig, net, node_ids=NODE_IDS)
     boards.start()
     made = []
 
     def link(**kw):
-        made.append(CanLink(can.Bus(interface="virtual", channel=channel), rpdo_timeout_ms=100, **kw))
+        made.append(CanLink(can.Bus(interface="virtual", channel=channel), node_ids=NODE_IDS, rpdo_timeout_ms=100, **kw))
         return made[-1]
     yield rig, boards, link
     for lk in made:

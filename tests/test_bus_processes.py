@@ -21,6 +21,7 @@ from firmware_sim.boards import EmulatedBoards
 from firmware_sim.boards_main import run as serve_boards
 from firmware_sim.hub import Hub
 from firmware_sim.rig import Rig
+from rigs import NODE_IDS
 
 SETUP = load(DEFAULT_RIG)
 PLANT = SETUP.plant()
@@ -104,14 +105,14 @@ def _abandon(link):
 def test_a_master_finding_drives_left_operational_sends_them_to_pre_operational_first():
     channel = f"caic-bus-test-{next(_channels)}"
     net = canopen.Network(can.Bus(interface="virtual", channel=channel))
-    boards = EmulatedBoards(Rig(PLANT), net)
+    boards = EmulatedBoards(Rig(PLANT), net, node_ids=NODE_IDS)
     boards.start()
     try:
-        first = CanLink(can.Bus(interface="virtual", channel=channel), rpdo_timeout_ms=100)
+        first = CanLink(can.Bus(interface="virtual", channel=channel), node_ids=NODE_IDS, rpdo_timeout_ms=100)
         first.open()
         _abandon(first)
         assert [n.nmt.state for n in boards.nodes] == ["OPERATIONAL"] * 3
-        second = CanLink(can.Bus(interface="virtual", channel=channel), rpdo_timeout_ms=100)
+        second = CanLink(can.Bus(interface="virtual", channel=channel), node_ids=NODE_IDS, rpdo_timeout_ms=100)
         second.open()   # was: SdoAbortedError 0x08000022 downloading the PDO mapping
         try:
             assert boards.states() == ["OPERATION ENABLED"] * 3
@@ -129,7 +130,7 @@ def test_an_epos4_master_finding_drives_left_operational_brings_them_up():
     from firmware_sim.epos4 import EmulatedEpos4
     channel = f"caic-bus-epos4-{next(_channels)}"
     net = canopen.Network(can.Bus(interface="virtual", channel=channel))
-    drives = EmulatedEpos4(Rig(PLANT), net)
+    drives = EmulatedEpos4(Rig(PLANT), net, node_ids=NODE_IDS)
     drives.start()
     try:
         first = _link(channel)

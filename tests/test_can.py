@@ -17,6 +17,7 @@ from caic.drivers.can402 import CanLink
 from caic.drivers.can402 import EDS
 from firmware_sim.boards import EMCY_OVER_CURRENT, EmulatedBoards
 from firmware_sim.rig import Rig
+from rigs import NODE_IDS
 
 SETUP = load(DEFAULT_RIG)
 PLANT = SETUP.plant()
@@ -35,9 +36,9 @@ def bench(request):
     channel = f"caic-test-{next(_channels)}"
     rig = Rig(PLANT)
     net = canopen.Network(can.Bus(interface="virtual", channel=channel))
-    boards = EmulatedBoards(rig, net, own_clock=getattr(request, "param", False))
+    boards = EmulatedBoards(rig, net, node_ids=NODE_IDS, own_clock=getattr(request, "param", False))
     boards.start()
-    link = CanLink(can.Bus(interface="virtual", channel=channel), rpdo_timeout_ms=100, **BOARD_LOOP)
+    link = CanLink(can.Bus(interface="virtual", channel=channel), node_ids=NODE_IDS, rpdo_timeout_ms=100, **BOARD_LOOP)
     yield rig, boards, link, channel
     try:
         link.close()
@@ -95,7 +96,7 @@ def test_every_run_against_the_same_drives_starts_from_the_calibration_state(ben
     runs = []
     for k in range(3):
         if k:
-            link = CanLink(can.Bus(interface="virtual", channel=channel), rpdo_timeout_ms=100, **BOARD_LOOP)
+            link = CanLink(can.Bus(interface="virtual", channel=channel), node_ids=NODE_IDS, rpdo_timeout_ms=100, **BOARD_LOOP)
         link.open()
         try:
             runs.append(metrics(experiment(SETUP, Scenario("position", 8.0), link, boards.rig)))
@@ -134,7 +135,7 @@ def test_a_board_faults_past_its_screws_travel_not_before():
     from firmware_sim.boards import EMCY_FOLLOWING_ERROR
     rig = Rig(PLANT)
     net = canopen.Network(can.Bus(interface="virtual", channel=f"caic-test-{next(_channels)}"))
-    boards = EmulatedBoards(rig, net)
+    boards = EmulatedBoards(rig, net, node_ids=NODE_IDS)
     sent = []
     try:
         assert PLANT.screw.travel_m == 0.04
@@ -389,7 +390,7 @@ def test_a_drive_whose_heartbeat_stops_stops_the_run(bench):
 
 def test_a_link_builds_its_bus_from_python_can_keywords():
     channel = f"caic-test-{next(_channels)}"
-    link = CanLink(interface="virtual", channel=channel)
+    link = CanLink(node_ids=NODE_IDS, interface="virtual", channel=channel)
     assert isinstance(link.network.bus, can.interfaces.virtual.VirtualBus)
     assert link.network.bus.channel_info == f"Virtual bus channel {channel}"
     link.network.bus.shutdown()
@@ -506,7 +507,7 @@ class _BreakableBus(can.BusABC):
 def test_a_bus_that_fails_mid_run_stops_it_with_a_link_error_and_closes_cleanly(bench):
     rig, boards, _, channel = bench
     bus = _BreakableBus(channel)
-    link = CanLink(bus)
+    link = CanLink(bus, node_ids=NODE_IDS)
     link.open()
     link.read(0.5)
     link.write(np.full(3, 0.05))
@@ -633,7 +634,7 @@ def test_the_host_downloads_the_pdo_mapping_and_a_board_refuses_one_it_does_not_
     link.close()
     eds = tmp_path / "other.eds"
     eds.write_text(EDS.read_text().replace("DefaultValue=0x21100010", "DefaultValue=0x60720010"))
-    other = CanLink(can.Bus(interface="virtual", channel=channel), eds=eds, rpdo_timeout_ms=100, **BOARD_LOOP)
+    other = CanLink(can.Bus(interface="virtual", channel=channel), node_ids=NODE_IDS, eds=eds, rpdo_timeout_ms=100, **BOARD_LOOP)
     with pytest.raises(LinkError, match=r"node 1: downloading its PDO mapping.*0x06040041"):
         other.open()
     other.close()
@@ -641,7 +642,7 @@ def test_the_host_downloads_the_pdo_mapping_and_a_board_refuses_one_it_does_not_
 
 def test_a_host_whose_period_is_not_the_boards_is_refused_at_bring_up(bench):
     rig, boards, link, channel = bench
-    other = CanLink(can.Bus(interface="virtual", channel=channel), rpdo_timeout_ms=100, period_s=0.005,
+    other = CanLink(can.Bus(interface="virtual", channel=channel), node_ids=NODE_IDS, rpdo_timeout_ms=100, period_s=0.005,
                     **BOARD_LOOP)
     with pytest.raises(LinkError, match=r"0x60C2 period.*0x06090030"):
         other.open()
@@ -663,7 +664,7 @@ def test_mode_display_and_statusword_bit_12_are_checked(bench, monkeypatch):
     link.close()
     monkeypatch.undo()
     monkeypatch.setattr(boards, "_on_read", lambda i, index: 9 if index == 0x6061 else None)
-    other = CanLink(can.Bus(interface="virtual", channel=channel), rpdo_timeout_ms=100, **BOARD_LOOP)
+    other = CanLink(can.Bus(interface="virtual", channel=channel), node_ids=NODE_IDS, rpdo_timeout_ms=100, **BOARD_LOOP)
     with pytest.raises(LinkError, match=r"node 1: 0x6061 reads mode 9"):
         other.open()
     other.close()
@@ -699,13 +700,13 @@ def test_the_run_files_quick_stop_option_reaches_every_drive(bench, tmp_path):
     link.open()
     assert [d.quick_stop_option for d in boards.drives] == [6, 6, 6]   # the run file's default
     link.close()
-    other = CanLink(can.Bus(interface="virtual", channel=channel), rpdo_timeout_ms=100, quick_stop_option=2,
+    other = CanLink(can.Bus(interface="virtual", channel=channel), node_ids=NODE_IDS, rpdo_timeout_ms=100, quick_stop_option=2,
                     **BOARD_LOOP)
     other.open()
     assert [d.quick_stop_option for d in boards.drives] == [2, 2, 2]
     other.close()
     with pytest.raises(ValueError, match="quick_stop_option"):
-        CanLink(can.Bus(interface="virtual", channel=channel), quick_stop_option=9)
+        CanLink(can.Bus(interface="virtual", channel=channel), node_ids=NODE_IDS, quick_stop_option=9)
     bad = tmp_path / "run.toml"
     bad.write_text((DEFAULT_RIG.parent / "run_virtual.toml").read_text()
                    .replace('rig = "caic2dof.toml"', f'rig = "{DEFAULT_RIG}"')
@@ -763,9 +764,9 @@ def test_a_host_that_dies_leaves_its_last_command_pulling_until_the_drives_watch
     channel = f"caic-test-{next(_channels)}"
     rig = Rig(PLANT)
     net = canopen.Network(can.Bus(interface="virtual", channel=channel))
-    boards = EmulatedBoards(rig, net, own_clock=True)
+    boards = EmulatedBoards(rig, net, node_ids=NODE_IDS, own_clock=True)
     boards.start()
-    link = CanLink(can.Bus(interface="virtual", channel=channel), rpdo_timeout_ms=100)
+    link = CanLink(can.Bus(interface="virtual", channel=channel), node_ids=NODE_IDS, rpdo_timeout_ms=100)
     trace = []
     boards.on_period = lambda r: trace.append((r.time, r.tension().max(), tuple(boards.states()),
                                                time.monotonic()))

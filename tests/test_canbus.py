@@ -9,6 +9,7 @@ from hypothesis import given, settings, strategies as st
 
 from caic.protocol.canbits import crc15, frame_bits, stuff_count, stuffed_bits, worst_case_bits
 from firmware_sim.canbus import BusSchedule
+from rigs import NODE_IDS
 
 
 def reference_bits(cob: int, data: bytes) -> int:
@@ -256,9 +257,9 @@ def test_a_sync_that_overtakes_the_last_rpdo_leaves_its_drive_on_the_previous_co
     s = BusSchedule(1_000_000, lockstep=True, clock=lambda: rig.time)
     import canopen
     net = canopen.Network(s.party("drives"))
-    boards = EmulatedBoards(rig, net)
+    boards = EmulatedBoards(rig, net, node_ids=NODE_IDS)
     boards.start()
-    link = CanLink(s.party("host", tx_buffers=buffers), rpdo_timeout_ms=100)
+    link = CanLink(s.party("host", tx_buffers=buffers), node_ids=NODE_IDS, rpdo_timeout_ms=100)
     try:
         link.open()
         boards.detach()

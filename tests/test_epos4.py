@@ -34,7 +34,7 @@ def _link(channel, **kw):
                 full_scale_rpm=e.full_scale_rpm, torque_full_scale_mNm=e.torque_full_scale_mNm,
                 quick_stop_option=2, abort_option=3)
     args.update(kw)
-    return Epos4Link(can.Bus(interface="virtual", channel=channel), **args)
+    return Epos4Link(can.Bus(interface="virtual", channel=channel), node_ids=rf.link.node_ids, **args)
 
 
 @pytest.fixture
@@ -45,7 +45,7 @@ def bench(request):
     channel = f"caic-epos4-test-{next(_channels)}"
     rig = Rig(PLANT)
     net = canopen.Network(can.Bus(interface="virtual", channel=channel))
-    drives = EmulatedEpos4(rig, net, own_clock=getattr(request, "param", False))
+    drives = EmulatedEpos4(rig, net, node_ids=load_run(RUN_FILE).link.node_ids, own_clock=getattr(request, "param", False))
     drives.start()
     sniffer = can.Bus(interface="virtual", channel=channel)
     made = []

@@ -20,6 +20,7 @@ from firmware_sim import boards as boards_module
 from firmware_sim.boards import EmulatedBoards, arrival
 from firmware_sim.epos4 import EmulatedEpos4
 from firmware_sim.rig import Rig
+from rigs import NODE_IDS
 
 PLANT = load(DEFAULT_RIG).plant()
 _channels = itertools.count()
@@ -80,9 +81,9 @@ def test_in_lock_step_the_rpdo_watchdog_counts_the_plants_time():
     channel = f"caic-clock-{next(_channels)}"
     rig = Rig(PLANT)
     net = canopen.Network(can.Bus(interface="virtual", channel=channel))
-    boards = EmulatedBoards(rig, net)
+    boards = EmulatedBoards(rig, net, node_ids=NODE_IDS)
     boards.start()
-    link = CanLink(can.Bus(interface="virtual", channel=channel), rpdo_timeout_ms=100)
+    link = CanLink(can.Bus(interface="virtual", channel=channel), node_ids=NODE_IDS, rpdo_timeout_ms=100)
     try:
         link.open()
         link.write(np.zeros(3))
@@ -114,11 +115,11 @@ def test_one_epos4_out_of_operational_leaves_the_others_answering_sync():
     channel = f"caic-clock-{next(_channels)}"
     rig = Rig(PLANT)
     net = canopen.Network(can.Bus(interface="virtual", channel=channel))
-    drives = EmulatedEpos4(rig, net)
+    drives = EmulatedEpos4(rig, net, node_ids=NODE_IDS)
     drives.start()
     sniffer = can.Bus(interface="virtual", channel=channel)
     e = load_run(RIGS / "run_epos4.toml").link.epos4
-    host = Epos4Link(can.Bus(interface="virtual", channel=channel), mode=e.mode, m_per_count=e.m_per_count,
+    host = Epos4Link(can.Bus(interface="virtual", channel=channel), node_ids=NODE_IDS, mode=e.mode, m_per_count=e.m_per_count,
                      tension_N_per_mV=e.tension_N_per_mV, full_scale_rpm=e.full_scale_rpm,
                      torque_full_scale_mNm=e.torque_full_scale_mNm)
     try:
@@ -170,10 +171,10 @@ def test_the_epos4_host_sends_its_heartbeat_from_its_cycle_too():
     channel = f"caic-clock-{next(_channels)}"
     rig = Rig(PLANT)
     net = canopen.Network(can.Bus(interface="virtual", channel=channel))
-    drives = EmulatedEpos4(rig, net)
+    drives = EmulatedEpos4(rig, net, node_ids=NODE_IDS)
     drives.start()
     e = load_run(RIGS / "run_epos4.toml").link.epos4
-    host = Epos4Link(can.Bus(interface="virtual", channel=channel), mode=e.mode, m_per_count=e.m_per_count,
+    host = Epos4Link(can.Bus(interface="virtual", channel=channel), node_ids=NODE_IDS, mode=e.mode, m_per_count=e.m_per_count,
                      tension_N_per_mV=e.tension_N_per_mV, full_scale_rpm=e.full_scale_rpm,
                      torque_full_scale_mNm=e.torque_full_scale_mNm)
     sniffer = None

@@ -98,13 +98,14 @@ def _thread(producer):
 
 
 class CanLink(Link):
-    def __init__(self, bus: can.BusABC | None = None, node_ids=(1, 2, 3), eds=EDS,
+    def __init__(self, bus: can.BusABC | None = None, *, node_ids, eds=EDS,
                  heartbeat_timeout: float = 0.5, rpdo_timeout_ms: int = 100,
                  sync_during_bringup: float = 0.05, force_loop: str = "host",
                  board_gains: dict | None = None, period_s: float = 0.01, quick_stop_option: int = 6,
                  **bus_kwargs):
         """bus: an injected python-can bus; without one, a bus is built from python-can keyword
         arguments (interface=, channel=, bitrate=, ...) or, with none given, the user's can.conf.
+        node_ids: the drives of cables 1..m, in order (the run file's [link] node_ids).
         force_loop "board": the boards run their tension loops (modes -1, -2) with board_gains
         {kind: {gain: value}} (kinds "tension", "pretension"; gains caic.protocol.cia402.LOOP_GAINS),
         written to each board's 0x2111 and 0x2112 at bring-up."""

@@ -53,7 +53,7 @@ QUICK_STOP_DECEL = 10000     # [rpm/s] 0x6085 as the drive ships it (Motor1.dcf)
 class Epos4Link(CanLink):
     TPDO1 = epos4.TPDO1
 
-    def __init__(self, bus=None, node_ids=(1, 2, 3), eds=None, mode: str = "csv", *,
+    def __init__(self, bus=None, *, node_ids, eds=None, mode: str = "csv",
                  m_per_count: float, tension_N_per_mV: float, tension_offset_mV: float = 0.0,
                  full_scale_rpm: float, torque_full_scale_mNm: float, host_node_id: int = 127,
                  host_heartbeat_ms: int = 50, consumer_heartbeat_ms: int = 150, abort_option: int = 3,
@@ -92,7 +92,7 @@ class Epos4Link(CanLink):
         self.command = VELOCITY if mode == "csv" else TORQUE
         self._mode_code, self._mode_label = epos4.MODES[mode], mode.upper()
         self._eds = eds
-        super().__init__(bus, node_ids, eds=eds, **kwargs)
+        super().__init__(bus, node_ids=node_ids, eds=eds, **kwargs)
         self.m_per_count = m_per_count
         self._N_per_mV, self._offset_mV = tension_N_per_mV, tension_offset_mV
         self._rpm, self._torque_mNm = full_scale_rpm, torque_full_scale_mNm
