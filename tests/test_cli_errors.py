@@ -160,3 +160,31 @@ def test_a_run_files_rig_that_is_not_there_names_the_run_file_and_key(tmp_path, 
     bad.write_text((RIGS / "run_virtual.toml").read_text())   # rig = "caic2dof.toml", beside it no more
     assert main(["run", "--config", str(bad)]) == 2
     assert f"{bad}: [run] rig: 'caic2dof.toml' is {tmp_path / 'caic2dof.toml'}, no such file" in capsys.readouterr().err
+
+
+def test_the_library_names_the_argument_and_the_command_its_flag(tmp_path, capsys):
+    """caic.experiments refuses with the argument's name (push, duration, model_error); `caic`
+    says the flag that gave it (caic.cli.parsers.flagged), and no refusal outside caic/cli/ spells
+    a flag (read from the source: every raise's text)."""
+    import ast
+    import pathlib
+    import re
+    from caic.experiments.references import parse_push
+    with pytest.raises(ValueError, match=r"^push: 0,0: TX and TY are both zero"):
+        parse_push("0,0")
+    assert main(["sim", "rig", "--mode", "tension", "--duration", "6", "--push", "0,0", "--out", str(tmp_path / "o")]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "caic sim rig: error: --push: 0,0: TX and TY are both zero: a push of nothing (for no push, give none)")
+    root = pathlib.Path(__file__).resolve().parent.parent / "caic"
+    spelt = []
+    for path in sorted(root.rglob("*.py")):
+        if "cli" in path.relative_to(root).parts:
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Raise) and isinstance(node.exc, ast.Call) and node.exc.args:
+                msg = node.exc.args[0]
+                parts = msg.values if isinstance(msg, ast.JoinedStr) else [msg]
+                text = "".join(p.value for p in parts if isinstance(p, ast.Constant) and isinstance(p.value, str))
+                if re.search(r"(^|[\s(])--[a-z]", text):
+                    spelt.append((path.name, node.lineno, text[:40]))
+    assert spelt == []

@@ -225,7 +225,7 @@ def test_a_rig_file_that_is_not_utf8_is_named(tmp_path):
 @pytest.mark.parametrize("text, needle", [("R=+3%,R=-3%", "R given twice"), ("a1=1mm,L=2%,a01=2mm", "a1 given twice"),
                                           ("phi=1deg, phi=1deg", "phi given twice")])
 def test_a_model_error_key_given_twice_is_refused(text, needle):
-    with pytest.raises(ValueError, match=rf"^--model-error: {needle}"):
+    with pytest.raises(ValueError, match=rf"^model_error: {needle}"):
         ModelError.parse(text)
     assert ModelError.parse("R=+3%,L=-3%").L_rel == pytest.approx(-0.03)
 

@@ -141,7 +141,7 @@ def test_a_push_is_measured_over_a_settled_window_or_flagged(tmp_path):
     lo, hi = ok["stiffness_range_Nm_per_rad"]
     assert lo <= ok["stiffness_Nm_per_rad"] <= hi and hi < 1.2 * lo
     assert not bad["settled"] and "not settled" in bad["why"]
-    with pytest.raises(ValueError, match="--duration: 7 s is too short"):
+    with pytest.raises(ValueError, match="^duration: 7 s is too short"):
         push_window(push, 7.0)
     assert main(["sim", "rig", "--mode", "tension", "--hold", "--push", "0.2,0,3,2", "--duration", "7",
                  "--out", str(tmp_path / "short")]) == 2

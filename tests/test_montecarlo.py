@@ -25,7 +25,7 @@ def test_the_draws_are_the_seeds_and_the_widths_are_three_sigma():
     w = mc.parse_widths("R=0.6mm,phi=1deg")
     assert w == {**mc.TOLERANCES, "R": pytest.approx(0.6e-3), "phi": 1.0}
     for bad in ("R=0.6", "X=1mm", "phi=-1deg", "L=xmm"):
-        with pytest.raises(ValueError, match="--widths"):
+        with pytest.raises(ValueError, match="^widths: "):
             mc.parse_widths(bad)
 
 

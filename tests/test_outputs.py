@@ -85,7 +85,7 @@ def test_a_run_the_disk_cannot_hold_is_refused_naming_duration(tmp_path, monkeyp
     import shutil
     from collections import namedtuple
     monkeypatch.setattr(shutil, "disk_usage", lambda p: namedtuple("U", "total used free")(10 ** 9, 0, 10 ** 6))
-    with pytest.raises(ValueError, match=r"^--duration: a 100 s run writes about .* GB are free there"):
+    with pytest.raises(ValueError, match=r"^duration: a 100 s run writes about .* GB are free there"):
         check_room(SETUP, s6.Scenario("tension", 100.0), tmp_path)
 
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import pathlib
 
+from caic.cli.parsers import flagged
 from caic.cli.sim import out_dir, say
 from caic.schema import ConfigFileError
 
@@ -23,7 +24,7 @@ def mjcf(args) -> int:
         params = export.load(config)   # the whole rig file checked before anything is written
         out_dir(str(out.parent))
     except (ConfigFileError, ValueError) as exc:
-        say(f"caic mjcf: error: {exc}")
+        say(f"caic mjcf: error: {flagged(exc)}")
         return 2
     try:
         written = export.write(config, out, params)

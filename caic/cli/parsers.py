@@ -1,9 +1,27 @@
 """The `caic` command's parser: one builder per command (sim section5, sim rig, run, boards, hub,
 the sweeps and their studies, faults, mjcf), the value types that refuse a bad flag in one line
-naming it, and the help texts they share (the exit statuses, the faults --inject takes)."""
+naming it, the help texts they share (the exit statuses, the faults --inject takes), and the flag
+each library argument a refusal names is given by (flagged)."""
 from __future__ import annotations
 
 import argparse
+import re
+
+# the library names the argument a refusal is about (caic.experiments' "duration: ...", "push:
+# ...", "kbar/dbar/impedance_change: ..."); the command says which of its flags gave it
+FLAG_OF = {"baseline": "--baseline", "can_log": "--can-log", "duration": "--duration",
+           "impedance_change": "--impedance-change", "inject": "--inject", "io_delay": "--io-delay",
+           "kbar": "--kbar", "kbar/dbar/impedance_change": "--kbar/--dbar/--impedance-change",
+           "mode": "--mode", "model_error": "--model-error", "push": "--push", "samples": "--samples",
+           "scheduler": "--scheduler", "values": "--values", "widths": "--widths"}
+
+
+def flagged(exc) -> str:
+    """A library refusal's text as the command says it: its leading argument name (then ':' or
+    ' ') as the flag that gave it; any other text as it is."""
+    text = str(exc)
+    m = re.match(r"([a-z_/]+)(?=[: ])", text)
+    return FLAG_OF[m.group(1)] + text[m.end():] if m and m.group(1) in FLAG_OF else text
 
 # what --out of caic sim rig and caic run promise (caic.experiments.outputs)
 OWN_FOLDER = (" A run owns its folder: when it writes its files, those an earlier run wrote there go "

@@ -12,6 +12,7 @@ import pathlib
 from importlib.util import find_spec
 
 from caic.cli import CAN_LOG_SUFFIXES   # python-can's writers by suffix, named in --can-log's help
+from caic.cli.parsers import flagged
 from caic.cli.sim import clear_out, out_dir, report, say
 from caic.run_file import load_run
 from caic.drivers import LinkError
@@ -94,7 +95,7 @@ def run(args) -> int:
         out = out_dir(args.out or f"out/run-{mode}")
         check_room(section6.load(rf.rig_path), sc, out)
     except (ConfigFileError, ValueError) as exc:
-        say(f"caic run: error: {exc}")
+        say(f"caic run: error: {flagged(exc)}")
         return 2
     if short_run_note(sc.duration):
         say(f"run: note: {short_run_note(sc.duration)}")
@@ -108,7 +109,7 @@ def run(args) -> int:
                                    progress=lambda t, total: say(f"run: {t:5.1f} / {total:g} s"),
                                    status=lambda text: say(f"run: {text}"))
     except (ConfigFileError, ValueError) as exc:
-        say(f"caic run: error: {exc}")
+        say(f"caic run: error: {flagged(exc)}")
         return 2
     except LinkError as exc:    # the link could not be opened or brought up: no run to write
         say(f"caic run: stopped: {exc}")
@@ -152,7 +153,7 @@ def boards(args) -> int:
     try:
         out_dir(args.out)
     except ValueError as exc:
-        say(f"caic boards: error: {exc}")
+        say(f"caic boards: error: {flagged(exc)}")
         return 2
     STOP.check()
     # the latch's event stops the boards (their orderly shutdown), and says with which signal

@@ -6,6 +6,7 @@ import sys
 
 import numpy as np
 
+from caic.cli.parsers import flagged
 from caic.experiments import section6 as s6
 from caic.experiments.checks import check_rig_run, check_room, io_delay_default, short_run_note, supervisor_note
 from caic.experiments.metrics import metrics
@@ -52,7 +53,7 @@ def section5(args) -> int:
         doc = s5.run_and_write(period, args.duration, args.plant_step, out,
                                progress=lambda t, total: say(f"section5: {t:5.2f} / {total:g} s"))
     except ValueError as exc:
-        say(f"caic sim section5: error: {exc}")
+        say(f"caic sim section5: error: {flagged(exc)}")
         return 2
     say("section5: max|e| " + ", ".join(f"{k} s: {v:.2e} m" for k, v in doc["max_abs_e"].items()
                                          if v is not None) + f"; max|u| {doc['max_abs_u']:.1f} N")
@@ -108,7 +109,7 @@ def rig(args) -> int:
         out = out_dir(args.out or f"out/rig-{args.mode}")
         check_room(setup, sc, out)
     except (ConfigFileError, ValueError) as exc:
-        say(f"caic sim rig: error: {exc}")
+        say(f"caic sim rig: error: {flagged(exc)}")
         return 2
     err = setup.model_error if sc.model_error is None else sc.model_error
     note = short_run_note(sc.duration, setup.config.controller.period_s)
@@ -130,7 +131,7 @@ def rig(args) -> int:
     try:
         run = simulate(setup, sc, progress=lambda t, total: say(f"rig: {t:5.1f} / {total:g} s"), **link)
     except ValueError as exc:   # the plant's tables of the same file, a model the core refuses
-        say(f"caic sim rig: error: {exc}")
+        say(f"caic sim rig: error: {flagged(exc)}")
         return 2
     m = metrics(run)
     m["config"] = str(config)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import sys
 
+from caic.cli.parsers import flagged
 from caic.cli.sim import out_dir, say
 from caic.experiments import section6, study, sweeps
 from caic.experiments.outputs import fmt, fmt_range
@@ -163,7 +164,7 @@ def main(args) -> int:
             say(f"sweep: wrote {out}/runs.jsonl, stiffness.json, stiffness.png")
     except (ConfigFileError, ValueError) as exc:
         progress.end()
-        say(f"caic sweep {args.grid}: error: {exc}")
+        say(f"caic sweep {args.grid}: error: {flagged(exc)}")
         return 2
     except KeyboardInterrupt:
         progress.end()
@@ -192,7 +193,7 @@ def faults(args) -> int:
         doc = fm.matrix(config, out, args.jobs, progress)
     except (ConfigFileError, ValueError) as exc:
         progress.end()
-        say(f"caic faults: error: {exc}")
+        say(f"caic faults: error: {flagged(exc)}")
         return 2
     for r in doc["rows"]:
         named = r["check"] and f"{r['check']} on " + (f"joint {r['joint']}" if r["joint"] else f"cable {r['cable']}")

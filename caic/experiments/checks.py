@@ -15,9 +15,9 @@ TIME_RESOLUTION = 1e-6       # the time base k period_s resolves a millionth of 
 
 
 def check_io_delay(cycles: int, period_s: float) -> None:
-    """ValueError naming --io-delay for a delay line no run can hold."""
+    """ValueError naming io_delay for a delay line no run can hold."""
     if isinstance(cycles, bool) or not isinstance(cycles, int) or not 0 <= cycles <= MAX_IO_DELAY_CYCLES:
-        raise ValueError(f"--io-delay: 0 .. {MAX_IO_DELAY_CYCLES} cycles ({MAX_IO_DELAY_CYCLES * period_s:g} s at "
+        raise ValueError(f"io_delay: 0 .. {MAX_IO_DELAY_CYCLES} cycles ({MAX_IO_DELAY_CYCLES * period_s:g} s at "
                          f"the {period_s:g} s period; the delayed commands are held in memory), got {cycles}")
 
 
@@ -32,23 +32,23 @@ def check_scenario(setup: Setup, sc: Scenario) -> None:
     if sc.mode not in MODES:
         raise ValueError(f"mode: must be one of {', '.join(MODES)}, got {sc.mode!r}")
     if not (math.isfinite(sc.duration) and sc.duration > 0):
-        raise ValueError(f"--duration: must be > 0 s, got {sc.duration}")
+        raise ValueError(f"duration: must be > 0 s, got {sc.duration}")
     dt = setup.config.controller.period_s
     if sc.duration > max_duration(dt):
-        raise ValueError(f"--duration: at most {max_duration(dt):.3g} s at the {dt:g} s period (the time base "
+        raise ValueError(f"duration: at most {max_duration(dt):.3g} s at the {dt:g} s period (the time base "
                          f"k * period resolves a millionth of a period up to there), got {sc.duration:g}")
     if sc.duration < setup.config.controller.period_s:
-        raise ValueError(f"--duration: {sc.duration:g} s is shorter than one control period "
+        raise ValueError(f"duration: {sc.duration:g} s is shorter than one control period "
                          f"({setup.config.controller.period_s:g} s)")
     if sc.mode == "pid" and (sc.kbar is not None or sc.dbar is not None or sc.impedance_change):
-        raise ValueError("--kbar/--dbar/--impedance-change: the pid mode has no impedance (they set the "
+        raise ValueError("kbar/dbar/impedance_change: the pid mode has no impedance (they set the "
                          "CAIC modes' Kbar, Dbar)")
     if sc.impedance_change is not None:
         tc, kb, db, ramp = sc.impedance_change
         if not (0 <= tc < sc.duration) or not (kb > 0 and db > 0) or not 0 <= ramp <= sc.duration:
-            raise ValueError(f"--impedance-change: T in [0, duration), KBAR and DBAR > 0, RAMP in [0, duration] "
+            raise ValueError(f"impedance_change: T in [0, duration), KBAR and DBAR > 0, RAMP in [0, duration] "
                              f"(a ramp is counted in control periods); got {tc:g},{kb:g},{db:g},{ramp:g} "
-                             f"with --duration {sc.duration:g}")
+                             f"in a {sc.duration:g} s run")
 
 
 def supervisor_note(setup: Setup) -> str | None:
@@ -63,7 +63,7 @@ CSV_BYTES_PER_VALUE = 13   # a timeseries.csv value as "%.9g" and its comma, abo
 
 
 def check_room(setup: Setup, sc: Scenario, out: pathlib.Path) -> None:
-    """ValueError naming --duration when the run's files cannot fit: timeseries.csv in out and
+    """ValueError naming duration when the run's files cannot fit: timeseries.csv in out and
     the record it is written from (a temporary file, caic.runtime.Recorder) where temporary
     files go."""
     import os
@@ -81,7 +81,7 @@ def check_room(setup: Setup, sc: Scenario, out: pathlib.Path) -> None:
     for where, b in need.items():
         free = shutil.disk_usage(where).free
         if b > free:
-            raise ValueError(f"--duration: a {sc.duration:g} s run writes about {b / 1e9:.3g} GB to {where} "
+            raise ValueError(f"duration: a {sc.duration:g} s run writes about {b / 1e9:.3g} GB to {where} "
                              f"(timeseries.csv{' and the record it is written from' if b != csv_b else ''}), "
                              f"{free / 1e9:.3g} GB are free there")
 
@@ -130,8 +130,8 @@ def check_rig_run(setup: Setup, sc: Scenario, baseline: bool = False) -> None:
     if sc.push is not None:
         push_window(sc.push, sc.duration)   # a run too short to measure the push is refused
     if baseline and sc.duration <= SETTLE_S:
-        raise ValueError(f"--baseline: the model error's share is taken over t >= {SETTLE_S:g} s: "
-                         f"needs --duration > {SETTLE_S:g}, got {sc.duration:g}")
+        raise ValueError(f"baseline: the model error's share is taken over t >= {SETTLE_S:g} s: "
+                         f"needs a run longer than {SETTLE_S:g} s, got {sc.duration:g} s")
 
 
 def force_loop_warning(mode: str, link) -> str | None:

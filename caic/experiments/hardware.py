@@ -136,7 +136,7 @@ def connect(rf: RunFile, setup: section6.Setup, can_log=None, mode: str | None =
 
             from caic.drivers.serial_link import SerialLink
             if can_log:
-                raise ValueError("--can-log: the run file's link is serial, there is no CAN bus to log")
+                raise ValueError("can_log: the run file's link is serial, there is no CAN bus to log")
             m_per_count, N_per_code = cfg.m_per_count, cfg.N_per_code
             sizes = cfg.board_actuators or (n_cables,)
             if sum(sizes) != n_cables:
@@ -200,7 +200,7 @@ def run(rf: RunFile, sc: section6.Scenario, lockstep: bool, can_log=None, progre
     setup = section6.load(rf.rig_path)
     pacer = None if lockstep else Pacer(setup.config.controller.period_s)
     if sc.inject and not rf.link.emulate:
-        raise ValueError("--inject: the faults go into the emulated plant; this run file's boards are real")
+        raise ValueError("inject: the faults go into the emulated plant; this run file's boards are real")
     period_s = setup.config.controller.period_s
     bus_plan = check_bus_load(rf, period_s, status)
     with connect(rf, setup, can_log, sc.mode, own_clock=not lockstep) as conn:

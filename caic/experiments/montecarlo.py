@@ -50,13 +50,13 @@ def parse_widths(text: str | None) -> dict:
         key, _, value = part.strip().partition("=")
         unit = UNITS.get(key)
         if unit is None or not value.endswith(unit):
-            raise ValueError(f"--widths: expected R=..mm, L=..mm, phi=..deg, attach=..mm, got {part!r}")
+            raise ValueError(f"widths: expected R=..mm, L=..mm, phi=..deg, attach=..mm, got {part!r}")
         try:
             v = float(value[:-len(unit)])
         except ValueError:
-            raise ValueError(f"--widths: {part!r} is not a number in {unit}") from None
+            raise ValueError(f"widths: {part!r} is not a number in {unit}") from None
         if not (math.isfinite(v) and v >= 0):
-            raise ValueError(f"--widths: {part!r} must be finite and >= 0")
+            raise ValueError(f"widths: {part!r} must be finite and >= 0")
         widths[key] = v * 1e-3 if unit == "mm" else v
     return widths
 
@@ -134,7 +134,7 @@ def montecarlo(config: str, modes, samples: int, seed: int, duration: float, out
                widths: dict | None = None, workers: int = 0, progress=None, **on) -> dict:
     """The study; writes runs.jsonl, summary.json and montecarlo.png, returns summary.json's document."""
     if samples < 1:
-        raise ValueError(f"--samples: at least 1, got {samples}")
+        raise ValueError(f"samples: at least 1, got {samples}")
     widths = dict(TOLERANCES) if widths is None else widths
     js = jobs(config, modes, samples, seed, duration, widths)
     outcome = study.run(js, out, workers=workers, progress=progress, **on)

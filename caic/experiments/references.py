@@ -73,12 +73,12 @@ PUSH_OVERPOWER_RAD = 0.5   # [rad] a joint pushed further than this was overpowe
 
 
 def push_window(push, duration: float, window: float = PUSH_WINDOW_S) -> tuple:
-    """(start, end) of the held window a push is measured over; ValueError naming --duration
+    """(start, end) of the held window a push is measured over; ValueError naming duration
     when the run ends before the push has been held PUSH_SETTLE_S + window."""
     _, _, start, ramp = push
     need = start + ramp + PUSH_SETTLE_S + window
     if duration < need - 1e-9:
-        raise ValueError(f"--duration: {duration:g} s is too short for a stiffness: the push is at full "
+        raise ValueError(f"duration: {duration:g} s is too short for a stiffness: the push is at full "
                          f"torque from {start + ramp:g} s, and is measured over a {window:g} s window at "
                          f"least {PUSH_SETTLE_S:g} s later: needs >= {need:g} s")
     return duration - window, duration
@@ -173,18 +173,18 @@ def _push_reasons(overpowered: bool, settled: bool, mean: float, k, lo, hi) -> d
 
 
 def parse_push(text: str):
-    """'TX,TY[,START_S[,RAMP_S]]' [N m, s] -> (tx, ty, start, ramp); ValueError naming --push."""
+    """'TX,TY[,START_S[,RAMP_S]]' [N m, s] -> (tx, ty, start, ramp); ValueError naming push."""
     try:
         parts = [float(x) for x in text.split(",")]
     except ValueError:
-        raise ValueError(f"--push: expected numbers TX,TY[,START_S[,RAMP_S]] in N m and s, got {text!r}") from None
+        raise ValueError(f"push: expected numbers TX,TY[,START_S[,RAMP_S]] in N m and s, got {text!r}") from None
     if len(parts) not in (2, 3, 4) or not all(math.isfinite(x) for x in parts):
-        raise ValueError("--push: expected TX,TY[,START_S[,RAMP_S]] in N m and s")
+        raise ValueError("push: expected TX,TY[,START_S[,RAMP_S]] in N m and s")
     tx, ty = parts[:2]
     start = parts[2] if len(parts) > 2 else 10.0
     ramp = parts[3] if len(parts) > 3 else 2.0
     if start < 0 or ramp < 0:
-        raise ValueError("--push: START_S and RAMP_S must be >= 0")
+        raise ValueError("push: START_S and RAMP_S must be >= 0")
     if tx == 0 and ty == 0:   # no deflection to measure a stiffness by
-        raise ValueError(f"--push: {text}: TX and TY are both zero, no push (leave --push out for none)")
+        raise ValueError(f"push: {text}: TX and TY are both zero: a push of nothing (for no push, give none)")
     return (tx, ty, start, ramp)

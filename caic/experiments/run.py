@@ -90,7 +90,7 @@ def after_stop(rig, link, sc: Scenario, t_stop: float, dt: float, seconds: float
 
 def inject_faults(rig, texts) -> None:
     """The scenario's faults into the plant in this process (firmware_sim.inject); ValueError
-    naming --inject for a bad one."""
+    naming inject for a bad one."""
     if texts:
         faults_of = plant("inject")   # firmware_sim.inject
         Injector, parse = faults_of.Injector, faults_of.parse

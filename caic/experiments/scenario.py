@@ -37,46 +37,46 @@ class ModelError:
         allowed = {"R": ("%", ""), "L": ("%", ""), "phi": ("deg", "rad")}
         attach, seen = {}, {}
         if not any(x.strip() for x in text.split(",")):
-            raise ValueError(f"--model-error: {text!r}: no KEY=VALUE given (e.g. R=+3%,L=-3%,phi=+2deg)")
+            raise ValueError(f"model_error: {text!r}: no KEY=VALUE given (e.g. R=+3%,L=-3%,phi=+2deg)")
         items = [x.strip() for x in text.split(",")]
         if "" in items and any(items):
-            raise ValueError(f"--model-error {text!r}: an empty item (two commas, or one at an end)")
+            raise ValueError(f"model_error {text!r}: an empty item (two commas, or one at an end)")
         for item in filter(None, items):
             key, sep, raw = item.partition("=")
             key = key.strip()
             cable = key[1:].isdigit() and key[0] == "a" and int(key[1:]) >= 1
             if not sep or not (key in values or cable):
-                raise ValueError(f"--model-error: {item!r}: expected R=, L=, phi= or a1=, a2=, ... "
+                raise ValueError(f"model_error: {item!r}: expected R=, L=, phi= or a1=, a2=, ... "
                                  f"(the length offset of cable 1, 2, ...)")
             what = f"a{int(key[1:])}" if cable else key   # a01 is a1
             if what in seen:
-                raise ValueError(f"--model-error: {what} given twice ({seen[what]}, {item}): give each once")
+                raise ValueError(f"model_error: {what} given twice ({seen[what]}, {item}): give each once")
             seen[what] = item
             if cable:
                 allowed[key] = ("mm", "um", "m")
             raw = raw.strip()
             unit = next((u for u in sorted(allowed[key], key=len, reverse=True) if u and raw.endswith(u)), "")
             if unit == "" and "" not in allowed[key]:
-                raise ValueError(f"--model-error: {key} needs a unit ({' or '.join(allowed[key])}), got {raw!r}")
+                raise ValueError(f"model_error: {key} needs a unit ({' or '.join(allowed[key])}), got {raw!r}")
             try:
                 number = float(raw[:len(raw) - len(unit)] if unit else raw)
             except ValueError:
-                raise ValueError(f"--model-error: {key}: not a number: {raw!r}") from None
+                raise ValueError(f"model_error: {key}: not a number: {raw!r}") from None
             if not math.isfinite(number):
-                raise ValueError(f"--model-error: {key}: must be finite")
+                raise ValueError(f"model_error: {key}: must be finite")
             value = number * cls.UNITS[unit]
             if key in ("R", "L") and unit == "":
-                raise ValueError(f"--model-error: {key}={raw}: a relative change needs its % sign "
+                raise ValueError(f"model_error: {key}={raw}: a relative change needs its % sign "
                                  f"(e.g. {key}=+3%)")
             if key in ("R", "L") and not -0.5 <= value <= 0.5:
-                raise ValueError(f"--model-error: {key}={raw} is a change of {value * 100:+g}%: a model "
+                raise ValueError(f"model_error: {key}={raw} is a change of {value * 100:+g}%: a model "
                                  f"error of the {'disc radius' if key == 'R' else 'half-hinge length'} "
                                  f"is a study within +-50%")
             if key == "phi" and abs(value) > math.radians(60.0):
-                raise ValueError(f"--model-error: phi={raw}: within +-60 deg (half the 120 deg between a "
+                raise ValueError(f"model_error: phi={raw}: within +-60 deg (half the 120 deg between a "
                                  f"segment's cables: beyond, the model has the cables in another order)")
             if cable and abs(value) > MAX_ATTACH_M:
-                raise ValueError(f"--model-error: {key}={raw}: an attachment offset within "
+                raise ValueError(f"model_error: {key}={raw}: an attachment offset within "
                                  f"+-{MAX_ATTACH_M * 1e3:g} mm (a third of the 30 mm between the discs)")
             if cable:
                 attach[int(key[1:])] = value

@@ -177,11 +177,11 @@ def client(scheduler: str | None = None, workers: int = 0):
         raise ValueError(f"a study runs on Dask, which is not installed here: {INSTALL}") from None
     if scheduler:
         if not re.fullmatch(r"(tcp|tls)://[^\s:/]+:\d+", scheduler):
-            raise ValueError(f"--scheduler: expected tcp://HOST:PORT, got {scheduler!r}")
+            raise ValueError(f"scheduler: expected tcp://HOST:PORT, got {scheduler!r}")
         try:
             c = Client(scheduler, timeout=10)
         except OSError as exc:
-            raise ValueError(f"--scheduler: no Dask scheduler answers at {scheduler} ({exc})") from None
+            raise ValueError(f"scheduler: no Dask scheduler answers at {scheduler} ({exc})") from None
         with c:
             yield c
         return

@@ -38,9 +38,9 @@ THREE_PERCENT = ModelError(R_rel=0.03, L_rel=-0.03, phi_rad=math.radians(2.0))
 
 
 def _settles(duration: float) -> None:
-    """ValueError naming --duration for runs too short for the metrics (taken from SETTLE_S on)."""
+    """ValueError naming duration for runs too short for the metrics (taken from SETTLE_S on)."""
     if not duration > SETTLE_S + 1.0:
-        raise ValueError(f"--duration: the metrics are taken from {SETTLE_S:g} s on: a sweep's runs need "
+        raise ValueError(f"duration: the metrics are taken from {SETTLE_S:g} s on: a sweep's runs need "
                          f"more than {SETTLE_S + 1.0:g} s, got {duration:g}")
 
 
@@ -151,9 +151,9 @@ def gain(config: str, mode: str, values, duration: float, out: pathlib.Path, pat
     with, per path, the lowest value that oscillates (the onset) and the margin of the rig file's
     own value to it. `on`: study.run's scheduler, resume and report."""
     if mode not in GAIN_KEY:
-        raise ValueError(f"--mode: one of {', '.join(GAIN_KEY)}, got {mode!r}")
+        raise ValueError(f"mode: one of {', '.join(GAIN_KEY)}, got {mode!r}")
     if values is not None and (not values or any(v <= 0 for v in values)):
-        raise ValueError("--values: every value must be > 0")
+        raise ValueError("values: every value must be > 0")
     _settles(duration)
     unknown = [p for p in paths if p not in PATHS]
     if unknown:
@@ -293,9 +293,9 @@ def stiffness(config: str, modes, kbars, push: tuple, duration: float, out: path
     unpushed; writes runs.jsonl, stiffness.json and stiffness.png to out and returns the table.
     `on`: study.run's scheduler, resume and report."""
     if any(k <= 0 for k in kbars):
-        raise ValueError("--kbar: every Kbar must be > 0")
+        raise ValueError("kbar: every Kbar must be > 0")
     load(config)
-    push_window(push, duration)   # ValueError naming --duration when too short to settle
+    push_window(push, duration)   # ValueError naming duration when too short to settle
     jobs = [_job(f"{m} Kbar={k:g}", _stiffness_job, config, _stiffness_scenario(m, k, push, duration),
                  "myRIO tick", mode=m, kbar=k, push=list(push), duration=duration) for m in modes for k in kbars]
     outcome = study.run(jobs, out, workers=workers, progress=progress, **on)
