@@ -80,7 +80,7 @@ class BusDrives:
 
     WATCH_S = 0.05   # [s] the watchdog's longest sleep (a drive enabled meanwhile waits this long)
 
-    def __init__(self, rig: Rig, network: canopen.Network, node_ids=(1, 2, 3),
+    def __init__(self, rig: Rig, network: canopen.Network, *, node_ids,
                  over_current_s: float = 0.5, travel_m: float | None = None, own_clock: bool = False,
                  hold_until_detached: bool = False):
         self.rig, self.network = rig, network

@@ -26,7 +26,7 @@ def test_the_draws_are_the_seeds_and_the_widths_are_three_sigma():
     w = mc.parse_widths("R=0.6mm,phi=1deg")
     assert w == {**mc.TOLERANCES, "R": pytest.approx(0.6e-3), "phi": 1.0}
     for bad in ("R=0.6", "X=1mm", "phi=-1deg", "L=xmm"):
-        with pytest.raises(ValueError, match="--widths"):
+        with pytest.raises(ValueError, match="^widths: "):
             mc.parse_widths(bad)
 
 
@@ -48,9 +48,9 @@ def test_each_segment_draws_its_own_error_and_the_widths_may_be_a_toml_table(tmp
     for text, needle in (("[widths]\nR = 1\n", "R: not a width"), ("[widths]\nL_mm = -1\n", ">= 0"),
                          ("[other]\nR_mm = 1\n", "one table [widths]")):
         f.write_text(text)
-        with pytest.raises(ValueError, match=f"--widths: {f}.*{re.escape(needle)}"):
+        with pytest.raises(ValueError, match=f"^widths: {f}.*{re.escape(needle)}"):
             mc.parse_widths(str(f))
-    with pytest.raises(ValueError, match="--widths"):
+    with pytest.raises(ValueError, match="^widths: "):
         mc.parse_widths(str(tmp_path / "none.toml"))
 
 

@@ -14,7 +14,7 @@ def test_the_tradeoff_weights_and_the_trial_nearest_them():
     assert tn.parse_tradeoff(None) == dict.fromkeys(("tracking", "antag", "spread", "stiffness"), 1.0)
     assert tn.parse_tradeoff("tracking=3,stiffness=0")["tracking"] == 3.0
     for bad in ("track=1", "tracking", "tracking=x", "antag=-1", "tracking=0,antag=0,spread=0,stiffness=0"):
-        with pytest.raises(ValueError, match="--tradeoff"):
+        with pytest.raises(ValueError, match="^tradeoff: "):
             tn.parse_tradeoff(bad)
     # values: tracking, antag, spread (lower better), stiffness (higher better)
     front = [{"number": 0, "values": [0.01, 20.0, 3.0, 100.0]},

@@ -12,6 +12,7 @@ import pathlib
 from importlib.util import find_spec
 
 from caic.cli import CAN_LOG_SUFFIXES   # python-can's writers by suffix, named in --can-log's help
+from caic.cli.parsers import flagged
 from caic.cli.sim import clear_out, out_dir, report, say
 from caic.run_file import load_run
 from caic.drivers import LinkError
@@ -93,7 +94,7 @@ def run(args) -> int:
         out = out_dir(args.out or f"out/run-{mode}")
         check_room(section6.load(rf.rig_path), sc, out)
     except (ConfigFileError, ValueError) as exc:
-        say(f"caic run: error: {exc}")
+        say(f"caic run: error: {flagged(exc)}")
         return 2
     try:
         return _run(args, rf, mode, sc, setup, out)
@@ -118,7 +119,7 @@ def _run(args, rf, mode, sc, setup, out) -> int:
                                    progress=lambda t, total: say(f"run: {t:5.1f} / {total:g} s"),
                                    status=lambda text: say(f"run: {text}"))
     except (ConfigFileError, ValueError) as exc:
-        say(f"caic run: error: {exc}")
+        say(f"caic run: error: {flagged(exc)}")
         return 2
     except LinkError as exc:    # the link could not be opened or brought up: no run to write
         say(f"caic run: stopped: {exc}")

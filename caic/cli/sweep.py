@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import sys
 
+from caic.cli.parsers import flagged
 from caic.cli.sim import out_dir, say
 from caic.experiments import section6, study, sweeps
 from caic.experiments.outputs import fmt, fmt_range
@@ -90,7 +91,7 @@ def main(args) -> int:
         doc = GRIDS[args.grid](args, config, out, progress, on)
     except (ConfigFileError, ValueError) as exc:
         progress.end()
-        say(f"caic sweep {args.grid}: error: {exc}")
+        say(f"caic sweep {args.grid}: error: {flagged(exc)}")
         return 2
     except KeyboardInterrupt:
         progress.end()
@@ -248,7 +249,7 @@ def faults(args) -> int:
                         report=failed_job(progress))
     except (ConfigFileError, ValueError) as exc:
         progress.end()
-        say(f"caic faults: error: {exc}")
+        say(f"caic faults: error: {flagged(exc)}")
         return 2
     except KeyboardInterrupt:
         progress.end()

@@ -59,13 +59,13 @@ def parse_widths(text: str | None) -> dict:
         key, _, value = part.strip().partition("=")
         unit = UNITS.get(key)
         if unit is None or not value.endswith(unit):
-            raise ValueError(f"--widths: expected R=..mm, L=..mm, phi=..deg, attach=..mm, got {part!r}")
+            raise ValueError(f"widths: expected R=..mm, L=..mm, phi=..deg, attach=..mm, got {part!r}")
         try:
             v = float(value[:-len(unit)])
         except ValueError:
-            raise ValueError(f"--widths: {part!r} is not a number in {unit}") from None
+            raise ValueError(f"widths: {part!r} is not a number in {unit}") from None
         if not (math.isfinite(v) and v >= 0):
-            raise ValueError(f"--widths: {part!r} must be finite and >= 0")
+            raise ValueError(f"widths: {part!r} must be finite and >= 0")
         widths[key] = v * 1e-3 if unit == "mm" else v
     return widths
 
@@ -75,15 +75,15 @@ def _widths_file(path: str, widths: dict) -> dict:
     try:
         doc = load_toml(path)
     except ConfigFileError as exc:
-        raise ValueError(f"--widths: {exc}") from None
+        raise ValueError(f"widths: {exc}") from None
     table = doc.get("widths")
     if not isinstance(table, dict) or set(doc) != {"widths"}:
-        raise ValueError(f"--widths: {path}: expected one table [widths] with {', '.join(TOML_KEYS)}")
+        raise ValueError(f"widths: {path}: expected one table [widths] with {', '.join(TOML_KEYS)}")
     for key, value in table.items():
         if key not in TOML_KEYS:
-            raise ValueError(f"--widths: {path}: [widths] {key}: not a width (one of {', '.join(TOML_KEYS)})")
+            raise ValueError(f"widths: {path}: [widths] {key}: not a width (one of {', '.join(TOML_KEYS)})")
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-            raise ValueError(f"--widths: {path}: [widths] {key}: a finite number >= 0, got {value!r}")
+            raise ValueError(f"widths: {path}: [widths] {key}: a finite number >= 0, got {value!r}")
         name = TOML_KEYS[key]
         widths[name] = value * 1e-3 if UNITS[name] == "mm" else float(value)
     return widths
@@ -163,7 +163,7 @@ def montecarlo(config: str, modes, samples: int, seed: int, duration: float, out
                widths: dict | None = None, workers: int = 0, progress=None, **on) -> dict:
     """The study; writes runs.jsonl, summary.json and montecarlo.png, returns summary.json's document."""
     if samples < 1:
-        raise ValueError(f"--samples: at least 1, got {samples}")
+        raise ValueError(f"samples: at least 1, got {samples}")
     widths = dict(TOLERANCES) if widths is None else widths
     js = jobs(config, modes, samples, seed, duration, widths)
     outcome = study.run(js, out, workers=workers, progress=progress, **on)

@@ -71,16 +71,16 @@ def parse_tradeoff(text: str | None) -> dict:
             continue
         key, sep, value = part.strip().partition("=")
         if key not in w or not sep:
-            raise ValueError(f"--tradeoff: expected NAME=WEIGHT with NAME one of {', '.join(names)}, got {part!r}")
+            raise ValueError(f"tradeoff: expected NAME=WEIGHT with NAME one of {', '.join(names)}, got {part!r}")
         try:
             v = float(value)
         except ValueError:
-            raise ValueError(f"--tradeoff: {part!r}: the weight is not a number") from None
+            raise ValueError(f"tradeoff: {part!r}: the weight is not a number") from None
         if not (math.isfinite(v) and v >= 0):
-            raise ValueError(f"--tradeoff: {part!r}: a weight must be finite and >= 0")
+            raise ValueError(f"tradeoff: {part!r}: a weight must be finite and >= 0")
         w[key] = v
     if not any(w.values()):
-        raise ValueError("--tradeoff: every weight is 0: nothing to trade")
+        raise ValueError("tradeoff: every weight is 0: nothing to trade")
     return w
 
 
@@ -209,8 +209,8 @@ def _open_study(optuna, out: pathlib.Path, settings: dict, resume: bool):
         s.set_user_attr("settings", settings)
     elif had != settings:
         diff = ", ".join(f"{k} {had.get(k)!r} there, {settings[k]!r} here" for k in settings if had.get(k) != settings[k])
-        raise ValueError(f"--resume: {out}'s study was started otherwise ({diff}): leave --resume out to "
-                         f"start it anew, or give its settings")
+        raise ValueError(f"resume: {out}'s study was started otherwise ({diff}): start it anew (without "
+                         f"resuming), or give its settings")
     return s
 
 
@@ -220,11 +220,11 @@ def tune(config: str, mode: str, trials: int, seed: int, duration: float, out: p
     """The study; writes runs.jsonl, optuna.journal, tune.json and tune.png to out, returns
     tune.json's document."""
     if mode not in MODES:
-        raise ValueError(f"--mode: one of {', '.join(MODES)}, got {mode!r}")
+        raise ValueError(f"mode: one of {', '.join(MODES)}, got {mode!r}")
     if trials < 1:
-        raise ValueError(f"--trials: at least 1, got {trials}")
+        raise ValueError(f"trials: at least 1, got {trials}")
     if batch < 1:
-        raise ValueError(f"--batch: at least 1, got {batch}")
+        raise ValueError(f"batch: at least 1, got {batch}")
     _settles(duration)
     push_window(push, push_duration(push))
     tradeoff = parse_tradeoff(None) if tradeoff is None else tradeoff
