@@ -105,11 +105,14 @@ m4f-stack: $(BUILD)/arm/bench_m4f.elf
 
 # where the step's instructions go: a function-level profile of caic_ctl_step's scenario at
 # PROF_M cables (bench/prof_m4f.c under qemu -singlestep -d exec, bench/m4f_profile.py)
+# (PROF_SETUP: the scenario's setup, ctl_setup or ctl_setup_full, ctl_setup_shipped, ctl_setup_shipped_ff)
 PROF_M ?= 30
-$(BUILD)/arm/prof_m4f_$(PROF_M).elf: $(ARM_OBJ) bench/prof_m4f.c bench/scenario_ctl.h arm/startup.c arm/mps2.ld $(HDRS)
-	$(ARM_CC) $(WARN) -Wno-unused-function -Wdouble-promotion $(ARM_FLAGS) -O2 -DPROF_M=$(PROF_M) $(CPPFLAGS) \
-	    --specs=rdimon.specs -T arm/mps2.ld -o $@ arm/startup.c bench/prof_m4f.c $(ARM_OBJ) -lm
-m4f-profile: $(BUILD)/arm/prof_m4f_$(PROF_M).elf
+PROF_SETUP ?= ctl_setup
+$(BUILD)/arm/prof_m4f_$(PROF_SETUP)_$(PROF_M).elf: $(ARM_OBJ) bench/prof_m4f.c bench/scenario_ctl.h arm/startup.c arm/mps2.ld $(HDRS)
+	$(ARM_CC) $(WARN) -Wno-unused-function -Wdouble-promotion $(ARM_FLAGS) -O2 -DPROF_M=$(PROF_M) \
+	    -DPROF_SETUP=$(PROF_SETUP) $(CPPFLAGS) --specs=rdimon.specs -T arm/mps2.ld -o $@ arm/startup.c \
+	    bench/prof_m4f.c $(ARM_OBJ) -lm
+m4f-profile: $(BUILD)/arm/prof_m4f_$(PROF_SETUP)_$(PROF_M).elf
 	@$(PYTHON) bench/m4f_profile.py --elf $< --qemu $(QEMU) --nm $(ARM_CC:gcc=nm)
 
 cross: $(BUILD)/arm/tests.elf $(BUILD)/arm/bench_m4f.elf $(BUILD)/arm/pil.elf $(BUILD)/arm/pil_trig.elf

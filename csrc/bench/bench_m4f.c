@@ -97,8 +97,15 @@ int main(void)
                count(ctl_setup, ctl_run, ms[i]));
         printf("m4f ctl_step_full m=%u instructions_per_cycle=%.0f\n", (unsigned)ms[i],
                count(ctl_setup_full, ctl_run, ms[i]));
+        printf("m4f ctl_step_shipped m=%u instructions_per_cycle=%.0f\n", (unsigned)ms[i],
+               count(ctl_setup_shipped, ctl_run, ms[i]));
+        printf("m4f ctl_step_shipped_ff m=%u instructions_per_cycle=%.0f\n", (unsigned)ms[i],
+               count(ctl_setup_shipped_ff, ctl_run, ms[i]));
         printf("m4f ctl_step m=%u stack_bytes=%ld\n", (unsigned)ms[i], stack_of(ctl_setup, ms[i]));
         printf("m4f ctl_step_full m=%u stack_bytes=%ld\n", (unsigned)ms[i], stack_of(ctl_setup_full, ms[i]));
+        printf("m4f ctl_step_shipped m=%u stack_bytes=%ld\n", (unsigned)ms[i], stack_of(ctl_setup_shipped, ms[i]));
+        printf("m4f ctl_step_shipped_ff m=%u stack_bytes=%ld\n", (unsigned)ms[i],
+               stack_of(ctl_setup_shipped_ff, ms[i]));
     }
     return 0;
 }

@@ -10,6 +10,9 @@
 #ifndef PROF_M
 #define PROF_M 30
 #endif
+#ifndef PROF_SETUP
+#define PROF_SETUP ctl_setup   /* or ctl_setup_full, ctl_setup_shipped, ctl_setup_shipped_ff */
+#endif
 #define STEPS 4L
 
 __attribute__((noinline)) void prof_begin(void);
@@ -20,7 +23,7 @@ __attribute__((noinline)) void prof_end(void) { __asm volatile("" ::: "memory");
 int main(void)
 {
     int rc;
-    if (ctl_setup(PROF_M) != 0 || ctl_run(8) != 0) {
+    if (PROF_SETUP(PROF_M) != 0 || ctl_run(8) != 0) {
         printf("prof: setup failed\n");
         return 1;
     }

@@ -64,7 +64,13 @@ static int32_t sk_counts[CAIC_CTL_MAX];
 static caic_real sk_T[CAIC_CTL_MAX];
 static caic_ctl_in sk_in;
 
-static int ctl_setup_fit(size_t m, uint8_t fit)
+/* the scenario's flags beyond the per-segment fit */
+#define SK_FULL 1u      /* the whole normal equations (caic_kin_fit) */
+#define SK_NOW 2u       /* statics_now: the statics residual at this cycle's fitted pose */
+#define SK_HOLES 4u     /* the guide holes' capstan band, hole_mu 0.15 (caic2dof.toml's hole_friction) */
+#define SK_FF 8u        /* statics_ff: T_nom carries the statics at theta_d (snake10.toml's tension preset) */
+
+static int ctl_setup_fit(size_t m, unsigned flags)
 {
     caic_ctl_cfg c;
     size_t i, n_seg = m / 3u;
@@ -106,7 +112,10 @@ static int ctl_setup_fit(size_t m, uint8_t fit)
         c.statics.disc_com_m[i] = CAIC_R(0.005); c.statics.cross_mass_kg[i] = CAIC_R(0.01);
     }
     c.sup.dt_s = CAIC_R(0.01);
-    c.fit_method = fit;
+    c.fit_method = (flags & SK_FULL) != 0u ? CAIC_CTL_FIT_FULL : CAIC_CTL_FIT_SEG;
+    c.statics_now = (uint8_t)((flags & SK_NOW) != 0u);
+    c.hole_mu = (flags & SK_HOLES) != 0u ? CAIC_R(0.15) : CAIC_R(0.0);
+    c.statics_ff = (uint8_t)((flags & SK_FF) != 0u);
     c.fit_iterations = 1u;
     c.traj = CAIC_CTL_WAVE;
     c.period_s = CAIC_R(4.0); c.amplitude1_rad = CAIC_R(0.2); c.amplitude2_rad = CAIC_R(0.1);
@@ -119,8 +128,13 @@ static int ctl_setup_fit(size_t m, uint8_t fit)
     return caic_ctl_step(&sk_ctl, &sk_in, &sk_out) == CAIC_OK && sk_out.phase == CAIC_CTL_CALIBRATE ? 0 : 2;
 }
 
-static int ctl_setup(size_t m) { return ctl_setup_fit(m, CAIC_CTL_FIT_SEG); }
-static int ctl_setup_full(size_t m) { return ctl_setup_fit(m, CAIC_CTL_FIT_FULL); }
+static int ctl_setup(size_t m) { return ctl_setup_fit(m, 0u); }
+static int ctl_setup_full(size_t m) { return ctl_setup_fit(m, SK_FULL); }
+/* what the shipped rig files run (caic.experiments.section6.controller on every supervised rig):
+ * the full fit, the statics residual at this cycle's pose, the holes' capstan band */
+static int ctl_setup_shipped(size_t m) { return ctl_setup_fit(m, SK_FULL | SK_NOW | SK_HOLES); }
+/* and snake10.toml's tension preset, whose T_nom carries the statics at theta_d */
+static int ctl_setup_shipped_ff(size_t m) { return ctl_setup_fit(m, SK_FULL | SK_NOW | SK_HOLES | SK_FF); }
 
 static int ctl_run(long steps)
 {

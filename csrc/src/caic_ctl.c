@@ -316,9 +316,16 @@ static int pose_fit(caic_ctl *s, const caic_real *l)
     size_t i;
     caic_status st;
     for (i = 0; i < s->m; ++i) lm[i] = l[i] - s->cfg.offset_m[i];
-    st = s->cfg.fit_method == CAIC_CTL_FIT_FULL
-             ? caic_kin_fit(&s->chain, lm, s->cfg.fit_iterations, s->theta, s->fit_r, &s->fw)
-             : caic_kin_fit_seg(&s->chain, lm, s->cfg.fit_iterations, s->theta, s->fit_r, &s->fw);
+    if (s->fw_at_theta) {   /* the last statics check evaluated this pose: its pass is the fit's first */
+        st = s->cfg.fit_method == CAIC_CTL_FIT_FULL
+                 ? caic_kin_fit_given(&s->chain, lm, s->cfg.fit_iterations, s->theta, s->fit_r, &s->fw)
+                 : caic_kin_fit_seg_given(&s->chain, lm, s->cfg.fit_iterations, s->theta, s->fit_r, &s->fw);
+    } else {
+        st = s->cfg.fit_method == CAIC_CTL_FIT_FULL
+                 ? caic_kin_fit(&s->chain, lm, s->cfg.fit_iterations, s->theta, s->fit_r, &s->fw)
+                 : caic_kin_fit_seg(&s->chain, lm, s->cfg.fit_iterations, s->theta, s->fit_r, &s->fw);
+    }
+    s->fw_at_theta = 0u;   /* the fit's work holds its own values now */
     return st == CAIC_OK && s->cfg.calibrate;
 }
 
@@ -356,16 +363,17 @@ static int statics_residual(caic_ctl *s, const caic_real *th, const caic_real *T
 /* the statics check's residual after this cycle's fit (fitted: it ran, calibrated); th0: the
  * estimate the fit started from. One step a cycle: the fit's Jacobian is J(th0), the last cycle's
  * pose, so the residual is the last cycle's (its tensions kept), exactly. More steps, or statics_now:
- * a Jacobian at this cycle's pose. 1: out->statics_r given */
+ * a Jacobian at this cycle's pose, with the lengths there, which the next cycle's fit starts from
+ * (pose_fit: one pass over the chain a cycle for both). 1: out->statics_r given */
 static int statics_check(caic_ctl *s, int fitted, const caic_real *th0, const caic_real *T, caic_ctl_out *out)
 {
     int given = 0;
     size_t i;
     if (fitted && s->cfg.fit_iterations == 1u && !s->cfg.statics_now) {
         given = s->st_valid && statics_residual(s, th0, s->st_T, out->statics_r);
-    } else if (fitted) {
-        given = caic_kin_jacobian(&s->chain, s->theta, s->fw.J) == CAIC_OK
-                && statics_residual(s, s->theta, T, out->statics_r);
+    } else if (fitted) {   /* the lengths too: the next cycle's fit starts from this pose */
+        s->fw_at_theta = (uint8_t)(caic_kin_lengths_jacobian(&s->chain, s->theta, s->fw.e, s->fw.J) == CAIC_OK);
+        given = s->fw_at_theta && statics_residual(s, s->theta, T, out->statics_r);
     }
     for (i = 0; i < s->m; ++i) s->st_T[i] = T[i];
     s->st_valid = (uint8_t)(fitted != 0);
@@ -466,7 +474,8 @@ static caic_status design_inputs(caic_ctl *s, const caic_real *th, caic_ctl_out 
     }
     return caic_kin_motion_space(&s->chain, th, s->cfg.statics_ff ? tau : NULL,
                                  s->cfg.statics_ff ? s->cfg.preload_N : NULL,
-                                 s->cfg.statics_ff ? out->T_ff_N : NULL, s->cfg.projector ? s->P : NULL, &s->fw);
+                                 s->cfg.statics_ff ? out->T_ff_N : NULL, s->cfg.projector ? s->P : NULL,
+                                 &s->fw_design);
 }
 
 /* the CAIC law (the coordinator) on the measured and desired lengths and rates; e, edot: scratch */

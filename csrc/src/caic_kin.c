@@ -189,6 +189,11 @@ caic_status caic_kin_init(caic_kin_chain *c, const caic_kin_segment *segs, size_
         cs[4] = -HALF * c0 + SIN_2PI_3 * s0;
         cs[5] = -SIN_2PI_3 * c0 - HALF * s0;
     }
+    for (j = 0; j < 3u * n_seg; ++j) {   /* as caic_kin_hole_bends computed them each call */
+        const caic_real phi = c->seg[j / 3u].phi_rad + CAIC_R(6.283185307179586) * (caic_real)(j % 3u) / CAIC_R(3.0);
+        c->cs_hole[j][0] = CAIC_COS(phi);
+        c->cs_hole[j][1] = CAIC_SIN(phi);
+    }
     return CAIC_OK;
 }
 
@@ -221,6 +226,16 @@ caic_status caic_kin_jacobian(const caic_kin_chain *c, const caic_real *theta, c
     if (J == NULL) return CAIC_ERR_NULL;
     local_pass(c, theta, NULL, NULL, NULL, J);
     return finite_out(J, 3u * c->n_seg * 2u * c->n_seg);
+}
+
+caic_status caic_kin_lengths_jacobian(const caic_kin_chain *c, const caic_real *theta, caic_real *l, caic_real *J)
+{
+    caic_status st = check_chain(c, theta, c != NULL ? 2u * c->n_seg : 0u);
+    if (st != CAIC_OK) return st;
+    if (l == NULL || J == NULL) return CAIC_ERR_NULL;
+    local_pass(c, theta, NULL, l, NULL, J);
+    st = finite_out(l, 3u * c->n_seg);
+    return st != CAIC_OK ? st : finite_out(J, 3u * c->n_seg * 2u * c->n_seg);
 }
 
 /* The Cholesky factor of symmetric positive definite N (n x n, row-major, its lower triangle
@@ -302,8 +317,9 @@ static caic_status fit_args(const caic_kin_chain *c, const caic_real *l_m, unsig
     return CAIC_OK;
 }
 
-caic_status caic_kin_fit(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
-                         caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w)
+/* given: w->e and w->J hold the lengths and the Jacobian at theta (the first pass not made) */
+static caic_status fit_full(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
+                            caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w, int given)
 {
     size_t nj, nc, i, j;
     unsigned it;
@@ -313,7 +329,7 @@ caic_status caic_kin_fit(const caic_kin_chain *c, const caic_real *l_m, unsigned
     nc = 3u * c->n_seg;
     for (j = 0; j < nj; ++j) w->theta[j] = theta[j];
     for (it = 0; it < iterations; ++it) {
-        local_pass(c, w->theta, NULL, w->e, NULL, w->J);
+        if (it != 0u || !given) local_pass(c, w->theta, NULL, w->e, NULL, w->J);
         for (i = 0; i < nc; ++i) w->e[i] = l_m[i] - w->e[i];
         normal_equations(w->J, w->e, nc, nj, w->N, w->step);
         if (!cholesky_factor(w->N, nj)) return CAIC_ERR_SINGULAR;
@@ -333,6 +349,18 @@ caic_status caic_kin_fit(const caic_kin_chain *c, const caic_real *l_m, unsigned
     }
     for (j = 0; j < nj; ++j) theta[j] = w->theta[j];
     return CAIC_OK;
+}
+
+caic_status caic_kin_fit(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
+                         caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w)
+{
+    return fit_full(c, l_m, iterations, theta, residual_m, w, 0);
+}
+
+caic_status caic_kin_fit_given(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
+                               caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w)
+{
+    return fit_full(c, l_m, iterations, theta, residual_m, w, 1);
 }
 
 caic_status caic_kin_static_torques(const caic_kin_chain *c, const caic_kin_statics *m,
@@ -450,20 +478,19 @@ caic_status caic_kin_hole_bends(const caic_kin_chain *c, const caic_real *theta,
     if (st != CAIC_OK) return st;
     n = c->n_seg;
     for (cab = 0; cab < 3u * n; ++cab) {
-        const caic_real phi = c->seg[cab / 3u].phi_rad + CAIC_R(6.283185307179586) * (caic_real)(cab % 3u) / CAIC_R(3.0);
-        const caic_real hole[3] = {CAIC_COS(phi), CAIC_SIN(phi), CAIC_R(0.0)};
+        const caic_real hole[3] = {c->cs_hole[cab][0], c->cs_hole[cab][1], CAIC_R(0.0)};
         caic_real p[3], u[3] = {CAIC_R(0.0), CAIC_R(0.0), CAIC_R(1.0)}, sum = CAIC_R(0.0);
+        caic_real nu = CAIC_R(1.0);   /* |u|: the axis', then the last run's (its nv) */
         s = cab / 3u;
         for (a = 0; a < 3; ++a) p[a] = c->seg[0].R_m * hole[a];
         for (k = 0; k <= s; ++k) {   /* the run from the last hole to disc k's */
             const caic_real *m = T + 16u * k, R = c->seg[k + 1u < n ? k + 1u : n - 1u].R_m;
-            caic_real q[3], v[3], dot, nu, nv, cs;
+            caic_real q[3], v[3], dot, nv, cs;
             for (a = 0; a < 3; ++a) {
                 q[a] = m[4 * a] * (R * hole[0]) + m[4 * a + 1] * (R * hole[1]) + m[4 * a + 2] * (R * hole[2]) + m[4 * a + 3];
                 v[a] = q[a] - p[a];
             }
             dot = u[0] * v[0] + u[1] * v[1] + u[2] * v[2];
-            nu = CAIC_SQRT(u[0] * u[0] + u[1] * u[1] + u[2] * u[2]);
             nv = CAIC_SQRT(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
             cs = dot / (nu * nv);
             cs = cs < CAIC_R(-1.0) ? CAIC_R(-1.0) : (cs > CAIC_R(1.0) ? CAIC_R(1.0) : cs);
@@ -472,6 +499,7 @@ caic_status caic_kin_hole_bends(const caic_kin_chain *c, const caic_real *theta,
                 p[a] = q[a];
                 u[a] = v[a];
             }
+            nu = nv;
         }
         bend[cab] = sum;
     }
@@ -484,8 +512,8 @@ caic_status caic_kin_hole_bends(const caic_kin_chain *c, const caic_real *theta,
  * t < s of J_st step_t, through its 2 x 2 normal equations. Each segment's redundant direction
  * stays in its own residual. O(Jacobian entries) a step, where the whole normal equations are
  * O(joints^3). */
-caic_status caic_kin_fit_seg(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
-                             caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w)
+static caic_status fit_seg(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
+                           caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w, int given)
 {
     size_t nj, nc, i, j, s;
     unsigned it;
@@ -496,7 +524,7 @@ caic_status caic_kin_fit_seg(const caic_kin_chain *c, const caic_real *l_m, unsi
     nc = 3u * c->n_seg;
     for (j = 0; j < nj; ++j) w->theta[j] = theta[j];
     for (it = 0; it < iterations; ++it) {
-        local_pass(c, w->theta, NULL, w->e, NULL, w->J);
+        if (it != 0u || !given) local_pass(c, w->theta, NULL, w->e, NULL, w->J);
         for (i = 0; i < nc; ++i) w->e[i] = l_m[i] - w->e[i];
         for (s = 0; s < c->n_seg; ++s) {
             caic_real a = CAIC_R(0.0), b = CAIC_R(0.0), d = CAIC_R(0.0), g0 = CAIC_R(0.0), g1 = CAIC_R(0.0), det;
@@ -534,4 +562,16 @@ caic_status caic_kin_fit_seg(const caic_kin_chain *c, const caic_real *l_m, unsi
     }
     for (j = 0; j < nj; ++j) theta[j] = w->theta[j];
     return CAIC_OK;
+}
+
+caic_status caic_kin_fit_seg(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
+                             caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w)
+{
+    return fit_seg(c, l_m, iterations, theta, residual_m, w, 0);
+}
+
+caic_status caic_kin_fit_seg_given(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
+                                   caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w)
+{
+    return fit_seg(c, l_m, iterations, theta, residual_m, w, 1);
 }

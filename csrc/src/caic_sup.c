@@ -181,6 +181,18 @@ static void evaluate(const caic_sup *s, const caic_sup_in *in, const caic_sup_sl
     }
 }
 
+/* 1 when some entry of a check's row of conditions is set (the row read a word at a time: past
+   the check's extent the row is 0 from evaluate's memset) */
+typedef char caic_sup_rows_in_words[CAIC_SUP_MAX % 4u == 0u ? 1 : -1];
+static int any_hit(const uint8_t *row)
+{
+    uint32_t w[CAIC_SUP_MAX / 4u], z = 0u;
+    size_t k;
+    memcpy(w, row, sizeof w);
+    for (k = 0; k < CAIC_SUP_MAX / 4u; ++k) z |= w[k];
+    return z != 0u;
+}
+
 static size_t extent(const caic_sup *s, int check)
 {
     if (check == CAIC_SUP_JOINT_RANGE || check == CAIC_SUP_STATICS) return s->n_joints;
@@ -212,7 +224,7 @@ caic_status caic_sup_step(caic_sup *s, const caic_sup_in *in, caic_sup_out *out)
 {
     conditions c;
     caic_sup_slot *last, *next;
-    uint32_t active = 0u;
+    uint32_t active = 0u, stale;
     caic_sup_state state;
     size_t i;
     int check, cause_check = -1, cause_index = -1;
@@ -225,15 +237,25 @@ caic_status caic_sup_step(caic_sup *s, const caic_sup_in *in, caic_sup_out *out)
     next = &s->slot[s->cur ^ 1u];
     evaluate(s, in, last, next, &c);
     state = s->state;
+    stale = next->counting;   /* the rows of the slot's last use that hold a count */
+    next->counting = 0u;
     for (check = 0; check < CAIC_SUP_N_CHECKS; ++check) {
         const caic_sup_rule r = s->cfg.rule[check];
         const size_t n_of = extent(s, check);   /* counters past it stay 0 from init */
+        if (r.reaction == CAIC_SUP_OFF || !any_hit(c.hit[check])) {
+            /* nothing counts: the row all 0, written only where the slot holds a count */
+            if (stale & (1u << check)) {
+                for (i = 0; i < n_of; ++i) next->count[check][i] = 0u;
+            }
+            continue;
+        }
         for (i = 0; i < n_of; ++i) {
             uint16_t n = 0u;
-            if (r.reaction != CAIC_SUP_OFF && c.hit[check][i]) {
+            if (c.hit[check][i]) {
                 n = (uint16_t)(last->count[check][i] < UINT16_MAX ? last->count[check][i] + 1u : UINT16_MAX);
             }
             next->count[check][i] = n;
+            if (n != 0u) next->counting |= 1u << check;
             if (n != 0u && n >= (r.debounce == 0u ? 1u : r.debounce)) {
                 active |= 1u << check;
                 if (s->first_check < 0) {
@@ -304,6 +326,7 @@ caic_status caic_sup_reset(caic_sup *s, const caic_sup_in *in)
     s->cause_check = -1;
     s->cause_index = -1;
     memset(s->slot[s->cur].count, 0, sizeof s->slot[s->cur].count);
+    s->slot[s->cur].counting = 0u;
     return CAIC_OK;
 }
 

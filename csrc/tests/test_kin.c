@@ -399,7 +399,41 @@ static void a_refused_segment_fit_leaves_the_estimate(ctest *t)
     CHECK(t, th[0] == CAIC_R(0.1) && th[1] == CAIC_R(0.2) && r[0] == CAIC_R(7.0) && r[2] == CAIC_R(7.0));
 }
 
+/* one pass for lengths and Jacobian gives what the two calls give; and the fits started from that
+ * pass (w->e, w->J at theta) give the fits' results bit for bit, for one step and for three */
+static void a_fit_given_the_pass_at_its_start_is_the_same_fit_bit_for_bit(ctest *t)
+{
+    static caic_kin_fit_work w, wg;
+    static caic_real J[15 * 10], Jg[15 * 10];
+    caic_kin_chain c;
+    caic_kin_segment five[5];
+    caic_real truth[10], th0[10], th[10], thg[10], l[15], lg[15], lm[15], r[15], rg[15];
+    unsigned it, full;
+    int i;
+    five_segments(five, truth);
+    CHECK(t, caic_kin_init(&c, five, 5u) == CAIC_OK);
+    CHECK(t, caic_kin_lengths(&c, truth, lm) == CAIC_OK);
+    for (i = 0; i < 10; ++i) th0[i] = truth[i] * CAIC_R(0.8) + CAIC_R(0.01);
+    CHECK(t, caic_kin_lengths(&c, th0, l) == CAIC_OK);
+    CHECK(t, caic_kin_jacobian(&c, th0, J) == CAIC_OK);
+    CHECK(t, caic_kin_lengths_jacobian(&c, th0, lg, Jg) == CAIC_OK);
+    CHECK(t, memcmp(l, lg, sizeof l) == 0 && memcmp(J, Jg, sizeof J) == 0);
+    CHECK(t, caic_kin_lengths_jacobian(&c, th0, NULL, Jg) == CAIC_ERR_NULL);
+    for (full = 0; full < 2u; ++full) {
+        for (it = 1; it <= 3u; it += 2u) {
+            memcpy(th, th0, sizeof th);
+            memcpy(thg, th0, sizeof thg);
+            CHECK(t, (full ? caic_kin_fit(&c, lm, it, th, r, &w) : caic_kin_fit_seg(&c, lm, it, th, r, &w)) == CAIC_OK);
+            CHECK(t, caic_kin_lengths_jacobian(&c, thg, wg.e, wg.J) == CAIC_OK);
+            CHECK(t, (full ? caic_kin_fit_given(&c, lm, it, thg, rg, &wg)
+                           : caic_kin_fit_seg_given(&c, lm, it, thg, rg, &wg)) == CAIC_OK);
+            CHECK(t, memcmp(th, thg, sizeof th) == 0 && memcmp(r, rg, sizeof r) == 0);
+        }
+    }
+}
+
 const ctest_case kin_cases[] = {
+    {"a_fit_given_the_pass_at_its_start_is_the_same_fit_bit_for_bit", a_fit_given_the_pass_at_its_start_is_the_same_fit_bit_for_bit},
     {"lengths_are_the_runs_between_the_holes_of_the_chained_frames", lengths_are_the_runs_between_the_holes_of_the_chained_frames},
     {"the_one_pass_jacobian_is_the_central_difference_of_the_lengths", the_one_pass_jacobian_is_the_central_difference_of_the_lengths},
     {"the_segment_fit_recovers_a_known_pose_and_keeps_what_no_pose_explains", the_segment_fit_recovers_a_known_pose_and_keeps_what_no_pose_explains},

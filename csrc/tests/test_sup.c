@@ -80,6 +80,29 @@ static void over_tension_debounces_then_holds_and_stays_latched(ctest *t)
     CHECK(t, out.state == CAIC_SUP_RUN && out.latched == 0u && out.first_check == -1);
 }
 
+/* a count runs only over consecutive cycles: over-tension for 2 cycles, a quiet cycle, 2 more, a
+ * quiet one (each slot's counters then held a count, and must read 0), 2 more: never the 3 its
+ * debounce asks; then 3 in a row: HOLD */
+static void a_quiet_cycle_starts_the_debounce_again(ctest *t)
+{
+    static caic_sup s;
+    caic_sup_cfg c = base_cfg();
+    const caic_real hot[3] = {CAIC_R(100.0), CAIC_R(500.0), CAIC_R(100.0)};
+    const caic_real ok[3] = {CAIC_R(100.0), CAIC_R(100.0), CAIC_R(100.0)};
+    const caic_real l[3] = {CAIC_R(0.03), CAIC_R(0.03), CAIC_R(0.03)};
+    const int hot_at[12] = {1, 1, 0, 1, 1, 0, 1, 1, 0, 1, 1, 1};
+    caic_sup_out out;
+    caic_sup_in in;
+    int k;
+    memset(&out, 0, sizeof out);
+    CHECK(t, caic_sup_init(&s, &c, 3u, 2u, pre, NULL, 0u) == CAIC_OK);
+    for (k = 0; k < 12; ++k) {
+        in = input(hot_at[k] ? hot : ok, l, NULL);
+        CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK);
+        CHECK(t, out.state == (k == 11 ? CAIC_SUP_HOLD : CAIC_SUP_RUN));
+    }
+}
+
 static void a_reset_is_refused_while_the_cause_holds_and_stop_never_goes_back(ctest *t)
 {
     static caic_sup s;
@@ -390,6 +413,7 @@ static void a_drive_asked_for_torque_whose_encoder_stands_still_is_not_following
 }
 
 const ctest_case sup_cases[] = {
+    {"a_quiet_cycle_starts_the_debounce_again", a_quiet_cycle_starts_the_debounce_again},
     {"a_reading_that_holds_its_code_while_the_nut_travels_is_stuck", a_reading_that_holds_its_code_while_the_nut_travels_is_stuck},
     {"a_drive_asked_for_torque_whose_encoder_stands_still_is_not_following", a_drive_asked_for_torque_whose_encoder_stands_still_is_not_following},
     {"tensions_that_carry_no_statics_are_seen", tensions_that_carry_no_statics_are_seen},

@@ -238,7 +238,8 @@ typedef struct {
     caic_sup sup;
     caic_pid tl;                              /**< the pretension and HOLD tension loop */
     caic_pid_slot tl_buf[2 * CAIC_CTL_MAX];
-    caic_kin_fit_work fw;
+    caic_kin_fit_work fw;                     /**< the pose fit's and the statics check's work */
+    caic_kin_fit_work fw_design;              /**< the design inputs' (T_ff, P at theta_d) */
     caic_real l_cal[CAIC_CTL_MAX];
     int32_t counts0[CAIC_CTL_MAX];
     int32_t counts_stop[CAIC_CTL_MAX];
@@ -259,6 +260,7 @@ typedef struct {
     caic_real poses[16 * CAIC_KIN_MAX_SEG];   /**< the capstan band's work: the discs' frames */
     caic_real bend[CAIC_CTL_MAX];             /**< and each cable's bend over its holes */
     uint8_t st_valid;                         /**< the last cycle's pose was fitted */
+    uint8_t fw_at_theta;                      /**< fw.e and fw.J hold the lengths and Jacobian at theta */
 } caic_ctl;
 
 /** Check a whole config; the status names the first bad field (CAIC_ERR_CTL_*, or the

@@ -33,6 +33,7 @@ typedef struct {
     size_t n_seg;
     caic_kin_segment seg[CAIC_KIN_MAX_SEG];
     caic_real cs_cable[3 * CAIC_KIN_MAX_SEG][2];   /**< derived at init: cos and sin of each cable's angle */
+    caic_real cs_hole[3 * CAIC_KIN_MAX_SEG][2];    /**< derived at init: caic_kin_hole_bends' hole directions */
 } caic_kin_chain;
 
 /* Every function below returns CAIC_ERR_NONFINITE for a NaN or infinite input (nothing written)
@@ -51,6 +52,10 @@ caic_status caic_kin_rates(const caic_kin_chain *c, const caic_real *theta,
 
 /** The Jacobian J = dl/dtheta, row-major (3*n_seg) x (2*n_seg) [m/rad]. */
 caic_status caic_kin_jacobian(const caic_kin_chain *c, const caic_real *theta, caic_real *J);
+
+/** Lengths l[3*n_seg] and the Jacobian J at theta from one pass over the chain: the values
+ * caic_kin_lengths and caic_kin_jacobian give, and those the pose fits compute at their start. */
+caic_status caic_kin_lengths_jacobian(const caic_kin_chain *c, const caic_real *theta, caic_real *l, caic_real *J);
 
 /** Work memory of caic_kin_fit for the largest chain (caller-owned: a static on a target). */
 typedef struct {
@@ -89,6 +94,17 @@ caic_status caic_kin_fit(const caic_kin_chain *c, const caic_real *l_m, unsigned
  */
 caic_status caic_kin_fit_seg(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
                              caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w);
+
+/**
+ * caic_kin_fit and caic_kin_fit_seg where w->e and w->J already hold the lengths and the Jacobian
+ * at theta (caic_kin_lengths_jacobian(c, theta, w->e, w->J), theta as passed here): the first
+ * step's pass over the chain is not made again, and the result is the same, bit for bit. A
+ * controller that evaluated this pose after the last cycle's fit (its statics check) saves a pass.
+ */
+caic_status caic_kin_fit_given(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
+                               caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w);
+caic_status caic_kin_fit_seg_given(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
+                                   caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w);
 
 /** The controller's statics model of a chain: what the cables must carry to hold a pose. */
 typedef struct {

@@ -169,6 +169,7 @@ typedef struct {
     caic_real l_ref[CAIC_SUP_MAX];     /**< STUCK: the length then */
     caic_real statics_f[CAIC_SUP_MAX_JOINTS];  /**< STATICS: the filtered residuals (0 at init) */
     uint32_t seq_prev;
+    uint32_t counting;     /**< bit per check: some count[check][i] of this slot is not 0 */
     uint8_t primed;
 } caic_sup_slot;
 
