@@ -272,24 +272,33 @@ static void solve_factored(const caic_real *L, caic_real *g, size_t n)
     }
 }
 
-/* J'J (lower triangle) into N, row by row: cable i of segment i/3 has non-zero columns
- * 0 .. 2(i/3 + 1) - 1 only; and J'e into g where e is not NULL. */
+/* J'J (lower triangle, the upper 0) into N, and J'e into g where e is not NULL. Column j of J is
+ * zero above row 3 (j / 2) (cable i of segment i/3 runs through joints 0 .. 2(i/3 + 1) - 1 only),
+ * so each entry is one sum down the rows from there, in row order (as summing row by row would
+ * add them), three rows a turn: the rows below come in whole segments. */
 static void normal_equations(const caic_real *J, const caic_real *e, size_t nc, size_t nj,
                              caic_real *N, caic_real *g)
 {
     size_t i, j, k;
-    for (j = 0; j < nj * nj; ++j) N[j] = CAIC_R(0.0);
-    if (e != NULL) {
-        for (j = 0; j < nj; ++j) g[j] = CAIC_R(0.0);
-    }
-    for (i = 0; i < nc; ++i) {
-        const caic_real *row = J + i * nj;
-        const size_t nz = 2u * (i / 3u + 1u);
-        for (j = 0; j < nz; ++j) {
-            const caic_real rj = row[j];
-            caic_real *Nj = N + j * nj;
-            if (e != NULL) g[j] += rj * e[i];
-            for (k = 0; k <= j; ++k) Nj[k] += rj * row[k];
+    for (j = 0; j < nj; ++j) {
+        const size_t i0 = 3u * (j / 2u);
+        const caic_real *cj = J + i0 * nj + j;
+        for (k = 0; k <= j; ++k) {
+            const caic_real *a = cj, *b = J + i0 * nj + k;
+            caic_real v = CAIC_R(0.0);
+            for (i = i0; i < nc; i += 3u, a += 3u * nj, b += 3u * nj) {
+                v += a[0] * b[0];
+                v += a[nj] * b[nj];
+                v += a[2u * nj] * b[2u * nj];
+            }
+            N[j * nj + k] = v;
+        }
+        for (k = j + 1u; k < nj; ++k) N[j * nj + k] = CAIC_R(0.0);
+        if (e != NULL) {
+            const caic_real *a = cj;
+            caic_real v = CAIC_R(0.0);
+            for (i = i0; i < nc; ++i, a += nj) v += *a * e[i];
+            g[j] = v;
         }
     }
 }

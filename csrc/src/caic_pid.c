@@ -107,32 +107,37 @@ caic_status caic_pid_step_ff(caic_pid *s, const caic_real *setpoint, const caic_
     }
     a = s->buf + (size_t)s->cur * s->n;
     b = s->buf + (size_t)(s->cur ^ 1u) * s->n;
-    for (i = 0; i < s->n; ++i) {
+    /* the gains and limits read once (a store to out or b may alias them: read in the loop, they
+       would be read again every turn) */
+    const caic_real kp = s->cfg.kp, ki_dt = s->ki_dt, d_a = s->d_a, d_b = s->d_b;
+    const caic_real out_max = s->cfg.out_max, out_min = s->cfg.out_min;
+    const int primed = s->primed != 0u;
+    const size_t n = s->n;
+    for (i = 0; i < n; ++i) {
         const caic_real y = measured[i];
         const caic_real e = setpoint[i] - y;
-        const caic_real p = s->cfg.kp * e;
-        const caic_real d = s->primed ? s->d_a * a[i].d_term - s->d_b * (y - a[i].y_prev)
-                                      : CAIC_R(0.0);
-        const caic_real inc = s->ki_dt * e;
+        const caic_real p = kp * e;
+        const caic_real d = primed ? d_a * a[i].d_term - d_b * (y - a[i].y_prev) : CAIC_R(0.0);
+        const caic_real inc = ki_dt * e;
         const caic_real f = ff != NULL ? ff[i] : CAIC_R(0.0); /* inside the limits: anti-windup sees it */
         caic_real i_term = a[i].i_term + inc;
         caic_real v = p + i_term + d + f;
-        if (v > s->cfg.out_max && inc > CAIC_R(0.0)) {
+        if (v > out_max && inc > CAIC_R(0.0)) {
             /* grow only until the output reaches the limit, never beyond where it was */
-            const caic_real room = s->cfg.out_max - p - d - f;
+            const caic_real room = out_max - p - d - f;
             i_term = room > a[i].i_term ? room : a[i].i_term;
-        } else if (v < s->cfg.out_min && inc < CAIC_R(0.0)) {
-            const caic_real room = s->cfg.out_min - p - d - f;
+        } else if (v < out_min && inc < CAIC_R(0.0)) {
+            const caic_real room = out_min - p - d - f;
             i_term = room < a[i].i_term ? room : a[i].i_term;
         } else if (saturated != NULL && saturated[i] != 0u
                    && (v >= CAIC_R(0.0) ? inc > CAIC_R(0.0) : inc < CAIC_R(0.0))) {
             i_term = a[i].i_term; /* saturated downstream in the direction of the output */
         }
         v = p + i_term + d + f;
-        if (v > s->cfg.out_max) {
-            v = s->cfg.out_max;
-        } else if (v < s->cfg.out_min) {
-            v = s->cfg.out_min;
+        if (v > out_max) {
+            v = out_max;
+        } else if (v < out_min) {
+            v = out_min;
         }
         bad |= !CAIC_FINITE(i_term) || !CAIC_FINITE(d) || !CAIC_FINITE(v);
         b[i].i_term = i_term;

@@ -87,20 +87,32 @@ static void evaluate(const caic_sup *s, const caic_sup_in *in, const caic_sup_sl
                      caic_sup_slot *next, conditions *c)
 {
     const caic_sup_cfg *cfg = &s->cfg;
+    /* the bounds and the inputs' pointers read once: a condition is a byte, and a byte store may
+       alias anything, so read in the loop they would be read again after every condition */
+    const caic_real noise = cfg->tension_noise_N, range = cfg->tension_range_N, slack = cfg->slack_N;
+    const caic_real t_step = cfg->tension_step_N, l_step = cfg->length_step_m, band = cfg->stuck_band_N;
+    const caic_real stuck_cmd = cfg->stuck_cmd, stuck_l = cfg->stuck_length_m, w_max = cfg->w_max;
+    const caic_real fol_max = cfg->following_max, stall_cmd = cfg->stall_cmd, stall_l = cfg->stall_length_m;
+    const caic_real fit_max = cfg->length_fit_m;
+    const caic_real *const T_N = in->T_N, *const l_m = in->l_m, *const cmd = in->cmd, *const w_in = in->w;
+    const caic_real *const fe = in->following_e, *const fr = in->fit_r;
+    const uint16_t *const flags = in->flags;
+    const int primed = last->primed != 0u;
+    const size_t m = s->m;
     caic_real ref_T, ref_cmd, ref_l;
     size_t i, k;
     memset(c, 0, sizeof *c);
-    for (i = 0; i < s->m; ++i) {
-        const caic_real T = in->T_N[i], l = in->l_m[i];
+    for (i = 0; i < m; ++i) {
+        const caic_real T = T_N[i], l = l_m[i];
         const int ok = CAIC_FINITE(T) && CAIC_FINITE(l);
         c->hit[CAIC_SUP_SENSOR_NONFINITE][i] = (uint8_t)!ok;
         if (ok) {
-            c->hit[CAIC_SUP_TENSION_RANGE][i] = (uint8_t)(T < -cfg->tension_noise_N || T >= cfg->tension_range_N);
-            c->hit[CAIC_SUP_SLACK][i] = (uint8_t)(T < cfg->slack_N);
+            c->hit[CAIC_SUP_TENSION_RANGE][i] = (uint8_t)(T < -noise || T >= range);
+            c->hit[CAIC_SUP_SLACK][i] = (uint8_t)(T < slack);
             c->hit[CAIC_SUP_OVER_TENSION][i] = (uint8_t)(T > cfg->T_max_N[i]);
-            if (last->primed) {
-                c->hit[CAIC_SUP_TENSION_STEP][i] = (uint8_t)(absr(T - last->T_prev[i]) > cfg->tension_step_N);
-                c->hit[CAIC_SUP_LENGTH_STEP][i] = (uint8_t)(absr(l - last->l_prev[i]) > cfg->length_step_m);
+            if (primed) {
+                c->hit[CAIC_SUP_TENSION_STEP][i] = (uint8_t)(absr(T - last->T_prev[i]) > t_step);
+                c->hit[CAIC_SUP_LENGTH_STEP][i] = (uint8_t)(absr(l - last->l_prev[i]) > l_step);
             }
         }
         /* STUCK: the references move with the tension; while the command has moved by more than
@@ -110,13 +122,13 @@ static void evaluate(const caic_sup *s, const caic_sup_in *in, const caic_sup_sl
         ref_cmd = last->cmd_ref[i];
         ref_l = last->l_ref[i];
         if (ok) {
-            const int has_cmd = in->cmd != NULL && CAIC_FINITE(in->cmd[i]);
-            if (!last->primed || absr(T - last->T_ref[i]) > cfg->stuck_band_N) {
+            const int has_cmd = cmd != NULL && CAIC_FINITE(cmd[i]);
+            if (!primed || absr(T - last->T_ref[i]) > band) {
                 ref_T = T;
-                ref_cmd = has_cmd ? in->cmd[i] : last->cmd_ref[i];
+                ref_cmd = has_cmd ? cmd[i] : last->cmd_ref[i];
                 ref_l = l;
-            } else if ((has_cmd && absr(in->cmd[i] - last->cmd_ref[i]) > cfg->stuck_cmd)
-                       || (cfg->stuck_length_m > CAIC_R(0.0) && absr(l - last->l_ref[i]) > cfg->stuck_length_m)) {
+            } else if ((has_cmd && absr(cmd[i] - last->cmd_ref[i]) > stuck_cmd)
+                       || (stuck_l > CAIC_R(0.0) && absr(l - last->l_ref[i]) > stuck_l)) {
                 c->hit[CAIC_SUP_STUCK][i] = 1u;
             }
         }
@@ -127,33 +139,33 @@ static void evaluate(const caic_sup *s, const caic_sup_in *in, const caic_sup_sl
             next->cmd_ref[i] = ref_cmd;
             next->l_ref[i] = ref_l;
         }
-        if (in->cmd != NULL) {
-            int bad = !CAIC_FINITE(in->cmd[i]);
-            if (in->w != NULL) {
+        if (cmd != NULL) {
+            int bad = !CAIC_FINITE(cmd[i]);
+            if (w_in != NULL) {
                 for (k = 0; k < 4u; ++k) {
-                    const caic_real w = in->w[4u * i + k];
+                    const caic_real w = w_in[4u * i + k];
                     if (!CAIC_FINITE(w)) bad = 1;
-                    else if (absr(w) > cfg->w_max) c->hit[CAIC_SUP_ESTIMATES][i] = 1u;
+                    else if (absr(w) > w_max) c->hit[CAIC_SUP_ESTIMATES][i] = 1u;
                 }
             }
             c->hit[CAIC_SUP_CTRL_NONFINITE][i] = (uint8_t)bad;
         }
-        if (in->following_e != NULL) {   /* a non-finite error is its inputs' fault: not this check's */
-            const caic_real e = in->following_e[i];
-            c->hit[CAIC_SUP_FOLLOWING][i] = (uint8_t)(CAIC_FINITE(e) && absr(e) > cfg->following_max);
+        if (fe != NULL) {   /* a non-finite error is its inputs' fault: not this check's */
+            const caic_real e = fe[i];
+            c->hit[CAIC_SUP_FOLLOWING][i] = (uint8_t)(CAIC_FINITE(e) && absr(e) > fol_max);
         }
         /* FOLLOWING, the drive's own side: asked for stall_cmd or more and its encoder still */
-        if (cfg->stall_cmd > CAIC_R(0.0) && in->cmd != NULL && CAIC_FINITE(in->cmd[i]) && ok && last->primed
-            && absr(in->cmd[i]) >= cfg->stall_cmd && absr(l - last->l_prev[i]) <= cfg->stall_length_m) {
+        if (stall_cmd > CAIC_R(0.0) && cmd != NULL && CAIC_FINITE(cmd[i]) && ok && primed
+            && absr(cmd[i]) >= stall_cmd && absr(l - last->l_prev[i]) <= stall_l) {
             c->hit[CAIC_SUP_FOLLOWING][i] = 1u;
         }
-        if (in->fit_r != NULL) {         /* likewise */
-            const caic_real r = in->fit_r[i];
-            c->hit[CAIC_SUP_LENGTH_FIT][i] = (uint8_t)(CAIC_FINITE(r) && absr(r) > cfg->length_fit_m);
+        if (fr != NULL) {         /* likewise */
+            const caic_real r = fr[i];
+            c->hit[CAIC_SUP_LENGTH_FIT][i] = (uint8_t)(CAIC_FINITE(r) && absr(r) > fit_max);
         }
-        if (in->flags != NULL) {
-            c->hit[CAIC_SUP_LOAD_SUM][i] = (uint8_t)((in->flags[i] & (CAIC_COORD_LOAD_SUM | CAIC_COORD_TORQUE)) != 0u);
-            c->hit[CAIC_SUP_CMD_SAT][i] = (uint8_t)((in->flags[i] & CAIC_COORD_CMD_SAT) != 0u);
+        if (flags != NULL) {
+            c->hit[CAIC_SUP_LOAD_SUM][i] = (uint8_t)((flags[i] & (CAIC_COORD_LOAD_SUM | CAIC_COORD_TORQUE)) != 0u);
+            c->hit[CAIC_SUP_CMD_SAT][i] = (uint8_t)((flags[i] & CAIC_COORD_CMD_SAT) != 0u);
         }
     }
     if (in->theta_rad != NULL) {
