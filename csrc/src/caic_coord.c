@@ -238,7 +238,7 @@ caic_status caic_coord_monitor(const caic_coord_cfg *cfg, size_t m, const caic_r
         uint16_t common = 0u;
         for (i = first; i < first + g; ++i) sum += T_N[i] - preload_N[i];
         if (sum > cfg->load_sum_max_N) common |= CAIC_COORD_LOAD_SUM;
-        if (cfg->torque_arm_m * (sum < CAIC_R(0.0) ? -sum : sum) > cfg->torque_tol_Nm) common |= CAIC_COORD_TORQUE;
+        if (cfg->torque_arm_m * CAIC_FABS(sum) > cfg->torque_tol_Nm) common |= CAIC_COORD_TORQUE;
         for (i = first; i < first + g; ++i) {
             uint16_t f = common;
             if (!(T_N[i] > cfg->tension_min_N)) f |= CAIC_COORD_TENSION_LOW;

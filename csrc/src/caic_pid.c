@@ -93,8 +93,9 @@ caic_status caic_pid_step_ff(caic_pid *s, const caic_real *setpoint, const caic_
 {
     const caic_pid_slot *a;
     caic_pid_slot *b;
-    size_t i;
-    int bad = 0;
+    caic_real kp, ki_dt, d_a, d_b, out_max, out_min;   /* read once: a store to out or b may alias them */
+    size_t i, n;
+    int bad = 0, primed;
     if (s == NULL || setpoint == NULL || measured == NULL || out == NULL) {
         return CAIC_ERR_NULL;
     }
@@ -107,12 +108,14 @@ caic_status caic_pid_step_ff(caic_pid *s, const caic_real *setpoint, const caic_
     }
     a = s->buf + (size_t)s->cur * s->n;
     b = s->buf + (size_t)(s->cur ^ 1u) * s->n;
-    /* the gains and limits read once (a store to out or b may alias them: read in the loop, they
-       would be read again every turn) */
-    const caic_real kp = s->cfg.kp, ki_dt = s->ki_dt, d_a = s->d_a, d_b = s->d_b;
-    const caic_real out_max = s->cfg.out_max, out_min = s->cfg.out_min;
-    const int primed = s->primed != 0u;
-    const size_t n = s->n;
+    kp = s->cfg.kp;
+    ki_dt = s->ki_dt;
+    d_a = s->d_a;
+    d_b = s->d_b;
+    out_max = s->cfg.out_max;
+    out_min = s->cfg.out_min;
+    primed = s->primed != 0u;
+    n = s->n;
     for (i = 0; i < n; ++i) {
         const caic_real y = measured[i];
         const caic_real e = setpoint[i] - y;

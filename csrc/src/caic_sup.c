@@ -5,7 +5,9 @@
 
 static int finite_pos(caic_real v) { return CAIC_FINITE(v) && v > CAIC_R(0.0); }
 static int finite_nonneg(caic_real v) { return CAIC_FINITE(v) && v >= CAIC_R(0.0); }
-static caic_real absr(caic_real v) { return v < CAIC_R(0.0) ? -v : v; }
+/* |v| for the checks' comparisons (one VABS on the M4F, where v < 0 ? -v : v is a compare and a
+   branch): the two differ only in the sign of a zero, which no comparison sees */
+static caic_real absr(caic_real v) { return CAIC_FABS(v); }
 
 size_t caic_sup_row_len(size_t m) { return 3u + 8u * m; }
 

@@ -29,6 +29,7 @@ typedef float caic_real;
 #define CAIC_SIN sinf
 #define CAIC_COS cosf
 #define CAIC_SQRT sqrtf
+#define CAIC_FABS fabsf
 #define CAIC_ACOS acosf
 #define CAIC_EXPM1 expm1f
 #else
@@ -37,6 +38,7 @@ typedef double caic_real;
 #define CAIC_SIN sin
 #define CAIC_COS cos
 #define CAIC_SQRT sqrt
+#define CAIC_FABS fabs
 #define CAIC_ACOS acos
 #define CAIC_EXPM1 expm1
 #endif
