@@ -84,7 +84,7 @@ typedef struct {
     caic_real L, Rc, Rp;                                          /* its half-length, hole radii */
 } joint_k;
 
-static void joint_of(const caic_kin_chain *c, const caic_real *th, size_t t, joint_k *k)
+static inline void joint_of(const caic_kin_chain *c, const caic_real *th, size_t t, joint_k *k)
 {
     k->s1 = CAIC_SIN(th[2u * t]);
     k->c1 = CAIC_COS(th[2u * t]);

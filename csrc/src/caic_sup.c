@@ -263,24 +263,29 @@ caic_status caic_sup_step(caic_sup *s, const caic_sup_in *in, caic_sup_out *out)
             }
             continue;
         }
-        for (i = 0; i < n_of; ++i) {
-            uint16_t n = 0u;
-            if (c.hit[check][i]) {
-                n = (uint16_t)(last->count[check][i] < UINT16_MAX ? last->count[check][i] + 1u : UINT16_MAX);
+        {   /* the counts; the first index at its debounce is the check's (its reaction is one) */
+            const unsigned debounce = r.debounce == 0u ? 1u : r.debounce;
+            const uint8_t *hit = c.hit[check];
+            const uint16_t *was = last->count[check];
+            uint16_t *now = next->count[check];
+            int fired = -1;
+            for (i = 0; i < n_of; ++i) {
+                const uint16_t n = hit[i] ? (uint16_t)(was[i] < UINT16_MAX ? was[i] + 1u : UINT16_MAX) : 0u;
+                now[i] = n;
+                if (fired < 0 && n != 0u && n >= debounce) fired = (int)i;
             }
-            next->count[check][i] = n;
-            if (n != 0u) next->counting |= 1u << check;
-            if (n != 0u && n >= (r.debounce == 0u ? 1u : r.debounce)) {
+            next->counting |= 1u << check;   /* a hit is a count (of at least 1) */
+            if (fired >= 0) {
                 active |= 1u << check;
                 if (s->first_check < 0) {
                     s->first_check = check;
-                    s->first_index = (int)i;
+                    s->first_index = fired;
                     s->first_cycle = s->cycle;
                 }
                 if ((caic_sup_state)r.reaction > state) {
                     state = (caic_sup_state)r.reaction;
                     cause_check = check;
-                    cause_index = (int)i;
+                    cause_index = fired;
                 }
             }
         }
