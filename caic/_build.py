@@ -68,7 +68,7 @@ caic_status caic_kin_poses(const caic_kin_chain *c, const caic_real *theta, caic
 caic_status caic_kin_hole_bends(const caic_kin_chain *c, const caic_real *theta, caic_real *T, caic_real *bend);
 #define CAIC_KIN_FIT_MAX_ITER 8
 typedef struct { caic_real J[864]; caic_real N[576]; caic_real e[36]; caic_real step[24];
-                 caic_real theta[24]; } caic_kin_fit_work;
+                 caic_real theta[24]; caic_real sc[48]; } caic_kin_fit_work;
 caic_status caic_kin_fit(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
                          caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w);
 caic_status caic_kin_fit_seg(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,

@@ -330,16 +330,16 @@ static int pose_fit(caic_ctl *s, const caic_real *l)
 }
 
 /* the statics residual r[nj] [N m] at the pose th with the tensions T, through the Jacobian J(th)
- * in the work memory: J'T less the model's torques at th; 0 (r not to be used) when the torques or
+ * and the joints' sines and cosines at th in the work memory (the pass that gave J formed them): J'T less the model's torques at th; 0 (r not to be used) when the torques or
  * r are not finite */
 static int statics_residual(caic_ctl *s, const caic_real *th, const caic_real *T, caic_real *r)
 {
     size_t i, j;
     const size_t nj = s->nj;
     const caic_real mu = s->cfg.hole_mu;
-    if (caic_kin_static_torques(&s->chain, &s->cfg.statics, th, r) != CAIC_OK) return 0;
+    if (caic_kin_static_torques_sc(&s->chain, &s->cfg.statics, th, s->fw.sc, r) != CAIC_OK) return 0;
     if (mu > CAIC_R(0.0)) {   /* each cable's capstan margin, max(T, 0) (e^(mu bend) - 1) */
-        if (caic_kin_hole_bends(&s->chain, th, s->poses, s->bend) != CAIC_OK) return 0;
+        if (caic_kin_hole_bends_sc(&s->chain, th, s->fw.sc, s->poses, s->bend) != CAIC_OK) return 0;
         for (i = 0; i < s->m; ++i) s->bend[i] = (T[i] > CAIC_R(0.0) ? T[i] : CAIC_R(0.0)) * CAIC_EXPM1(mu * s->bend[i]);
     }
     for (j = 0; j < nj; ++j) {   /* J is block lower triangular: joint j moves the cables from its segment's on */
@@ -372,7 +372,7 @@ static int statics_check(caic_ctl *s, int fitted, const caic_real *th0, const ca
     if (fitted && s->cfg.fit_iterations == 1u && !s->cfg.statics_now) {
         given = s->st_valid && statics_residual(s, th0, s->st_T, out->statics_r);
     } else if (fitted) {   /* the lengths too: the next cycle's fit starts from this pose */
-        s->fw_at_theta = (uint8_t)(caic_kin_lengths_jacobian(&s->chain, s->theta, s->fw.e, s->fw.J) == CAIC_OK);
+        s->fw_at_theta = (uint8_t)(caic_kin_lengths_jacobian(&s->chain, s->theta, s->fw.e, s->fw.J, s->fw.sc) == CAIC_OK);
         given = s->fw_at_theta && statics_residual(s, s->theta, T, out->statics_r);
     }
     for (i = 0; i < s->m; ++i) s->st_T[i] = T[i];

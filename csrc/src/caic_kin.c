@@ -11,9 +11,9 @@ typedef struct {
     caic_real c1, s1;  /* cos and sin of the joint's theta1 below this disc (disc 0: unused) */
 } disc_frame;
 
-/* Frames of discs 0..n_seg. Each rotation is the parent's times eq. (1)'s q, the product written
+/* Frames of discs 0..n_seg (sc: the joints' sines and cosines at th, or NULL). Each rotation is the parent's times eq. (1)'s q, the product written
  * out row by row (q[1][0] = 0: its term left out, which can change only the sign of a zero). */
-static void chain_frames(const caic_kin_chain *c, const caic_real *th, disc_frame *f)
+static void chain_frames(const caic_kin_chain *c, const caic_real *th, const caic_real *sc, disc_frame *f)
 {
     size_t j;
     int a, b;
@@ -23,8 +23,10 @@ static void chain_frames(const caic_kin_chain *c, const caic_real *th, disc_fram
     }
     for (j = 0; j < c->n_seg; ++j) {
         const caic_real L = c->seg[j].L_m;
-        const caic_real s1 = CAIC_SIN(th[2 * j]), c1 = CAIC_COS(th[2 * j]);
-        const caic_real s2 = CAIC_SIN(th[2 * j + 1]), c2 = CAIC_COS(th[2 * j + 1]);
+        const caic_real s1 = sc != NULL ? sc[4u * j] : CAIC_SIN(th[2 * j]);
+        const caic_real c1 = sc != NULL ? sc[4u * j + 1u] : CAIC_COS(th[2 * j]);
+        const caic_real s2 = sc != NULL ? sc[4u * j + 2u] : CAIC_SIN(th[2 * j + 1]);
+        const caic_real c2 = sc != NULL ? sc[4u * j + 3u] : CAIC_COS(th[2 * j + 1]);
         /* the rotation of eq. (1), in the parent frame */
         const caic_real q[3][3] = {{c1, -s1 * s2, -s1 * c2}, {CAIC_R(0.0), c2, -s2}, {s1, c1 * s2, c1 * c2}};
         const disc_frame *p = &f[j];
@@ -118,8 +120,9 @@ static inline caic_real run_of(const joint_k *k, caic_real ca, caic_real sa, cai
     return run;
 }
 
+/* (sc: each joint's sines and cosines kept, (s1, c1, s2, c2) per joint, or NULL) */
 static void local_pass(const caic_kin_chain *c, const caic_real *th, const caic_real *td,
-                       caic_real *l, caic_real *ldot, caic_real *J)
+                       caic_real *l, caic_real *ldot, caic_real *J, caic_real *sc)
 {
     const size_t n = c->n_seg, nj = 2u * n, nc = 3u * n;
     size_t i, t;
@@ -131,6 +134,12 @@ static void local_pass(const caic_kin_chain *c, const caic_real *th, const caic_
         joint_k k;
         caic_real j[2];
         joint_of(c, th, t, &k);
+        if (sc != NULL) {
+            sc[4u * t] = k.s1;
+            sc[4u * t + 1u] = k.c1;
+            sc[4u * t + 2u] = k.s2;
+            sc[4u * t + 3u] = k.c2;
+        }
         if (J != NULL) {   /* the cables that end below joint t: zeros in its two columns */
             for (i = 0; i < 3u * t; ++i) J[i * nj + 2u * t] = J[i * nj + 2u * t + 1u] = CAIC_R(0.0);
         }
@@ -202,7 +211,7 @@ caic_status caic_kin_lengths(const caic_kin_chain *c, const caic_real *theta, ca
     caic_status st = check_chain(c, theta, c != NULL ? 2u * c->n_seg : 0u);
     if (st != CAIC_OK) return st;
     if (l == NULL) return CAIC_ERR_NULL;
-    local_pass(c, theta, NULL, l, NULL, NULL);
+    local_pass(c, theta, NULL, l, NULL, NULL, NULL);
     return finite_out(l, 3u * c->n_seg);
 }
 
@@ -214,7 +223,7 @@ caic_status caic_kin_rates(const caic_kin_chain *c, const caic_real *theta,
     st = check_chain(c, theta_dot, 2u * c->n_seg);
     if (st != CAIC_OK) return st;
     if (l == NULL || ldot == NULL) return CAIC_ERR_NULL;
-    local_pass(c, theta, theta_dot, l, ldot, NULL);
+    local_pass(c, theta, theta_dot, l, ldot, NULL, NULL);
     st = finite_out(l, 3u * c->n_seg);
     return st != CAIC_OK ? st : finite_out(ldot, 3u * c->n_seg);
 }
@@ -224,16 +233,17 @@ caic_status caic_kin_jacobian(const caic_kin_chain *c, const caic_real *theta, c
     caic_status st = check_chain(c, theta, c != NULL ? 2u * c->n_seg : 0u);
     if (st != CAIC_OK) return st;
     if (J == NULL) return CAIC_ERR_NULL;
-    local_pass(c, theta, NULL, NULL, NULL, J);
+    local_pass(c, theta, NULL, NULL, NULL, J, NULL);
     return finite_out(J, 3u * c->n_seg * 2u * c->n_seg);
 }
 
-caic_status caic_kin_lengths_jacobian(const caic_kin_chain *c, const caic_real *theta, caic_real *l, caic_real *J)
+caic_status caic_kin_lengths_jacobian(const caic_kin_chain *c, const caic_real *theta, caic_real *l, caic_real *J,
+                                      caic_real *sc)
 {
     caic_status st = check_chain(c, theta, c != NULL ? 2u * c->n_seg : 0u);
     if (st != CAIC_OK) return st;
     if (l == NULL || J == NULL) return CAIC_ERR_NULL;
-    local_pass(c, theta, NULL, l, NULL, J);
+    local_pass(c, theta, NULL, l, NULL, J, sc);
     st = finite_out(l, 3u * c->n_seg);
     return st != CAIC_OK ? st : finite_out(J, 3u * c->n_seg * 2u * c->n_seg);
 }
@@ -338,7 +348,7 @@ static caic_status fit_full(const caic_kin_chain *c, const caic_real *l_m, unsig
     nc = 3u * c->n_seg;
     for (j = 0; j < nj; ++j) w->theta[j] = theta[j];
     for (it = 0; it < iterations; ++it) {
-        if (it != 0u || !given) local_pass(c, w->theta, NULL, w->e, NULL, w->J);
+        if (it != 0u || !given) local_pass(c, w->theta, NULL, w->e, NULL, w->J, w->sc);
         for (i = 0; i < nc; ++i) w->e[i] = l_m[i] - w->e[i];
         normal_equations(w->J, w->e, nc, nj, w->N, w->step);
         if (!cholesky_factor(w->N, nj)) return CAIC_ERR_SINGULAR;
@@ -372,8 +382,8 @@ caic_status caic_kin_fit_given(const caic_kin_chain *c, const caic_real *l_m, un
     return fit_full(c, l_m, iterations, theta, residual_m, w, 1);
 }
 
-caic_status caic_kin_static_torques(const caic_kin_chain *c, const caic_kin_statics *m,
-                                    const caic_real *theta, caic_real *tau)
+static caic_status static_torques(const caic_kin_chain *c, const caic_kin_statics *m, const caic_real *theta,
+                                  const caic_real *sc, caic_real *tau)
 {
     disc_frame f[CAIC_KIN_MAX_SEG + 1];
     caic_real S[2] = {CAIC_R(0.0), CAIC_R(0.0)}, M = CAIC_R(0.0);
@@ -391,7 +401,7 @@ caic_status caic_kin_static_torques(const caic_kin_chain *c, const caic_kin_stat
             return CAIC_ERR_COUNT;
         }
     }
-    chain_frames(c, theta, f);
+    chain_frames(c, theta, sc, f);
     /* gravity (0, 0, -g m) . (w x arm) = -g m (w x arm)_z = -g m (w_x arm_y - w_y arm_x) is linear in
      * arm, so the sum over the bodies above joint s (discs s.., crosses s+1..) of m (body - P_s) is
      * S_s - M_s P_s with S_s and M_s those bodies' sums of m x and m: both from the tip down, one
@@ -417,6 +427,18 @@ caic_status caic_kin_static_torques(const caic_kin_chain *c, const caic_kin_stat
     return finite_out(tau, 2u * c->n_seg);
 }
 
+caic_status caic_kin_static_torques(const caic_kin_chain *c, const caic_kin_statics *m,
+                                    const caic_real *theta, caic_real *tau)
+{
+    return static_torques(c, m, theta, NULL, tau);
+}
+
+caic_status caic_kin_static_torques_sc(const caic_kin_chain *c, const caic_kin_statics *m,
+                                       const caic_real *theta, const caic_real *sc, caic_real *tau)
+{
+    return sc == NULL ? CAIC_ERR_NULL : static_torques(c, m, theta, sc, tau);
+}
+
 caic_status caic_kin_motion_space(const caic_kin_chain *c, const caic_real *theta,
                                   const caic_real *tau, const caic_real *T, caic_real *dT,
                                   caic_real *P, caic_kin_fit_work *w)
@@ -428,7 +450,7 @@ caic_status caic_kin_motion_space(const caic_kin_chain *c, const caic_real *thet
     nj = 2u * c->n_seg;
     nc = 3u * c->n_seg;
     if (dT != NULL && !(all_finite(tau, nj) && all_finite(T, nc))) return CAIC_ERR_NONFINITE;
-    local_pass(c, theta, NULL, NULL, NULL, w->J);
+    local_pass(c, theta, NULL, NULL, NULL, w->J, NULL);
     normal_equations(w->J, NULL, nc, nj, w->N, NULL);
     if (!cholesky_factor(w->N, nj)) return CAIC_ERR_SINGULAR;
     if (P != NULL) {   /* P = J (J'J)^-1 J': column k is J (J'J)^-1 (row k of J)' */
@@ -456,7 +478,7 @@ caic_status caic_kin_motion_space(const caic_kin_chain *c, const caic_real *thet
     return CAIC_OK;
 }
 
-caic_status caic_kin_poses(const caic_kin_chain *c, const caic_real *theta, caic_real *T)
+static caic_status poses(const caic_kin_chain *c, const caic_real *theta, const caic_real *sc, caic_real *T)
 {
     disc_frame f[CAIC_KIN_MAX_SEG + 1];
     size_t j;
@@ -464,7 +486,7 @@ caic_status caic_kin_poses(const caic_kin_chain *c, const caic_real *theta, caic
     caic_status st = check_chain(c, theta, c != NULL ? 2u * c->n_seg : 0u);
     if (st != CAIC_OK) return st;
     if (T == NULL) return CAIC_ERR_NULL;
-    chain_frames(c, theta, f);
+    chain_frames(c, theta, sc, f);
     for (j = 0; j < c->n_seg; ++j) {
         caic_real *m = T + 16u * j;
         for (a = 0; a < 3; ++a) {
@@ -477,13 +499,19 @@ caic_status caic_kin_poses(const caic_kin_chain *c, const caic_real *theta, caic
     return finite_out(T, 16u * c->n_seg);
 }
 
-caic_status caic_kin_hole_bends(const caic_kin_chain *c, const caic_real *theta, caic_real *T, caic_real *bend)
+caic_status caic_kin_poses(const caic_kin_chain *c, const caic_real *theta, caic_real *T)
+{
+    return poses(c, theta, NULL, T);
+}
+
+static caic_status hole_bends(const caic_kin_chain *c, const caic_real *theta, const caic_real *sc, caic_real *T,
+                              caic_real *bend)
 {
     size_t cab, k, n, s;
     int a;
     caic_status st;
     if (bend == NULL) return CAIC_ERR_NULL;
-    st = caic_kin_poses(c, theta, T);
+    st = poses(c, theta, sc, T);
     if (st != CAIC_OK) return st;
     n = c->n_seg;
     for (cab = 0; cab < 3u * n; ++cab) {
@@ -515,6 +543,17 @@ caic_status caic_kin_hole_bends(const caic_kin_chain *c, const caic_real *theta,
     return finite_out(bend, 3u * n);
 }
 
+caic_status caic_kin_hole_bends(const caic_kin_chain *c, const caic_real *theta, caic_real *T, caic_real *bend)
+{
+    return hole_bends(c, theta, NULL, T, bend);
+}
+
+caic_status caic_kin_hole_bends_sc(const caic_kin_chain *c, const caic_real *theta, const caic_real *sc, caic_real *T,
+                                   caic_real *bend)
+{
+    return sc == NULL ? CAIC_ERR_NULL : hole_bends(c, theta, sc, T, bend);
+}
+
 /* The per-segment pose fit: J is block lower triangular (segment s's cables run only through
  * joints 0..s), so one Gauss-Newton step solves it block by block from the base: segment s's
  * joint step is the least-squares solution of its own 3 x 2 block, J_ss step_s = e_s - sum over
@@ -533,7 +572,7 @@ static caic_status fit_seg(const caic_kin_chain *c, const caic_real *l_m, unsign
     nc = 3u * c->n_seg;
     for (j = 0; j < nj; ++j) w->theta[j] = theta[j];
     for (it = 0; it < iterations; ++it) {
-        if (it != 0u || !given) local_pass(c, w->theta, NULL, w->e, NULL, w->J);
+        if (it != 0u || !given) local_pass(c, w->theta, NULL, w->e, NULL, w->J, w->sc);
         for (i = 0; i < nc; ++i) w->e[i] = l_m[i] - w->e[i];
         for (s = 0; s < c->n_seg; ++s) {
             caic_real a = CAIC_R(0.0), b = CAIC_R(0.0), d = CAIC_R(0.0), g0 = CAIC_R(0.0), g1 = CAIC_R(0.0), det;

@@ -416,23 +416,59 @@ static void a_fit_given_the_pass_at_its_start_is_the_same_fit_bit_for_bit(ctest 
     for (i = 0; i < 10; ++i) th0[i] = truth[i] * CAIC_R(0.8) + CAIC_R(0.01);
     CHECK(t, caic_kin_lengths(&c, th0, l) == CAIC_OK);
     CHECK(t, caic_kin_jacobian(&c, th0, J) == CAIC_OK);
-    CHECK(t, caic_kin_lengths_jacobian(&c, th0, lg, Jg) == CAIC_OK);
+    CHECK(t, caic_kin_lengths_jacobian(&c, th0, lg, Jg, NULL) == CAIC_OK);
     CHECK(t, memcmp(l, lg, sizeof l) == 0 && memcmp(J, Jg, sizeof J) == 0);
-    CHECK(t, caic_kin_lengths_jacobian(&c, th0, NULL, Jg) == CAIC_ERR_NULL);
+    CHECK(t, caic_kin_lengths_jacobian(&c, th0, NULL, Jg, NULL) == CAIC_ERR_NULL);
     for (full = 0; full < 2u; ++full) {
         for (it = 1; it <= 3u; it += 2u) {
             memcpy(th, th0, sizeof th);
             memcpy(thg, th0, sizeof thg);
             CHECK(t, (full ? caic_kin_fit(&c, lm, it, th, r, &w) : caic_kin_fit_seg(&c, lm, it, th, r, &w)) == CAIC_OK);
-            CHECK(t, caic_kin_lengths_jacobian(&c, thg, wg.e, wg.J) == CAIC_OK);
+            CHECK(t, caic_kin_lengths_jacobian(&c, thg, wg.e, wg.J, wg.sc) == CAIC_OK);
             CHECK(t, (full ? caic_kin_fit_given(&c, lm, it, thg, rg, &wg)
                            : caic_kin_fit_seg_given(&c, lm, it, thg, rg, &wg)) == CAIC_OK);
             CHECK(t, memcmp(th, thg, sizeof th) == 0 && memcmp(r, rg, sizeof r) == 0);
+            if (it == 1u) CHECK(t, memcmp(w.sc, wg.sc, 20u * sizeof w.sc[0]) == 0);   /* both at th0 */
         }
     }
 }
 
+/* the statics and the holes' bends from the sines and cosines a pass formed (the fit's, at the pose
+ * it started from) are those formed afresh, bit for bit */
+static void the_torques_and_bends_from_a_pass_s_sines_are_the_same_bit_for_bit(ctest *t)
+{
+    static caic_kin_fit_work w;
+    caic_kin_chain c;
+    caic_kin_segment five[5];
+    caic_kin_statics m;
+    caic_real th[10], th0[10], l[15], tau[10], tau_sc[10], T[80], bend[15], bend_sc[15];
+    int i;
+    five_segments(five, th);
+    memset(&m, 0, sizeof m);
+    m.gravity_mps2 = CAIC_R(9.81);
+    for (i = 0; i < 5; ++i) {
+        m.support_Nm_per_rad[i] = CAIC_R(2.0) + (caic_real)i;
+        m.disc_mass_kg[i] = CAIC_R(0.1);
+        m.disc_com_m[i] = CAIC_R(0.005);
+        m.cross_mass_kg[i] = CAIC_R(0.01);
+    }
+    CHECK(t, caic_kin_init(&c, five, 5u) == CAIC_OK);
+    CHECK(t, caic_kin_lengths(&c, th, l) == CAIC_OK);
+    for (i = 0; i < 10; ++i) th0[i] = th[i] * CAIC_R(0.9);
+    memcpy(w.theta, th0, sizeof th0);
+    CHECK(t, caic_kin_fit(&c, l, 1u, w.theta, NULL, &w) == CAIC_OK);   /* its pass at th0 */
+    CHECK(t, caic_kin_static_torques(&c, &m, th0, tau) == CAIC_OK);
+    CHECK(t, caic_kin_static_torques_sc(&c, &m, th0, w.sc, tau_sc) == CAIC_OK);
+    CHECK(t, memcmp(tau, tau_sc, sizeof tau) == 0);
+    CHECK(t, caic_kin_hole_bends(&c, th0, T, bend) == CAIC_OK);
+    CHECK(t, caic_kin_hole_bends_sc(&c, th0, w.sc, T, bend_sc) == CAIC_OK);
+    CHECK(t, memcmp(bend, bend_sc, sizeof bend) == 0);
+    CHECK(t, caic_kin_static_torques_sc(&c, &m, th0, NULL, tau_sc) == CAIC_ERR_NULL);
+    CHECK(t, caic_kin_hole_bends_sc(&c, th0, NULL, T, bend_sc) == CAIC_ERR_NULL);
+}
+
 const ctest_case kin_cases[] = {
+    {"the_torques_and_bends_from_a_pass_s_sines_are_the_same_bit_for_bit", the_torques_and_bends_from_a_pass_s_sines_are_the_same_bit_for_bit},
     {"a_fit_given_the_pass_at_its_start_is_the_same_fit_bit_for_bit", a_fit_given_the_pass_at_its_start_is_the_same_fit_bit_for_bit},
     {"lengths_are_the_runs_between_the_holes_of_the_chained_frames", lengths_are_the_runs_between_the_holes_of_the_chained_frames},
     {"the_one_pass_jacobian_is_the_central_difference_of_the_lengths", the_one_pass_jacobian_is_the_central_difference_of_the_lengths},

@@ -54,8 +54,11 @@ caic_status caic_kin_rates(const caic_kin_chain *c, const caic_real *theta,
 caic_status caic_kin_jacobian(const caic_kin_chain *c, const caic_real *theta, caic_real *J);
 
 /** Lengths l[3*n_seg] and the Jacobian J at theta from one pass over the chain: the values
- * caic_kin_lengths and caic_kin_jacobian give, and those the pose fits compute at their start. */
-caic_status caic_kin_lengths_jacobian(const caic_kin_chain *c, const caic_real *theta, caic_real *l, caic_real *J);
+ * caic_kin_lengths and caic_kin_jacobian give, and those the pose fits compute at their start;
+ * sc[4*n_seg] (NULL: not wanted) the joints' sines and cosines the pass formed, as
+ * caic_kin_fit_work's sc. */
+caic_status caic_kin_lengths_jacobian(const caic_kin_chain *c, const caic_real *theta, caic_real *l, caic_real *J,
+                                      caic_real *sc);
 
 /** Work memory of caic_kin_fit for the largest chain (caller-owned: a static on a target). */
 typedef struct {
@@ -64,6 +67,9 @@ typedef struct {
     caic_real e[3 * CAIC_KIN_MAX_SEG];                        /**< [m] length error at the estimate */
     caic_real step[2 * CAIC_KIN_MAX_SEG];                     /**< [rad] the Gauss-Newton step */
     caic_real theta[2 * CAIC_KIN_MAX_SEG];                    /**< [rad] the estimate being refined */
+    caic_real sc[4 * CAIC_KIN_MAX_SEG];  /**< each joint's sin theta1, cos theta1, sin theta2, cos theta2 at
+                                              the fit's last pass over the chain (with one step: at the
+                                              pose it started from) */
 } caic_kin_fit_work;
 
 /**
@@ -96,8 +102,9 @@ caic_status caic_kin_fit_seg(const caic_kin_chain *c, const caic_real *l_m, unsi
                              caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w);
 
 /**
- * caic_kin_fit and caic_kin_fit_seg where w->e and w->J already hold the lengths and the Jacobian
- * at theta (caic_kin_lengths_jacobian(c, theta, w->e, w->J), theta as passed here): the first
+ * caic_kin_fit and caic_kin_fit_seg where w->e, w->J and w->sc already hold the lengths, the
+ * Jacobian and the joints' sines and cosines at theta (caic_kin_lengths_jacobian(c, theta, w->e,
+ * w->J, w->sc), theta as passed here): the first
  * step's pass over the chain is not made again, and the result is the same, bit for bit. A
  * controller that evaluated this pose after the last cycle's fit (its statics check) saves a pass.
  */
@@ -124,6 +131,10 @@ typedef struct {
  */
 caic_status caic_kin_static_torques(const caic_kin_chain *c, const caic_kin_statics *m,
                                     const caic_real *theta, caic_real *tau);
+/** The same, with the joints' sines and cosines at theta given (sc[4*n_seg], as a pass over the
+ * chain formed them: caic_kin_fit_work's sc), not formed again: the same torques, bit for bit. */
+caic_status caic_kin_static_torques_sc(const caic_kin_chain *c, const caic_kin_statics *m,
+                                       const caic_real *theta, const caic_real *sc, caic_real *tau);
 
 /**
  * The motion space of the cables at theta (the range of J, whose orthogonal complement holds the
@@ -153,6 +164,9 @@ caic_status caic_kin_poses(const caic_kin_chain *c, const caic_real *theta, caic
  * R). T: work memory, 16*n_seg values (caic_kin_poses' frames on return).
  */
 caic_status caic_kin_hole_bends(const caic_kin_chain *c, const caic_real *theta, caic_real *T, caic_real *bend);
+/** The same, with the joints' sines and cosines at theta given (as caic_kin_static_torques_sc). */
+caic_status caic_kin_hole_bends_sc(const caic_kin_chain *c, const caic_real *theta, const caic_real *sc, caic_real *T,
+                                   caic_real *bend);
 
 #ifdef __cplusplus
 }
