@@ -17,6 +17,10 @@
   call graph, csrc/bench/stack_tree.py), "stack_bytes_painted": N (the stack the step wrote on
   the target, painted), "host_ns_per_cycle": the same cycle on this host (bench_ctl_host.c,
   median), "host_instructions": N (callgrind)}.
+- m4f_ctl_step_shipped, m4f_ctl_step_shipped_ff: the same figures for what the shipped rig files
+  run (the whole pose fit, the statics check at this cycle's pose, the guide holes' capstan band;
+  _ff with snake10.toml's statics feedforward), beside the bench scenario and named as such
+  (m4f_ctl_scenarios says what each is); the targets are the bench scenario's.
 Targets on the project's machine: C <= 25 ns per actuator-step, AIC.step(n=3) <= 2 us, and at
 least 20x faster than the NumPy reference at n=3; the whole step on the M4F <= 60,000
 instructions at 30 cables, growing from 3 to 30 cables at most linearly (the ratio at most 10),
@@ -159,22 +163,38 @@ def host_ctl() -> dict:
     return res
 
 
-def host_ctl_instructions() -> dict | None:
-    """Instructions per caic_ctl_step cycle on this host (callgrind, 2000 cycles less 0), for
-    CTL_MS cables. None without valgrind."""
+def host_ctl_instructions(what: str = "ctl_step") -> dict | None:
+    """Instructions per caic_ctl_step cycle of scenario `what` on this host (callgrind, 2000 cycles
+    less 0), for CTL_MS cables. None without valgrind."""
     if shutil.which("valgrind") is None:
         return None
     exe = str(ROOT / "csrc" / "build" / "bench" / "bench_ctl_host")
-    return {m: (_callgrind("--count", m, 2000, exe=exe) - _callgrind("--count", m, 0, exe=exe)) / 2000
+    return {m: (_callgrind("--count", m, 2000, what, exe=exe) - _callgrind("--count", m, 0, what, exe=exe)) / 2000
             for m in CTL_MS}
 
 
-def ctl_step_record(ins: dict, painted: dict, bound: int, host: dict, host_ins: dict | None) -> dict:
-    """m4f_ctl_step: {m: {"instructions", "stack_bytes", "stack_bytes_painted",
-    "host_ns_per_cycle", "host_instructions"}} for CTL_MS cables."""
-    return {m: {"instructions": ins["ctl_step"][m], "stack_bytes": bound,
-                "stack_bytes_painted": painted["ctl_step"][m],
-                "host_ns_per_cycle": host["ctl_step"][m][0],
+# The whole step's scenarios (csrc/bench/scenario_ctl.h), each under its key in cycle.json: the
+# issue's bench scenario, and what the shipped rig files run (caic.experiments.section6.controller
+# on every supervised rig: the whole fit, the statics residual at this cycle's pose, the guide
+# holes' capstan band with caic2dof.toml's hole_friction; snake10.toml's tension preset adds the
+# statics feedforward at theta_d).
+CTL_SCENARIOS = {
+    "m4f_ctl_step": ("ctl_step", "the bench scenario: eq. (32) tracked, every supervisor check made, the "
+                     "statics check through the per-segment fit's Jacobian (one cycle late), no capstan band"),
+    "m4f_ctl_step_shipped": ("ctl_step_shipped", "what the shipped rig files run: the whole pose fit "
+                             "(caic_kin_fit), the statics check at this cycle's fitted pose (statics_now), "
+                             "the guide holes' capstan band (hole_mu 0.15)"),
+    "m4f_ctl_step_shipped_ff": ("ctl_step_shipped_ff", "as m4f_ctl_step_shipped, with the statics "
+                                "feedforward at theta_d (static_feedforward: snake10.toml's tension preset)"),
+}
+
+
+def ctl_step_record(what: str, ins: dict, painted: dict, bound: int, host: dict, host_ins: dict | None) -> dict:
+    """One scenario's {m: {"instructions", "stack_bytes", "stack_bytes_painted",
+    "host_ns_per_cycle", "host_instructions"}} for CTL_MS cables (what: bench_m4f's name)."""
+    return {m: {"instructions": ins[what][m], "stack_bytes": bound,
+                "stack_bytes_painted": painted[what][m],
+                "host_ns_per_cycle": host[what][m][0],
                 "host_instructions": None if host_ins is None else round(host_ins[m])}
             for m in CTL_MS}
 
@@ -193,16 +213,21 @@ def ctl_step_targets(rec: dict) -> dict:
                                              for r in rec.values())}}
 
 
-def print_ctl_step(rec: dict, targets: dict, path: str) -> None:
-    """The whole step's table: M4F instructions and stack beside the host's ns per cycle."""
-    print("the whole controller step (caic_ctl_step, every check made): Cortex-M4F -O2 float "
-          "(qemu -icount) and this host (-O3 double)")
+def print_ctl_table(rec: dict) -> None:
+    """One scenario's rows: M4F instructions and stack beside the host's ns per cycle."""
     print(f"{'cables':>6} {'M4F instructions':>17} {'stack bytes':>12} {'(painted)':>10} "
           f"{'host ns':>8} {'host instructions':>18}")
     for m, r in rec.items():
         hi = "-" if r["host_instructions"] is None else f"{r['host_instructions']:,}"
         print(f"{m:>6} {r['instructions']:>17,} {r['stack_bytes']:>12,} {r['stack_bytes_painted']:>10,} "
               f"{r['host_ns_per_cycle']:>8,.0f} {hi:>18}")
+
+
+def print_ctl_step(rec: dict, targets: dict, path: str) -> None:
+    """The whole step's table: M4F instructions and stack beside the host's ns per cycle."""
+    print("the whole controller step (caic_ctl_step, every check made): Cortex-M4F -O2 float "
+          "(qemu -icount) and this host (-O3 double)")
+    print_ctl_table(rec)
     met = targets["met"]
     word = {True: "met", False: "MISSED"}
     print(f"  <= {targets['instructions_30_max']:,} instructions at 30 cables: {word[met['instructions_30']]}"
@@ -259,14 +284,18 @@ def _run(no_m4f: bool) -> int:
     cyc = cycle_instructions()
     print("timing the whole controller step on this host ...", file=sys.stderr)
     host = host_ctl()
-    host_ins = host_ctl_instructions()
+    host_ins = {key: host_ctl_instructions(what) for key, (what, _) in CTL_SCENARIOS.items()}
     m4f = painted = ctl = ctl_targets = None
+    shipped: dict = {}
     if not no_m4f:
         print("counting instructions and stack on the emulated Cortex-M4F ...", file=sys.stderr)
         m4f, painted = m4f_instructions()
         bound, deepest = m4f_stack_bound()
-        ctl = ctl_step_record(m4f, painted, bound, host, host_ins)
+        ctl = ctl_step_record("ctl_step", m4f, painted, bound, host, host_ins["m4f_ctl_step"])
         ctl_targets = ctl_step_targets(ctl)
+        for key, (what, _) in CTL_SCENARIOS.items():
+            if key != "m4f_ctl_step":
+                shipped[key] = ctl_step_record(what, m4f, painted, bound, host, host_ins[key])
     rows = []
     for n in NS:
         print(f"timing Python and NumPy steps, n={n} ...", file=sys.stderr)
@@ -302,6 +331,9 @@ def _run(no_m4f: bool) -> int:
                           for what, d in m4f.items()))
     if ctl:
         print_ctl_step(ctl, ctl_targets, deepest)
+        for key, rec in shipped.items():
+            print(f"{key}: {CTL_SCENARIOS[key][1]} (the targets are the bench scenario's)")
+            print_ctl_table(rec)
     else:
         print("the whole controller step on this host (ns per cycle, median): "
               + ", ".join(f"m={m}: {v[0]:.0f}" for m, v in host["ctl_step"].items()))
@@ -321,6 +353,8 @@ def _run(no_m4f: bool) -> int:
                                         "m4f_instructions_per_cycle": m4f,
                                         "m4f_stack_bytes_painted": painted,
                                         "m4f_ctl_step": ctl,
+                                        **shipped,
+                                        "m4f_ctl_scenarios": {k: v[1] for k, v in CTL_SCENARIOS.items()},
                                         "host_ctl_ns_per_cycle": {w: {m: v[0] for m, v in d.items()}
                                                                   for w, d in host.items()},
                                         "targets": targets})

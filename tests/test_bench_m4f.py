@@ -139,14 +139,19 @@ def test_target_stack_within_the_call_graph_bound():
 
     bound = int(re.search(r"^stack caic_ctl_step bytes=(\d+) path=caic_ctl_step>", make("m4f-stack"), re.M)[1])
     out = make("m4f-count")
-    painted = {int(m): int(n) for m, n in re.findall(r"^m4f ctl_step m=(\d+) stack_bytes=(-?\d+)$", out, re.M)}
-    ins = {int(m): int(n) for m, n in re.findall(r"^m4f ctl_step m=(\d+) instructions_per_cycle=(\d+)$", out, re.M)}
-    assert sorted(painted) == sorted(ins) == [3, 9, 30]
-    for m in painted:
-        # the step writes its own frame at least (caic_ctl_step's .su figure) and never below the bound
-        assert 536 <= painted[m] <= bound, (m, painted[m], bound)
-        assert ins[m] > 0
-    assert ins[3] < ins[9] < ins[30]
+    per = {}
+    for what in ("ctl_step", "ctl_step_shipped", "ctl_step_shipped_ff"):   # the bench's and the rigs' configs
+        painted = {int(m): int(n) for m, n in re.findall(rf"^m4f {what} m=(\d+) stack_bytes=(-?\d+)$", out, re.M)}
+        ins = {int(m): int(n) for m, n in re.findall(rf"^m4f {what} m=(\d+) instructions_per_cycle=(\d+)$", out, re.M)}
+        assert sorted(painted) == sorted(ins) == [3, 9, 30], what
+        for m in painted:
+            # the step writes its own frame at least (caic_ctl_step's .su figure) and never below the bound
+            assert 536 <= painted[m] <= bound, (what, m, painted[m], bound)
+            assert ins[m] > 0
+        assert ins[3] < ins[9] < ins[30]
+        per[what] = ins
+    # the shipped configuration does more: the whole fit, a second pose's statics, the capstan band
+    assert all(per["ctl_step"][m] < per["ctl_step_shipped"][m] < per["ctl_step_shipped_ff"][m] for m in (3, 9, 30))
     # the disassembly reading gives every core function the frame GCC's -fstack-usage gives it
     dump = subprocess.run(["arm-none-eabi-objdump", "-d", str(csrc / "build" / "arm" / "bench_m4f.elf")],
                           check=True, capture_output=True, text=True).stdout

@@ -1,11 +1,13 @@
 /* The scenarios of bench/scenario_ctl.h on the host, the cycles bench_m4f.c counts on the
- * Cortex-M4F: the whole controller's cycle (caic_ctl_step: ctl_step, ctl_step_full) and the pose
+ * Cortex-M4F: the whole controller's cycle (caic_ctl_step: ctl_step, ctl_step_full, and what the
+ * shipped rig files run: ctl_step_shipped, ctl_step_shipped_ff) and the pose
  * fit's parts (jacobian, pose_fit_seg), ns per cycle for m = 3, 9, 30 cables (the double build at
  * BENCH_OPT, -O3, as bench_core). Blocks of STEPS cycles are timed with CLOCK_MONOTONIC, each after
  * a fresh setup and a warm-up; the median and the fastest block are reported, one line per
  * scenario and m: "host <what> m=<m> ns_per_cycle=<median> min=<min>".
- * "--count M STEPS": STEPS ctl_step cycles after the setup and nothing else, for callgrind (a
- * 0-step run is subtracted by bench/bench_cycle.py). */
+ * "--count M STEPS [WHAT]": STEPS cycles of the whole step (ctl_step, or WHAT: ctl_step_full,
+ * ctl_step_shipped, ctl_step_shipped_ff) after the setup and nothing else, for callgrind (a 0-step
+ * run is subtracted by bench/bench_cycle.py). */
 #define _POSIX_C_SOURCE 199309L
 #include <stdio.h>
 #include <stdlib.h>
@@ -57,10 +59,16 @@ int main(int argc, char **argv)
         int (*setup)(size_t);
         int (*run)(long);
     } sc[] = {{"ctl_step", ctl_setup, ctl_run}, {"ctl_step_full", ctl_setup_full, ctl_run},
+              {"ctl_step_shipped", ctl_setup_shipped, ctl_run}, {"ctl_step_shipped_ff", ctl_setup_shipped_ff, ctl_run},
               {"jacobian", kin_setup, jacobian_run}, {"pose_fit_seg", kin_setup, fit_seg_run}};
     size_t i, j;
-    if (argc == 4 && strcmp(argv[1], "--count") == 0) {
-        const int st = ctl_setup((size_t)strtoul(argv[2], NULL, 10));
+    if ((argc == 4 || argc == 5) && strcmp(argv[1], "--count") == 0) {
+        int (*setup)(size_t) = ctl_setup;
+        int st;
+        for (j = 0; argc == 5 && j < sizeof sc / sizeof sc[0]; ++j) {
+            if (strcmp(argv[4], sc[j].what) == 0 && sc[j].run == ctl_run) setup = sc[j].setup;
+        }
+        st = setup((size_t)strtoul(argv[2], NULL, 10));
         return st != 0 ? st : ctl_run(strtol(argv[3], NULL, 10));
     }
     for (j = 0; j < sizeof sc / sizeof sc[0]; ++j) {
