@@ -67,6 +67,18 @@ static caic_status finite_out(const caic_real *v, size_t n)
     return all_finite(v, n) ? CAIC_OK : CAIC_ERR_OVERFLOW;
 }
 
+/* finite_out of a Jacobian of n segments: its rows' columns past 2 (i/3 + 1) are zeros the pass
+ * wrote, finite by construction, so only the block lower triangle is read */
+static caic_status finite_jacobian(const caic_real *J, size_t n)
+{
+    caic_real z = CAIC_R(0.0);
+    size_t i, j;
+    for (i = 0; i < 3u * n; ++i) {
+        for (j = 0; j < 2u * (i / 3u + 1u); ++j) z += caic_nonfinite(J[i * 2u * n + j]);
+    }
+    return z == CAIC_R(0.0) ? CAIC_OK : CAIC_ERR_OVERFLOW;
+}
+
 /* Every cable run in the frame of the disc it leaves, one pass: the run of a cable at angle
  * (ca, sa) from disc t to disc t + 1 (joint t between them) is d = h + q (Rc ca, Rc sa, L) -
  * (Rp ca, Rp sa, 0) with h = (0, 0, L), q the joint's rotation of eq. (1), Rp and Rc the hole radii
@@ -234,7 +246,7 @@ caic_status caic_kin_jacobian(const caic_kin_chain *c, const caic_real *theta, c
     if (st != CAIC_OK) return st;
     if (J == NULL) return CAIC_ERR_NULL;
     local_pass(c, theta, NULL, NULL, NULL, J, NULL);
-    return finite_out(J, 3u * c->n_seg * 2u * c->n_seg);
+    return finite_jacobian(J, c->n_seg);
 }
 
 caic_status caic_kin_lengths_jacobian(const caic_kin_chain *c, const caic_real *theta, caic_real *l, caic_real *J,
@@ -245,7 +257,7 @@ caic_status caic_kin_lengths_jacobian(const caic_kin_chain *c, const caic_real *
     if (l == NULL || J == NULL) return CAIC_ERR_NULL;
     local_pass(c, theta, NULL, l, NULL, J, sc);
     st = finite_out(l, 3u * c->n_seg);
-    return st != CAIC_OK ? st : finite_out(J, 3u * c->n_seg * 2u * c->n_seg);
+    return st != CAIC_OK ? st : finite_jacobian(J, c->n_seg);
 }
 
 /* The Cholesky factor of symmetric positive definite N (n x n, row-major, its lower triangle

@@ -244,6 +244,15 @@ static void a_chain_whose_lengths_overflow_says_so(ctest *t)
     CHECK(t, caic_kin_rates(&c, th, td, l, ld) == CAIC_ERR_OVERFLOW);
     CHECK(t, caic_kin_jacobian(&c, th, J) == CAIC_ERR_OVERFLOW);
     CHECK(t, caic_kin_poses(&c, th, T) == CAIC_OK);   /* the frames do not depend on R */
+    {   /* the tip segment's rows alone overflow: the block the Jacobian's check reads holds them */
+        const caic_kin_segment two_huge[2] = {{CAIC_R(0.0335), CAIC_R(0.015), CAIC_R(0.0)},
+                                              {CTEST_HUGE, CAIC_R(0.015), CAIC_R(0.0)}};
+        const caic_real th2[4] = {CAIC_R(0.5), CAIC_R(0.5), CAIC_R(0.5), CAIC_R(0.5)};
+        caic_real l2[6], J2[24];
+        CHECK(t, caic_kin_init(&c, two_huge, 2u) == CAIC_OK);
+        CHECK(t, caic_kin_jacobian(&c, th2, J2) == CAIC_ERR_OVERFLOW);
+        CHECK(t, caic_kin_lengths_jacobian(&c, th2, l2, J2, NULL) == CAIC_ERR_OVERFLOW);
+    }
 }
 
 static void disc_poses_are_the_products_of_eq_1(ctest *t)
