@@ -344,14 +344,18 @@ static int statics_residual(caic_ctl *s, const caic_real *th, const caic_real *T
     }
     for (j = 0; j < nj; ++j) {   /* J is block lower triangular: joint j moves the cables from its segment's on */
         caic_real v = CAIC_R(0.0), band = CAIC_R(0.0);
-        for (i = 3u * (j / 2u); i < s->m; ++i) v += s->fw.J[i * nj + j] * T[i];
-        v -= r[j];
-        if (mu > CAIC_R(0.0)) {   /* the disc's tensions lie within T/F..T F of the cells' */
+        if (mu > CAIC_R(0.0)) {   /* J'T, and the band |J|' bend over the same column */
             for (i = 3u * (j / 2u); i < s->m; ++i) {
                 const caic_real a = s->fw.J[i * nj + j];
-                band += (a < CAIC_R(0.0) ? -a : a) * s->bend[i];
+                v += a * T[i];
+                band += CAIC_FABS(a) * s->bend[i];   /* (a < 0 ? -a : a but for a zero's sign: the same sum) */
             }
-            band = (v < CAIC_R(0.0) ? -v : v) - band;
+        } else {
+            for (i = 3u * (j / 2u); i < s->m; ++i) v += s->fw.J[i * nj + j] * T[i];
+        }
+        v -= r[j];
+        if (mu > CAIC_R(0.0)) {   /* the disc's tensions lie within T/F..T F of the cells' */
+            band = CAIC_FABS(v) - band;
             band = band > CAIC_R(0.0) ? band : CAIC_R(0.0);
             v = v > CAIC_R(0.0) ? band : (v < CAIC_R(0.0) ? -band : CAIC_R(0.0));
         }
