@@ -294,33 +294,39 @@ static void solve_factored(const caic_real *L, caic_real *g, size_t n)
     }
 }
 
-/* J'J (lower triangle, the upper 0) into N, and J'e into g where e is not NULL. Column j of J is
- * zero above row 3 (j / 2) (cable i of segment i/3 runs through joints 0 .. 2(i/3 + 1) - 1 only),
- * so each entry is one sum down the rows from there, in row order (as summing row by row would
- * add them), three rows a turn: the rows below come in whole segments. */
+/* J'J (lower triangle, the upper 0) into N, and J'e into g where e is not NULL, row by row: cable
+ * i of segment i/3 has non-zero columns 0 .. 2(i/3 + 1) - 1 only. A segment's three rows share
+ * those columns, so they are added together, each entry taking the three rows' products in row
+ * order (the sums adding the rows one at a time would make, in the same order), N read and
+ * written once per segment, not once per row. */
 static void normal_equations(const caic_real *J, const caic_real *e, size_t nc, size_t nj,
                              caic_real *N, caic_real *g)
 {
     size_t i, j, k;
-    for (j = 0; j < nj; ++j) {
-        const size_t i0 = 3u * (j / 2u);
-        const caic_real *cj = J + i0 * nj + j;
-        for (k = 0; k <= j; ++k) {
-            const caic_real *a = cj, *b = J + i0 * nj + k;
-            caic_real v = CAIC_R(0.0);
-            for (i = i0; i < nc; i += 3u, a += 3u * nj, b += 3u * nj) {
-                v += a[0] * b[0];
-                v += a[nj] * b[nj];
-                v += a[2u * nj] * b[2u * nj];
+    for (j = 0; j < nj * nj; ++j) N[j] = CAIC_R(0.0);
+    if (e != NULL) {
+        for (j = 0; j < nj; ++j) g[j] = CAIC_R(0.0);
+    }
+    for (i = 0; i < nc; i += 3u) {
+        const caic_real *r0 = J + i * nj, *r1 = r0 + nj, *r2 = r1 + nj;
+        const size_t nz = 2u * (i / 3u + 1u);
+        for (j = 0; j < nz; ++j) {
+            const caic_real a0 = r0[j], a1 = r1[j], a2 = r2[j];
+            caic_real *Nj = N + j * nj;
+            if (e != NULL) {
+                caic_real v = g[j];
+                v += a0 * e[i];
+                v += a1 * e[i + 1u];
+                v += a2 * e[i + 2u];
+                g[j] = v;
             }
-            N[j * nj + k] = v;
-        }
-        for (k = j + 1u; k < nj; ++k) N[j * nj + k] = CAIC_R(0.0);
-        if (e != NULL) {
-            const caic_real *a = cj;
-            caic_real v = CAIC_R(0.0);
-            for (i = i0; i < nc; ++i, a += nj) v += *a * e[i];
-            g[j] = v;
+            for (k = 0; k <= j; ++k) {
+                caic_real v = Nj[k];
+                v += a0 * r0[k];
+                v += a1 * r1[k];
+                v += a2 * r2[k];
+                Nj[k] = v;
+            }
         }
     }
 }
