@@ -271,7 +271,17 @@ static int cholesky_factor(caic_real *N, size_t n)
         if (!(d > CAIC_R(0.0))) return 0;
         d = CAIC_SQRT(d);
         N[j * n + j] = d;
-        for (i = j + 1; i < n; ++i) {
+        for (i = j + 1; i + 1u < n; i += 2u) {   /* two rows a turn: row j's entries read once for both */
+            const caic_real *a = N + i * n, *b = a + n, *r = N + j * n;
+            caic_real v = a[j], w = b[j];
+            for (k = 0; k < j; ++k) {
+                v -= a[k] * r[k];
+                w -= b[k] * r[k];
+            }
+            N[i * n + j] = v / d;
+            N[(i + 1u) * n + j] = w / d;
+        }
+        if (i < n) {
             caic_real v = N[i * n + j];
             for (k = 0; k < j; ++k) v -= N[i * n + k] * N[j * n + k];
             N[i * n + j] = v / d;
