@@ -294,13 +294,15 @@ static int cholesky_factor(caic_real *N, size_t n)
 static void solve_factored(const caic_real *L, caic_real *g, size_t n)
 {
     size_t i, k;
-    for (i = 0; i < n; ++i) {          /* L y = g */
-        for (k = 0; k < i; ++k) g[i] -= L[i * n + k] * g[k];
-        g[i] /= L[i * n + i];
+    for (i = 0; i < n; ++i) {          /* L y = g (each g[i] summed in a register, in order) */
+        caic_real v = g[i];
+        for (k = 0; k < i; ++k) v -= L[i * n + k] * g[k];
+        g[i] = v / L[i * n + i];
     }
     for (i = n; i-- > 0;) {            /* L' x = y */
-        for (k = i + 1; k < n; ++k) g[i] -= L[k * n + i] * g[k];
-        g[i] /= L[i * n + i];
+        caic_real v = g[i];
+        for (k = i + 1; k < n; ++k) v -= L[k * n + i] * g[k];
+        g[i] = v / L[i * n + i];
     }
 }
 
