@@ -16,7 +16,7 @@
   -icount), "stack_bytes": N (the worst stack of its call tree, -fstack-usage summed along the
   call graph, csrc/bench/stack_tree.py), "stack_bytes_painted": N (the stack the step wrote on
   the target, painted), "host_ns_per_cycle": the same cycle on this host (bench_ctl_host.c,
-  median), "host_instructions": N (callgrind)}.
+  median; "host_ns_per_cycle_min" the fastest block), "host_instructions": N (callgrind)}.
 - m4f_ctl_step_shipped, m4f_ctl_step_shipped_ff: the same figures for what the shipped rig files
   run (the whole pose fit, the statics check at this cycle's pose, the guide holes' capstan band;
   _ff with snake10.toml's statics feedforward), beside the bench scenario and named as such
@@ -191,10 +191,11 @@ CTL_SCENARIOS = {
 
 def ctl_step_record(what: str, ins: dict, painted: dict, bound: int, host: dict, host_ins: dict | None) -> dict:
     """One scenario's {m: {"instructions", "stack_bytes", "stack_bytes_painted",
-    "host_ns_per_cycle", "host_instructions"}} for CTL_MS cables (what: bench_m4f's name)."""
+    "host_ns_per_cycle" (median), "host_ns_per_cycle_min" (fastest block: on a loaded machine the
+    median can be several times it), "host_instructions"}} for CTL_MS cables (what: bench_m4f's name)."""
     return {m: {"instructions": ins[what][m], "stack_bytes": bound,
                 "stack_bytes_painted": painted[what][m],
-                "host_ns_per_cycle": host[what][m][0],
+                "host_ns_per_cycle": host[what][m][0], "host_ns_per_cycle_min": host[what][m][1],
                 "host_instructions": None if host_ins is None else round(host_ins[m])}
             for m in CTL_MS}
 
@@ -216,11 +217,11 @@ def ctl_step_targets(rec: dict) -> dict:
 def print_ctl_table(rec: dict) -> None:
     """One scenario's rows: M4F instructions and stack beside the host's ns per cycle."""
     print(f"{'cables':>6} {'M4F instructions':>17} {'stack bytes':>12} {'(painted)':>10} "
-          f"{'host ns':>8} {'host instructions':>18}")
+          f"{'host ns':>8} {'(min)':>8} {'host instructions':>18}")
     for m, r in rec.items():
         hi = "-" if r["host_instructions"] is None else f"{r['host_instructions']:,}"
         print(f"{m:>6} {r['instructions']:>17,} {r['stack_bytes']:>12,} {r['stack_bytes_painted']:>10,} "
-              f"{r['host_ns_per_cycle']:>8,.0f} {hi:>18}")
+              f"{r['host_ns_per_cycle']:>8,.0f} {r['host_ns_per_cycle_min']:>8,.0f} {hi:>18}")
 
 
 def print_ctl_step(rec: dict, targets: dict, path: str) -> None:
