@@ -15,9 +15,9 @@ typedef struct {
     caic_real c1, s1;  /* cos and sin of the joint's theta1 below this disc (disc 0: unused) */
 } disc_frame;
 
-/* Frames of discs 0..n_seg. Each rotation is the parent's times eq. (1)'s q, the product written
+/* Frames of discs 0..n_seg (sc: the joints' sines and cosines at th, or NULL). Each rotation is the parent's times eq. (1)'s q, the product written
  * out row by row (q[1][0] = 0: its term left out, which can change only the sign of a zero). */
-static void chain_frames(const caic_kin_chain *c, const caic_real *th, disc_frame *f)
+static void chain_frames(const caic_kin_chain *c, const caic_real *th, const caic_real *sc, disc_frame *f)
 {
     size_t j;
     int a, b;
@@ -27,8 +27,10 @@ static void chain_frames(const caic_kin_chain *c, const caic_real *th, disc_fram
     }
     for (j = 0; j < c->n_seg; ++j) {
         const caic_real L = c->seg[j].L_m;
-        const caic_real s1 = CAIC_SIN(th[2 * j]), c1 = CAIC_COS(th[2 * j]);
-        const caic_real s2 = CAIC_SIN(th[2 * j + 1]), c2 = CAIC_COS(th[2 * j + 1]);
+        const caic_real s1 = sc != NULL ? sc[4u * j] : CAIC_SIN(th[2 * j]);
+        const caic_real c1 = sc != NULL ? sc[4u * j + 1u] : CAIC_COS(th[2 * j]);
+        const caic_real s2 = sc != NULL ? sc[4u * j + 2u] : CAIC_SIN(th[2 * j + 1]);
+        const caic_real c2 = sc != NULL ? sc[4u * j + 3u] : CAIC_COS(th[2 * j + 1]);
         /* the rotation of eq. (1), in the parent frame */
         const caic_real q[3][3] = {{c1, -s1 * s2, -s1 * c2}, {CAIC_R(0.0), c2, -s2}, {s1, c1 * s2, c1 * c2}};
         const disc_frame *p = &f[j];
@@ -69,6 +71,18 @@ static caic_status finite_out(const caic_real *v, size_t n)
     return all_finite(v, n) ? CAIC_OK : CAIC_ERR_OVERFLOW;
 }
 
+/* finite_out of a Jacobian of n segments: its rows' columns past 2 (i/3 + 1) are zeros the pass
+ * wrote, finite by construction, so only the block lower triangle is read */
+static caic_status finite_jacobian(const caic_real *J, size_t n)
+{
+    caic_real z = CAIC_R(0.0);
+    size_t i, j;
+    for (i = 0; i < CPS * n; ++i) {
+        for (j = 0; j < JPS * (i / CPS + 1u); ++j) z += caic_nonfinite(J[i * JPS * n + j]);
+    }
+    return z == CAIC_R(0.0) ? CAIC_OK : CAIC_ERR_OVERFLOW;
+}
+
 /* Every cable run in the frame of the disc it leaves, one pass: the run of a cable at angle
  * (ca, sa) from disc t to disc t + 1 (joint t between them) is d = h + q (Rc ca, Rc sa, L) -
  * (Rp ca, Rp sa, 0) with h = (0, 0, L), q the joint's rotation of eq. (1), Rp and Rc the hole radii
@@ -88,7 +102,7 @@ typedef struct {
     caic_real L, Rc, Rp;                                          /* its half-length, hole radii */
 } joint_k;
 
-static void joint_of(const caic_kin_chain *c, const caic_real *th, size_t t, joint_k *k)
+static inline void joint_of(const caic_kin_chain *c, const caic_real *th, size_t t, joint_k *k)
 {
     k->s1 = CAIC_SIN(th[JPS * t]);
     k->c1 = CAIC_COS(th[JPS * t]);
@@ -122,8 +136,9 @@ static inline caic_real run_of(const joint_k *k, caic_real ca, caic_real sa, cai
     return run;
 }
 
+/* (sc: each joint's sines and cosines kept, (s1, c1, s2, c2) per joint, or NULL) */
 static void local_pass(const caic_kin_chain *c, const caic_real *th, const caic_real *td,
-                       caic_real *l, caic_real *ldot, caic_real *J)
+                       caic_real *l, caic_real *ldot, caic_real *J, caic_real *sc)
 {
     const size_t n = c->n_seg, nj = JPS * n, nc = CPS * n;
     size_t i, t;
@@ -135,6 +150,12 @@ static void local_pass(const caic_kin_chain *c, const caic_real *th, const caic_
         joint_k k;
         caic_real j[2];
         joint_of(c, th, t, &k);
+        if (sc != NULL) {
+            sc[4u * t] = k.s1;
+            sc[4u * t + 1u] = k.c1;
+            sc[4u * t + 2u] = k.s2;
+            sc[4u * t + 3u] = k.c2;
+        }
         if (J != NULL) {   /* the cables that end below joint t: zeros in its two columns */
             for (i = 0; i < CPS * t; ++i) J[i * nj + JPS * t] = J[i * nj + JPS * t + 1u] = CAIC_R(0.0);
         }
@@ -193,6 +214,12 @@ caic_status caic_kin_init(caic_kin_chain *c, const caic_kin_segment *segs, size_
         cs[4] = -HALF * c0 + SIN_2PI_3 * s0;
         cs[5] = -SIN_2PI_3 * c0 - HALF * s0;
     }
+    for (j = 0; j < CPS * n_seg; ++j) {   /* as caic_kin_hole_bends computed them each call */
+        const caic_real phi = c->seg[j / CPS].phi_rad
+                              + CAIC_R(6.283185307179586) * (caic_real)(j % CPS) / (caic_real)CPS;
+        c->cs_hole[j][0] = CAIC_COS(phi);
+        c->cs_hole[j][1] = CAIC_SIN(phi);
+    }
     return CAIC_OK;
 }
 
@@ -201,7 +228,7 @@ caic_status caic_kin_lengths(const caic_kin_chain *c, const caic_real *theta, ca
     caic_status st = check_chain(c, theta, c != NULL ? JPS * c->n_seg : 0u);
     if (st != CAIC_OK) return st;
     if (l == NULL) return CAIC_ERR_NULL;
-    local_pass(c, theta, NULL, l, NULL, NULL);
+    local_pass(c, theta, NULL, l, NULL, NULL, NULL);
     return finite_out(l, CPS * c->n_seg);
 }
 
@@ -213,7 +240,7 @@ caic_status caic_kin_rates(const caic_kin_chain *c, const caic_real *theta,
     st = check_chain(c, theta_dot, JPS * c->n_seg);
     if (st != CAIC_OK) return st;
     if (l == NULL || ldot == NULL) return CAIC_ERR_NULL;
-    local_pass(c, theta, theta_dot, l, ldot, NULL);
+    local_pass(c, theta, theta_dot, l, ldot, NULL, NULL);
     st = finite_out(l, CPS * c->n_seg);
     return st != CAIC_OK ? st : finite_out(ldot, CPS * c->n_seg);
 }
@@ -223,8 +250,19 @@ caic_status caic_kin_jacobian(const caic_kin_chain *c, const caic_real *theta, c
     caic_status st = check_chain(c, theta, c != NULL ? JPS * c->n_seg : 0u);
     if (st != CAIC_OK) return st;
     if (J == NULL) return CAIC_ERR_NULL;
-    local_pass(c, theta, NULL, NULL, NULL, J);
-    return finite_out(J, CPS * c->n_seg * JPS * c->n_seg);
+    local_pass(c, theta, NULL, NULL, NULL, J, NULL);
+    return finite_jacobian(J, c->n_seg);
+}
+
+caic_status caic_kin_lengths_jacobian(const caic_kin_chain *c, const caic_real *theta, caic_real *l, caic_real *J,
+                                      caic_real *sc)
+{
+    caic_status st = check_chain(c, theta, c != NULL ? JPS * c->n_seg : 0u);
+    if (st != CAIC_OK) return st;
+    if (l == NULL || J == NULL) return CAIC_ERR_NULL;
+    local_pass(c, theta, NULL, l, NULL, J, sc);
+    st = finite_out(l, CPS * c->n_seg);
+    return st != CAIC_OK ? st : finite_jacobian(J, c->n_seg);
 }
 
 /* The Cholesky factor of symmetric positive definite N (n x n, row-major, its lower triangle
@@ -238,7 +276,17 @@ static int cholesky_factor(caic_real *N, size_t n)
         if (!(d > CAIC_R(0.0))) return 0;
         d = CAIC_SQRT(d);
         N[j * n + j] = d;
-        for (i = j + 1; i < n; ++i) {
+        for (i = j + 1; i + 1u < n; i += 2u) {   /* two rows a turn: row j's entries read once for both */
+            const caic_real *a = N + i * n, *b = a + n, *r = N + j * n;
+            caic_real v = a[j], w = b[j];
+            for (k = 0; k < j; ++k) {
+                v -= a[k] * r[k];
+                w -= b[k] * r[k];
+            }
+            N[i * n + j] = v / d;
+            N[(i + 1u) * n + j] = w / d;
+        }
+        if (i < n) {
             caic_real v = N[i * n + j];
             for (k = 0; k < j; ++k) v -= N[i * n + k] * N[j * n + k];
             N[i * n + j] = v / d;
@@ -251,18 +299,23 @@ static int cholesky_factor(caic_real *N, size_t n)
 static void solve_factored(const caic_real *L, caic_real *g, size_t n)
 {
     size_t i, k;
-    for (i = 0; i < n; ++i) {          /* L y = g */
-        for (k = 0; k < i; ++k) g[i] -= L[i * n + k] * g[k];
-        g[i] /= L[i * n + i];
+    for (i = 0; i < n; ++i) {          /* L y = g (each g[i] summed in a register, in order) */
+        caic_real v = g[i];
+        for (k = 0; k < i; ++k) v -= L[i * n + k] * g[k];
+        g[i] = v / L[i * n + i];
     }
     for (i = n; i-- > 0;) {            /* L' x = y */
-        for (k = i + 1; k < n; ++k) g[i] -= L[k * n + i] * g[k];
-        g[i] /= L[i * n + i];
+        caic_real v = g[i];
+        for (k = i + 1; k < n; ++k) v -= L[k * n + i] * g[k];
+        g[i] = v / L[i * n + i];
     }
 }
 
-/* J'J (lower triangle) into N, row by row: cable i of segment i/3 has non-zero columns
- * 0 .. 2(i/3 + 1) - 1 only; and J'e into g where e is not NULL. */
+/* J'J (lower triangle, the upper 0) into N, and J'e into g where e is not NULL, row by row: cable
+ * i of segment i/3 has non-zero columns 0 .. 2(i/3 + 1) - 1 only. A segment's three rows share
+ * those columns, so they are added together, each entry taking the three rows' products in row
+ * order (the sums adding the rows one at a time would make, in the same order), N read and
+ * written once per segment, not once per row. */
 static void normal_equations(const caic_real *J, const caic_real *e, size_t nc, size_t nj,
                              caic_real *N, caic_real *g)
 {
@@ -271,14 +324,26 @@ static void normal_equations(const caic_real *J, const caic_real *e, size_t nc, 
     if (e != NULL) {
         for (j = 0; j < nj; ++j) g[j] = CAIC_R(0.0);
     }
-    for (i = 0; i < nc; ++i) {
-        const caic_real *row = J + i * nj;
+    for (i = 0; i < nc; i += CPS) {
+        const caic_real *r0 = J + i * nj, *r1 = r0 + nj, *r2 = r1 + nj;
         const size_t nz = JPS * (i / CPS + 1u);
         for (j = 0; j < nz; ++j) {
-            const caic_real rj = row[j];
+            const caic_real a0 = r0[j], a1 = r1[j], a2 = r2[j];
             caic_real *Nj = N + j * nj;
-            if (e != NULL) g[j] += rj * e[i];
-            for (k = 0; k <= j; ++k) Nj[k] += rj * row[k];
+            if (e != NULL) {
+                caic_real v = g[j];
+                v += a0 * e[i];
+                v += a1 * e[i + 1u];
+                v += a2 * e[i + 2u];
+                g[j] = v;
+            }
+            for (k = 0; k <= j; ++k) {
+                caic_real v = Nj[k];
+                v += a0 * r0[k];
+                v += a1 * r1[k];
+                v += a2 * r2[k];
+                Nj[k] = v;
+            }
         }
     }
 }
@@ -306,8 +371,9 @@ static caic_status fit_args(const caic_kin_chain *c, const caic_real *l_m, unsig
     return CAIC_OK;
 }
 
-caic_status caic_kin_fit(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
-                         caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w)
+/* given: w->e and w->J hold the lengths and the Jacobian at theta (the first pass not made) */
+static caic_status fit_full(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
+                            caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w, int given)
 {
     size_t nj, nc, i, j;
     unsigned it;
@@ -317,7 +383,7 @@ caic_status caic_kin_fit(const caic_kin_chain *c, const caic_real *l_m, unsigned
     nc = CPS * c->n_seg;
     for (j = 0; j < nj; ++j) w->theta[j] = theta[j];
     for (it = 0; it < iterations; ++it) {
-        local_pass(c, w->theta, NULL, w->e, NULL, w->J);
+        if (it != 0u || !given) local_pass(c, w->theta, NULL, w->e, NULL, w->J, w->sc);
         for (i = 0; i < nc; ++i) w->e[i] = l_m[i] - w->e[i];
         normal_equations(w->J, w->e, nc, nj, w->N, w->step);
         if (!cholesky_factor(w->N, nj)) return CAIC_ERR_SINGULAR;
@@ -339,8 +405,20 @@ caic_status caic_kin_fit(const caic_kin_chain *c, const caic_real *l_m, unsigned
     return CAIC_OK;
 }
 
-caic_status caic_kin_static_torques(const caic_kin_chain *c, const caic_kin_statics *m,
-                                    const caic_real *theta, caic_real *tau)
+caic_status caic_kin_fit(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
+                         caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w)
+{
+    return fit_full(c, l_m, iterations, theta, residual_m, w, 0);
+}
+
+caic_status caic_kin_fit_given(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
+                               caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w)
+{
+    return fit_full(c, l_m, iterations, theta, residual_m, w, 1);
+}
+
+static caic_status static_torques(const caic_kin_chain *c, const caic_kin_statics *m, const caic_real *theta,
+                                  const caic_real *sc, caic_real *tau)
 {
     disc_frame f[CAIC_KIN_MAX_SEG + 1];
     caic_real S[2] = {CAIC_R(0.0), CAIC_R(0.0)}, M = CAIC_R(0.0);
@@ -358,7 +436,7 @@ caic_status caic_kin_static_torques(const caic_kin_chain *c, const caic_kin_stat
             return CAIC_ERR_COUNT;
         }
     }
-    chain_frames(c, theta, f);
+    chain_frames(c, theta, sc, f);
     /* gravity (0, 0, -g m) . (w x arm) = -g m (w x arm)_z = -g m (w_x arm_y - w_y arm_x) is linear in
      * arm, so the sum over the bodies above joint s (discs s.., crosses s+1..) of m (body - P_s) is
      * S_s - M_s P_s with S_s and M_s those bodies' sums of m x and m: both from the tip down, one
@@ -385,6 +463,18 @@ caic_status caic_kin_static_torques(const caic_kin_chain *c, const caic_kin_stat
     return finite_out(tau, JPS * c->n_seg);
 }
 
+caic_status caic_kin_static_torques(const caic_kin_chain *c, const caic_kin_statics *m,
+                                    const caic_real *theta, caic_real *tau)
+{
+    return static_torques(c, m, theta, NULL, tau);
+}
+
+caic_status caic_kin_static_torques_sc(const caic_kin_chain *c, const caic_kin_statics *m,
+                                       const caic_real *theta, const caic_real *sc, caic_real *tau)
+{
+    return sc == NULL ? CAIC_ERR_NULL : static_torques(c, m, theta, sc, tau);
+}
+
 caic_status caic_kin_motion_space(const caic_kin_chain *c, const caic_real *theta,
                                   const caic_real *tau, const caic_real *T, caic_real *dT,
                                   caic_real *P, caic_kin_fit_work *w)
@@ -396,7 +486,7 @@ caic_status caic_kin_motion_space(const caic_kin_chain *c, const caic_real *thet
     nj = JPS * c->n_seg;
     nc = CPS * c->n_seg;
     if (dT != NULL && !(all_finite(tau, nj) && all_finite(T, nc))) return CAIC_ERR_NONFINITE;
-    local_pass(c, theta, NULL, NULL, NULL, w->J);
+    local_pass(c, theta, NULL, NULL, NULL, w->J, NULL);
     normal_equations(w->J, NULL, nc, nj, w->N, NULL);
     if (!cholesky_factor(w->N, nj)) return CAIC_ERR_SINGULAR;
     if (P != NULL) {   /* P = J (J'J)^-1 J': column k is J (J'J)^-1 (row k of J)' */
@@ -424,7 +514,7 @@ caic_status caic_kin_motion_space(const caic_kin_chain *c, const caic_real *thet
     return CAIC_OK;
 }
 
-caic_status caic_kin_poses(const caic_kin_chain *c, const caic_real *theta, caic_real *T)
+static caic_status poses(const caic_kin_chain *c, const caic_real *theta, const caic_real *sc, caic_real *T)
 {
     disc_frame f[CAIC_KIN_MAX_SEG + 1];
     size_t j;
@@ -432,7 +522,7 @@ caic_status caic_kin_poses(const caic_kin_chain *c, const caic_real *theta, caic
     caic_status st = check_chain(c, theta, c != NULL ? JPS * c->n_seg : 0u);
     if (st != CAIC_OK) return st;
     if (T == NULL) return CAIC_ERR_NULL;
-    chain_frames(c, theta, f);
+    chain_frames(c, theta, sc, f);
     for (j = 0; j < c->n_seg; ++j) {
         caic_real *m = T + 16u * j;
         for (a = 0; a < 3; ++a) {
@@ -445,31 +535,35 @@ caic_status caic_kin_poses(const caic_kin_chain *c, const caic_real *theta, caic
     return finite_out(T, 16u * c->n_seg);
 }
 
-caic_status caic_kin_hole_bends(const caic_kin_chain *c, const caic_real *theta, caic_real *T, caic_real *bend)
+caic_status caic_kin_poses(const caic_kin_chain *c, const caic_real *theta, caic_real *T)
+{
+    return poses(c, theta, NULL, T);
+}
+
+static caic_status hole_bends(const caic_kin_chain *c, const caic_real *theta, const caic_real *sc, caic_real *T,
+                              caic_real *bend)
 {
     size_t cab, k, n, s;
     int a;
     caic_status st;
     if (bend == NULL) return CAIC_ERR_NULL;
-    st = caic_kin_poses(c, theta, T);
+    st = poses(c, theta, sc, T);
     if (st != CAIC_OK) return st;
     n = c->n_seg;
     for (cab = 0; cab < CPS * n; ++cab) {
-        const caic_real phi = c->seg[cab / CPS].phi_rad
-                              + CAIC_R(6.283185307179586) * (caic_real)(cab % CPS) / (caic_real)CPS;
-        const caic_real hole[3] = {CAIC_COS(phi), CAIC_SIN(phi), CAIC_R(0.0)};
+        const caic_real hole[3] = {c->cs_hole[cab][0], c->cs_hole[cab][1], CAIC_R(0.0)};
         caic_real p[3], u[3] = {CAIC_R(0.0), CAIC_R(0.0), CAIC_R(1.0)}, sum = CAIC_R(0.0);
+        caic_real nu = CAIC_R(1.0);   /* |u|: the axis', then the last run's (its nv) */
         s = cab / CPS;
         for (a = 0; a < 3; ++a) p[a] = c->seg[0].R_m * hole[a];
         for (k = 0; k <= s; ++k) {   /* the run from the last hole to disc k's */
             const caic_real *m = T + 16u * k, R = c->seg[k + 1u < n ? k + 1u : n - 1u].R_m;
-            caic_real q[3], v[3], dot, nu, nv, cs;
+            caic_real q[3], v[3], dot, nv, cs;
             for (a = 0; a < 3; ++a) {
                 q[a] = m[4 * a] * (R * hole[0]) + m[4 * a + 1] * (R * hole[1]) + m[4 * a + 2] * (R * hole[2]) + m[4 * a + 3];
                 v[a] = q[a] - p[a];
             }
             dot = u[0] * v[0] + u[1] * v[1] + u[2] * v[2];
-            nu = CAIC_SQRT(u[0] * u[0] + u[1] * u[1] + u[2] * u[2]);
             nv = CAIC_SQRT(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
             cs = dot / (nu * nv);
             cs = cs < CAIC_R(-1.0) ? CAIC_R(-1.0) : (cs > CAIC_R(1.0) ? CAIC_R(1.0) : cs);
@@ -478,10 +572,22 @@ caic_status caic_kin_hole_bends(const caic_kin_chain *c, const caic_real *theta,
                 p[a] = q[a];
                 u[a] = v[a];
             }
+            nu = nv;
         }
         bend[cab] = sum;
     }
     return finite_out(bend, CPS * n);
+}
+
+caic_status caic_kin_hole_bends(const caic_kin_chain *c, const caic_real *theta, caic_real *T, caic_real *bend)
+{
+    return hole_bends(c, theta, NULL, T, bend);
+}
+
+caic_status caic_kin_hole_bends_sc(const caic_kin_chain *c, const caic_real *theta, const caic_real *sc, caic_real *T,
+                                   caic_real *bend)
+{
+    return sc == NULL ? CAIC_ERR_NULL : hole_bends(c, theta, sc, T, bend);
 }
 
 /* The per-segment pose fit: J is block lower triangular (segment s's cables run only through
@@ -490,8 +596,8 @@ caic_status caic_kin_hole_bends(const caic_kin_chain *c, const caic_real *theta,
  * t < s of J_st step_t, through its 2 x 2 normal equations. Each segment's redundant direction
  * stays in its own residual. O(Jacobian entries) a step, where the whole normal equations are
  * O(joints^3). */
-caic_status caic_kin_fit_seg(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
-                             caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w)
+static caic_status fit_seg(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
+                           caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w, int given)
 {
     size_t nj, nc, i, j, s;
     unsigned it;
@@ -502,7 +608,7 @@ caic_status caic_kin_fit_seg(const caic_kin_chain *c, const caic_real *l_m, unsi
     nc = CPS * c->n_seg;
     for (j = 0; j < nj; ++j) w->theta[j] = theta[j];
     for (it = 0; it < iterations; ++it) {
-        local_pass(c, w->theta, NULL, w->e, NULL, w->J);
+        if (it != 0u || !given) local_pass(c, w->theta, NULL, w->e, NULL, w->J, w->sc);
         for (i = 0; i < nc; ++i) w->e[i] = l_m[i] - w->e[i];
         for (s = 0; s < c->n_seg; ++s) {
             caic_real a = CAIC_R(0.0), b = CAIC_R(0.0), d = CAIC_R(0.0), g0 = CAIC_R(0.0), g1 = CAIC_R(0.0), det;
@@ -540,4 +646,16 @@ caic_status caic_kin_fit_seg(const caic_kin_chain *c, const caic_real *l_m, unsi
     }
     for (j = 0; j < nj; ++j) theta[j] = w->theta[j];
     return CAIC_OK;
+}
+
+caic_status caic_kin_fit_seg(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
+                             caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w)
+{
+    return fit_seg(c, l_m, iterations, theta, residual_m, w, 0);
+}
+
+caic_status caic_kin_fit_seg_given(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
+                                   caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w)
+{
+    return fit_seg(c, l_m, iterations, theta, residual_m, w, 1);
 }

@@ -5,7 +5,9 @@
 
 static int finite_pos(caic_real v) { return CAIC_FINITE(v) && v > CAIC_R(0.0); }
 static int finite_nonneg(caic_real v) { return CAIC_FINITE(v) && v >= CAIC_R(0.0); }
-static caic_real absr(caic_real v) { return v < CAIC_R(0.0) ? -v : v; }
+/* |v| for the checks' comparisons (one VABS on the M4F, where v < 0 ? -v : v is a compare and a
+   branch): the two differ only in the sign of a zero, which no comparison sees */
+static caic_real absr(caic_real v) { return CAIC_FABS(v); }
 
 size_t caic_sup_row_len(size_t m) { return 3u + 8u * m; }
 
@@ -87,20 +89,32 @@ static void evaluate(const caic_sup *s, const caic_sup_in *in, const caic_sup_sl
                      caic_sup_slot *next, conditions *c)
 {
     const caic_sup_cfg *cfg = &s->cfg;
+    /* the bounds and the inputs' pointers read once: a condition is a byte, and a byte store may
+       alias anything, so read in the loop they would be read again after every condition */
+    const caic_real noise = cfg->tension_noise_N, range = cfg->tension_range_N, slack = cfg->slack_N;
+    const caic_real t_step = cfg->tension_step_N, l_step = cfg->length_step_m, band = cfg->stuck_band_N;
+    const caic_real stuck_cmd = cfg->stuck_cmd, stuck_l = cfg->stuck_length_m, w_max = cfg->w_max;
+    const caic_real fol_max = cfg->following_max, stall_cmd = cfg->stall_cmd, stall_l = cfg->stall_length_m;
+    const caic_real fit_max = cfg->length_fit_m;
+    const caic_real *const T_N = in->T_N, *const l_m = in->l_m, *const cmd = in->cmd, *const w_in = in->w;
+    const caic_real *const fe = in->following_e, *const fr = in->fit_r;
+    const uint16_t *const flags = in->flags;
+    const int primed = last->primed != 0u;
+    const size_t m = s->m;
     caic_real ref_T, ref_cmd, ref_l;
     size_t i, k;
     memset(c, 0, sizeof *c);
-    for (i = 0; i < s->m; ++i) {
-        const caic_real T = in->T_N[i], l = in->l_m[i];
+    for (i = 0; i < m; ++i) {
+        const caic_real T = T_N[i], l = l_m[i];
         const int ok = CAIC_FINITE(T) && CAIC_FINITE(l);
         c->hit[CAIC_SUP_SENSOR_NONFINITE][i] = (uint8_t)!ok;
         if (ok) {
-            c->hit[CAIC_SUP_TENSION_RANGE][i] = (uint8_t)(T < -cfg->tension_noise_N || T >= cfg->tension_range_N);
-            c->hit[CAIC_SUP_SLACK][i] = (uint8_t)(T < cfg->slack_N);
+            c->hit[CAIC_SUP_TENSION_RANGE][i] = (uint8_t)(T < -noise || T >= range);
+            c->hit[CAIC_SUP_SLACK][i] = (uint8_t)(T < slack);
             c->hit[CAIC_SUP_OVER_TENSION][i] = (uint8_t)(T > cfg->T_max_N[i]);
-            if (last->primed) {
-                c->hit[CAIC_SUP_TENSION_STEP][i] = (uint8_t)(absr(T - last->T_prev[i]) > cfg->tension_step_N);
-                c->hit[CAIC_SUP_LENGTH_STEP][i] = (uint8_t)(absr(l - last->l_prev[i]) > cfg->length_step_m);
+            if (primed) {
+                c->hit[CAIC_SUP_TENSION_STEP][i] = (uint8_t)(absr(T - last->T_prev[i]) > t_step);
+                c->hit[CAIC_SUP_LENGTH_STEP][i] = (uint8_t)(absr(l - last->l_prev[i]) > l_step);
             }
         }
         /* STUCK: the references move with the tension; while the command has moved by more than
@@ -110,13 +124,13 @@ static void evaluate(const caic_sup *s, const caic_sup_in *in, const caic_sup_sl
         ref_cmd = last->cmd_ref[i];
         ref_l = last->l_ref[i];
         if (ok) {
-            const int has_cmd = in->cmd != NULL && CAIC_FINITE(in->cmd[i]);
-            if (!last->primed || absr(T - last->T_ref[i]) > cfg->stuck_band_N) {
+            const int has_cmd = cmd != NULL && CAIC_FINITE(cmd[i]);
+            if (!primed || absr(T - last->T_ref[i]) > band) {
                 ref_T = T;
-                ref_cmd = has_cmd ? in->cmd[i] : last->cmd_ref[i];
+                ref_cmd = has_cmd ? cmd[i] : last->cmd_ref[i];
                 ref_l = l;
-            } else if ((has_cmd && absr(in->cmd[i] - last->cmd_ref[i]) > cfg->stuck_cmd)
-                       || (cfg->stuck_length_m > CAIC_R(0.0) && absr(l - last->l_ref[i]) > cfg->stuck_length_m)) {
+            } else if ((has_cmd && absr(cmd[i] - last->cmd_ref[i]) > stuck_cmd)
+                       || (stuck_l > CAIC_R(0.0) && absr(l - last->l_ref[i]) > stuck_l)) {
                 c->hit[CAIC_SUP_STUCK][i] = 1u;
             }
         }
@@ -127,33 +141,33 @@ static void evaluate(const caic_sup *s, const caic_sup_in *in, const caic_sup_sl
             next->cmd_ref[i] = ref_cmd;
             next->l_ref[i] = ref_l;
         }
-        if (in->cmd != NULL) {
-            int bad = !CAIC_FINITE(in->cmd[i]);
-            if (in->w != NULL) {
+        if (cmd != NULL) {
+            int bad = !CAIC_FINITE(cmd[i]);
+            if (w_in != NULL) {
                 for (k = 0; k < 4u; ++k) {
-                    const caic_real w = in->w[4u * i + k];
+                    const caic_real w = w_in[4u * i + k];
                     if (!CAIC_FINITE(w)) bad = 1;
-                    else if (absr(w) > cfg->w_max) c->hit[CAIC_SUP_ESTIMATES][i] = 1u;
+                    else if (absr(w) > w_max) c->hit[CAIC_SUP_ESTIMATES][i] = 1u;
                 }
             }
             c->hit[CAIC_SUP_CTRL_NONFINITE][i] = (uint8_t)bad;
         }
-        if (in->following_e != NULL) {   /* a non-finite error is its inputs' fault: not this check's */
-            const caic_real e = in->following_e[i];
-            c->hit[CAIC_SUP_FOLLOWING][i] = (uint8_t)(CAIC_FINITE(e) && absr(e) > cfg->following_max);
+        if (fe != NULL) {   /* a non-finite error is its inputs' fault: not this check's */
+            const caic_real e = fe[i];
+            c->hit[CAIC_SUP_FOLLOWING][i] = (uint8_t)(CAIC_FINITE(e) && absr(e) > fol_max);
         }
         /* FOLLOWING, the drive's own side: asked for stall_cmd or more and its encoder still */
-        if (cfg->stall_cmd > CAIC_R(0.0) && in->cmd != NULL && CAIC_FINITE(in->cmd[i]) && ok && last->primed
-            && absr(in->cmd[i]) >= cfg->stall_cmd && absr(l - last->l_prev[i]) <= cfg->stall_length_m) {
+        if (stall_cmd > CAIC_R(0.0) && cmd != NULL && CAIC_FINITE(cmd[i]) && ok && primed
+            && absr(cmd[i]) >= stall_cmd && absr(l - last->l_prev[i]) <= stall_l) {
             c->hit[CAIC_SUP_FOLLOWING][i] = 1u;
         }
-        if (in->fit_r != NULL) {         /* likewise */
-            const caic_real r = in->fit_r[i];
-            c->hit[CAIC_SUP_LENGTH_FIT][i] = (uint8_t)(CAIC_FINITE(r) && absr(r) > cfg->length_fit_m);
+        if (fr != NULL) {         /* likewise */
+            const caic_real r = fr[i];
+            c->hit[CAIC_SUP_LENGTH_FIT][i] = (uint8_t)(CAIC_FINITE(r) && absr(r) > fit_max);
         }
-        if (in->flags != NULL) {
-            c->hit[CAIC_SUP_LOAD_SUM][i] = (uint8_t)((in->flags[i] & (CAIC_COORD_LOAD_SUM | CAIC_COORD_TORQUE)) != 0u);
-            c->hit[CAIC_SUP_CMD_SAT][i] = (uint8_t)((in->flags[i] & CAIC_COORD_CMD_SAT) != 0u);
+        if (flags != NULL) {
+            c->hit[CAIC_SUP_LOAD_SUM][i] = (uint8_t)((flags[i] & (CAIC_COORD_LOAD_SUM | CAIC_COORD_TORQUE)) != 0u);
+            c->hit[CAIC_SUP_CMD_SAT][i] = (uint8_t)((flags[i] & CAIC_COORD_CMD_SAT) != 0u);
         }
     }
     if (in->theta_rad != NULL) {
@@ -179,6 +193,18 @@ static void evaluate(const caic_sup *s, const caic_sup_in *in, const caic_sup_sl
         next->seq_prev = in->has_seq ? in->seq : last->seq_prev;
         next->primed = 1u;
     }
+}
+
+/* 1 when some entry of a check's row of conditions is set (the row read a word at a time: past
+   the check's extent the row is 0 from evaluate's memset) */
+typedef char caic_sup_rows_in_words[CAIC_SUP_MAX % 4u == 0u ? 1 : -1];
+static int any_hit(const uint8_t *row)
+{
+    uint32_t w[CAIC_SUP_MAX / 4u], z = 0u;
+    size_t k;
+    memcpy(w, row, sizeof w);
+    for (k = 0; k < CAIC_SUP_MAX / 4u; ++k) z |= w[k];
+    return z != 0u;
 }
 
 static size_t extent(const caic_sup *s, int check)
@@ -212,7 +238,7 @@ caic_status caic_sup_step(caic_sup *s, const caic_sup_in *in, caic_sup_out *out)
 {
     conditions c;
     caic_sup_slot *last, *next;
-    uint32_t active = 0u;
+    uint32_t active = 0u, stale;
     caic_sup_state state;
     size_t i;
     int check, cause_check = -1, cause_index = -1;
@@ -225,26 +251,41 @@ caic_status caic_sup_step(caic_sup *s, const caic_sup_in *in, caic_sup_out *out)
     next = &s->slot[s->cur ^ 1u];
     evaluate(s, in, last, next, &c);
     state = s->state;
+    stale = next->counting;   /* the rows of the slot's last use that hold a count */
+    next->counting = 0u;
     for (check = 0; check < CAIC_SUP_N_CHECKS; ++check) {
         const caic_sup_rule r = s->cfg.rule[check];
         const size_t n_of = extent(s, check);   /* counters past it stay 0 from init */
-        for (i = 0; i < n_of; ++i) {
-            uint16_t n = 0u;
-            if (r.reaction != CAIC_SUP_OFF && c.hit[check][i]) {
-                n = (uint16_t)(last->count[check][i] < UINT16_MAX ? last->count[check][i] + 1u : UINT16_MAX);
+        if (r.reaction == CAIC_SUP_OFF || !any_hit(c.hit[check])) {
+            /* nothing counts: the row all 0, written only where the slot holds a count */
+            if (stale & (1u << check)) {
+                for (i = 0; i < n_of; ++i) next->count[check][i] = 0u;
             }
-            next->count[check][i] = n;
-            if (n != 0u && n >= (r.debounce == 0u ? 1u : r.debounce)) {
+            continue;
+        }
+        {   /* the counts; the first index at its debounce is the check's (its reaction is one) */
+            const unsigned debounce = r.debounce == 0u ? 1u : r.debounce;
+            const uint8_t *hit = c.hit[check];
+            const uint16_t *was = last->count[check];
+            uint16_t *now = next->count[check];
+            int fired = -1;
+            for (i = 0; i < n_of; ++i) {
+                const uint16_t n = hit[i] ? (uint16_t)(was[i] < UINT16_MAX ? was[i] + 1u : UINT16_MAX) : 0u;
+                now[i] = n;
+                if (fired < 0 && n != 0u && n >= debounce) fired = (int)i;
+            }
+            next->counting |= 1u << check;   /* a hit is a count (of at least 1) */
+            if (fired >= 0) {
                 active |= 1u << check;
                 if (s->first_check < 0) {
                     s->first_check = check;
-                    s->first_index = (int)i;
+                    s->first_index = fired;
                     s->first_cycle = s->cycle;
                 }
                 if ((caic_sup_state)r.reaction > state) {
                     state = (caic_sup_state)r.reaction;
                     cause_check = check;
-                    cause_index = (int)i;
+                    cause_index = fired;
                 }
             }
         }
@@ -304,6 +345,7 @@ caic_status caic_sup_reset(caic_sup *s, const caic_sup_in *in)
     s->cause_check = -1;
     s->cause_index = -1;
     memset(s->slot[s->cur].count, 0, sizeof s->slot[s->cur].count);
+    s->slot[s->cur].counting = 0u;
     return CAIC_OK;
 }
 

@@ -38,6 +38,7 @@ typedef struct {
     size_t n_seg;
     caic_kin_segment seg[CAIC_KIN_MAX_SEG];
     caic_real cs_cable[CAIC_KIN_MAX_CABLES][2];   /**< derived at init: cos and sin of each cable's angle */
+    caic_real cs_hole[CAIC_KIN_MAX_CABLES][2];    /**< derived at init: caic_kin_hole_bends' hole directions */
 } caic_kin_chain;
 
 /* Every function below returns CAIC_ERR_NONFINITE for a NaN or infinite input (nothing written)
@@ -57,6 +58,13 @@ caic_status caic_kin_rates(const caic_kin_chain *c, const caic_real *theta,
 /** The Jacobian J = dl/dtheta, row-major (3*n_seg) x (2*n_seg) [m/rad]. */
 caic_status caic_kin_jacobian(const caic_kin_chain *c, const caic_real *theta, caic_real *J);
 
+/** Lengths l[3*n_seg] and the Jacobian J at theta from one pass over the chain: the values
+ * caic_kin_lengths and caic_kin_jacobian give, and those the pose fits compute at their start;
+ * sc[4*n_seg] (NULL: not wanted) the joints' sines and cosines the pass formed, as
+ * caic_kin_fit_work's sc. */
+caic_status caic_kin_lengths_jacobian(const caic_kin_chain *c, const caic_real *theta, caic_real *l, caic_real *J,
+                                      caic_real *sc);
+
 /** Work memory of caic_kin_fit for the largest chain (caller-owned: a static on a target). */
 typedef struct {
     caic_real J[CAIC_KIN_MAX_CABLES * CAIC_KIN_MAX_JOINTS]; /**< [m/rad] the Jacobian, row-major */
@@ -64,6 +72,9 @@ typedef struct {
     caic_real e[CAIC_KIN_MAX_CABLES];                        /**< [m] length error at the estimate */
     caic_real step[CAIC_KIN_MAX_JOINTS];                     /**< [rad] the Gauss-Newton step */
     caic_real theta[CAIC_KIN_MAX_JOINTS];                    /**< [rad] the estimate being refined */
+    caic_real sc[2 * CAIC_KIN_MAX_JOINTS];  /**< each joint's sin theta1, cos theta1, sin theta2, cos theta2 at
+                                              the fit's last pass over the chain (with one step: at the
+                                              pose it started from) */
 } caic_kin_fit_work;
 
 /**
@@ -95,6 +106,18 @@ caic_status caic_kin_fit(const caic_kin_chain *c, const caic_real *l_m, unsigned
 caic_status caic_kin_fit_seg(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
                              caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w);
 
+/**
+ * caic_kin_fit and caic_kin_fit_seg where w->e, w->J and w->sc already hold the lengths, the
+ * Jacobian and the joints' sines and cosines at theta (caic_kin_lengths_jacobian(c, theta, w->e,
+ * w->J, w->sc), theta as passed here): the first
+ * step's pass over the chain is not made again, and the result is the same, bit for bit. A
+ * controller that evaluated this pose after the last cycle's fit (its statics check) saves a pass.
+ */
+caic_status caic_kin_fit_given(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
+                               caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w);
+caic_status caic_kin_fit_seg_given(const caic_kin_chain *c, const caic_real *l_m, unsigned iterations,
+                                   caic_real *theta, caic_real *residual_m, caic_kin_fit_work *w);
+
 /** The controller's statics model of a chain: what the cables must carry to hold a pose. */
 typedef struct {
     caic_real support_Nm_per_rad[CAIC_KIN_MAX_SEG]; /**< [N m/rad] each joint's support, both axes, >= 0 */
@@ -113,6 +136,10 @@ typedef struct {
  */
 caic_status caic_kin_static_torques(const caic_kin_chain *c, const caic_kin_statics *m,
                                     const caic_real *theta, caic_real *tau);
+/** The same, with the joints' sines and cosines at theta given (sc[4*n_seg], as a pass over the
+ * chain formed them: caic_kin_fit_work's sc), not formed again: the same torques, bit for bit. */
+caic_status caic_kin_static_torques_sc(const caic_kin_chain *c, const caic_kin_statics *m,
+                                       const caic_real *theta, const caic_real *sc, caic_real *tau);
 
 /**
  * The motion space of the cables at theta (the range of J, whose orthogonal complement holds the
@@ -142,6 +169,9 @@ caic_status caic_kin_poses(const caic_kin_chain *c, const caic_real *theta, caic
  * R). T: work memory, 16*n_seg values (caic_kin_poses' frames on return).
  */
 caic_status caic_kin_hole_bends(const caic_kin_chain *c, const caic_real *theta, caic_real *T, caic_real *bend);
+/** The same, with the joints' sines and cosines at theta given (as caic_kin_static_torques_sc). */
+caic_status caic_kin_hole_bends_sc(const caic_kin_chain *c, const caic_real *theta, const caic_real *sc, caic_real *T,
+                                   caic_real *bend);
 
 #ifdef __cplusplus
 }
