@@ -126,7 +126,7 @@ typedef struct {
     caic_sup_rule rule[16];
     caic_real tension_noise_N, tension_range_N, tension_step_N, length_step_m, stuck_band_N,
     stuck_cmd, slack_N, joint_max_rad, w_max, hold_ramp_s, following_max, length_fit_m, statics_max_Nm, statics_filter_s,
-    stuck_length_m, stall_cmd, stall_length_m, dt_s;
+    stuck_length_m, stall_cmd, stall_length_m, stall_speed_m_s, dt_s;
     caic_real T_max_N[36];
 } caic_sup_cfg;
 typedef struct {

@@ -199,10 +199,12 @@ class SupervisorConfig:
     statics_filter_s: float = field(default=0.2, metadata=check(nonneg))
     # STUCK also while the nut travels more than this with the reading in its code (0: only by the command)
     stuck_length_m: float = field(default=0.0, metadata=check(nonneg))
-    # FOLLOWING also while the command is at least stall_cmd and the length moves no more than
-    # stall_length_m a cycle: a drive asked for torque whose encoder does not move (0: off)
+    # FOLLOWING also while the command the drive's motion does not explain is at least stall_cmd:
+    # |cmd| less the length's step the way the command drives (none within stall_length_m) over the
+    # cycle's step at stall_speed_m_s, the nut's unloaded speed at a command of 1 (0: off)
     stall_cmd: float = field(default=0.0, metadata=check(nonneg))
     stall_length_m: float = field(default=0.0, metadata=check(nonneg))
+    stall_speed_m_s: float = field(default=0.0, metadata=check(nonneg))
     blackbox_cycles: int = field(default=500, metadata=check(lambda v: None if 1 <= v <= 100000 else "must be 1..100000"))
     rules: dict = field(default_factory=dict)
     following: dict = field(default_factory=dict)   # [supervisor.following]: mode -> bound

@@ -18,10 +18,10 @@ REACTIONS = ("warn", "hold", "stop", "off")
 STATES = ("RUN", "HOLD", "STOP")
 BOUNDS = ("tension_noise_N", "tension_range_N", "tension_step_N", "length_step_m", "stuck_band_N",
           "stuck_cmd", "slack_N", "joint_max_rad", "w_max", "hold_ramp_s", "following_max", "length_fit_m",
-          "statics_max_Nm", "statics_filter_s", "stuck_length_m", "stall_cmd", "stall_length_m")
+          "statics_max_Nm", "statics_filter_s", "stuck_length_m", "stall_cmd", "stall_length_m", "stall_speed_m_s")
 # bounds a caller may leave out: 0 turns their part of a check off (STUCK by the nut's travel, FOLLOWING
-# by a drive asked for torque whose encoder does not move)
-OPTIONAL_BOUNDS = {"stuck_length_m": 0.0, "stall_cmd": 0.0, "stall_length_m": 0.0}
+# by a drive whose motion does not explain its command; stall_cmd > 0 needs stall_speed_m_s > 0)
+OPTIONAL_BOUNDS = {"stuck_length_m": 0.0, "stall_cmd": 0.0, "stall_length_m": 0.0, "stall_speed_m_s": 0.0}
 
 
 # what each check does unless the rig file's [supervisor.rules] says otherwise: (reaction, debounce

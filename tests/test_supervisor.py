@@ -11,6 +11,7 @@ from caic.cli import main
 from caic.experiments.metrics import metrics
 from caic.experiments.run import simulate
 from caic.experiments.section6 import DEFAULT_RIG, Scenario, load
+from caic.errors import ConfigError
 from caic.sup import CHECKS, DEFAULT_RULES, Supervisor
 
 
@@ -113,6 +114,28 @@ def test_a_warning_first_does_not_hide_the_fault_that_stopped_the_run():
         o = s.step([350.0, 100.0, 100.0], [0.03] * 3, following=[0.0, 0.0, -31.0])
     assert o.state == "STOP" and o.first["check"] == "tension_step"
     assert o.cause == {"check": "following", "index": 2, "cycle": 4}
+
+
+def test_a_drive_whose_motion_does_not_explain_its_duty_is_not_following():
+    """The rig file's drive-side bounds (caic2dof.toml: 0.5 of command unexplained, 0.295 m/s at a
+    command of 1): a duty of -1 whose nut creeps out 1.1 um a cycle, the way the duty asks (a dead
+    lead-screw motor pulled by its cable), stops after the debounce; the same duty moving 2 mm a
+    cycle (0.68 of it explained) does not; a stall bound without the unloaded speed is refused."""
+    sup = load(DEFAULT_RIG).config.supervisor
+    rules = dict(DEFAULT_RULES, following=("stop", 5))
+    bounds = dict(tension_noise_N=3, tension_range_N=5000, tension_step_N=600, length_step_m=0.004,
+                  stuck_band_N=0.6, stuck_cmd=0.06, slack_N=5, joint_max_rad=0.6, w_max=1e4, hold_ramp_s=1.0,
+                  following_max=30.0, length_fit_m=0.0005, statics_max_Nm=0.3, statics_filter_s=0.2,
+                  stall_cmd=sup.stall_cmd, stall_length_m=sup.stall_length_m, stall_speed_m_s=sup.stall_speed_m_s)
+    for step_m, state in ((1.1e-6, "STOP"), (2e-3, "RUN")):
+        s = Supervisor(3, 2, 0.01, 100.0, rules, bounds, 425.0)
+        for k in range(7):
+            o = s.step([100.0] * 3, [0.03 + step_m * k, 0.03, 0.03], cmd=[-1.0, 0.0, 0.0])
+        assert o.state == state
+        if state == "STOP":
+            assert o.cause == {"check": "following", "index": 0, "cycle": 5}
+    with pytest.raises(ConfigError, match="stall_speed_m_s > 0 where stall_cmd > 0"):
+        Supervisor(3, 2, 0.01, 100.0, rules, dict(bounds, stall_speed_m_s=0.0), 425.0)
 
 
 @pytest.mark.parametrize("fault, check, state", [

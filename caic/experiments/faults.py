@@ -61,8 +61,9 @@ ROWS = (
     ("dead:motor1,at=3", "tension", "following", 200, "STOP",
      "the locked nut leaves the cable behind the trajectory: 30 N off its set-point within about 1 s, "
      "then 50 cycles of debounce. Where the force loop's integral holds the live cables on T_nom (the "
-     "U joint: 2.1 s to 30 N) the drive's own side is sooner: the duty winds past 0.5 (stall_cmd) with "
-     "the encoder on its count within 0.85 s, then the 50 cycles"),
+     "U joint: 2.1 s to 30 N) the drive's own side is sooner: the duty winds past -0.5 within 1.1 s while "
+     "the cable pulls its nut out 1.1 um a cycle, so that much of the duty goes unexplained by the "
+     "motion (stall_cmd), then the 50 cycles"),
     # rows that depend on the snake: its own bounds (snake10.toml's [supervisor.following])
     ("dead:motor4,at=3", "tension", "following", 400, "STOP",
      "the snake's following bound is 60 N (its tension loop misses by up to 40 N in normal running): "

@@ -100,6 +100,7 @@ static caic_ctl_cfg any_cfg(fz *f)
     c.sup.stuck_length_m = (fz_u8(f) & 1u) ? fz_in(f, 1e-6, 1e-3) : CAIC_R(0.0);   /* 0: off */
     c.sup.stall_cmd = (fz_u8(f) & 1u) ? fz_in(f, 1e-3, 1.0) : CAIC_R(0.0);
     c.sup.stall_length_m = fz_in(f, 0.0, 1e-5);
+    c.sup.stall_speed_m_s = fz_in(f, 0.01, 1.0);
     c.sup.dt_s = (fz_u8(f) & 15u) ? c.coord.aic.dt_s : c.coord.aic.dt_s * CAIC_R(2.0);   /* refused */
     c.fit_method = (uint8_t)(fz_u8(f) % 3u);   /* 2 is refused */
     c.fit_iterations = fz_u8(f) % 4u;           /* 0 is refused */

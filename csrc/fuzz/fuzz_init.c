@@ -176,6 +176,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         c.stuck_length_m = fz_any(&f, -1e-3, 1e-3);
         c.stall_cmd = fz_any(&f, -0.1, 1.0);
         c.stall_length_m = fz_any(&f, -1e-6, 1e-5);
+        c.stall_speed_m_s = fz_any(&f, -0.1, 1.0);
         c.dt_s = fz_any(&f, -0.01, 0.1);
         fill(&f, c.T_max_N, CAIC_SUP_MAX, -10.0, 1000.0);
         chk = caic_sup_check(&c, m);

@@ -92,6 +92,7 @@ static caic_sup_cfg valid_sup(fz *f, caic_real dt)
     c.stuck_length_m = (fz_u8(f) & 1u) ? fz_in(f, 1e-6, 1e-3) : CAIC_R(0.0);   /* 0: off */
     c.stall_cmd = (fz_u8(f) & 1u) ? fz_in(f, 1e-3, 1.0) : CAIC_R(0.0);
     c.stall_length_m = fz_in(f, 0.0, 1e-5);
+    c.stall_speed_m_s = fz_in(f, 0.01, 1.0);
     c.dt_s = dt;
     for (i = 0; i < CAIC_SUP_MAX; ++i) c.T_max_N[i] = c.slack_N + fz_in(f, 1.0, 1000.0);
     return c;

@@ -43,7 +43,7 @@ static const caic_pil_field fields[] = {
     S(REAL, sup.length_step_m), S(REAL, sup.stuck_band_N), S(REAL, sup.stuck_cmd), S(REAL, sup.slack_N),
     S(REAL, sup.joint_max_rad), S(REAL, sup.w_max), S(REAL, sup.hold_ramp_s), S(REAL, sup.following_max),
     S(REAL, sup.length_fit_m), S(REAL, sup.statics_max_Nm), S(REAL, sup.statics_filter_s),
-    S(REAL, sup.stuck_length_m), S(REAL, sup.stall_cmd), S(REAL, sup.stall_length_m),
+    S(REAL, sup.stuck_length_m), S(REAL, sup.stall_cmd), S(REAL, sup.stall_length_m), S(REAL, sup.stall_speed_m_s),
     S(REAL, sup.dt_s), A(REAL, sup.T_max_N),
     S(U8, fit_method), S(UINT, fit_iterations), S(U8, following_tension),
     S(U8, traj), S(REAL, period_s), S(REAL, amplitude1_rad), S(REAL, amplitude2_rad), S(REAL, phase_lag_rad),

@@ -50,7 +50,9 @@ const char *caic_status_str(caic_status st)
     case CAIC_ERR_SUP_T_MAX: return "tension_max: every cable's must be finite and above the slack tension";
     case CAIC_ERR_SUP_JOINTS: return "joints: at most CAIC_SUP_MAX_JOINTS";
     case CAIC_ERR_SUP_PRELOAD: return "preload: every preload must be finite";
-    case CAIC_ERR_SUP_FOLLOWING: return "following_max: must be finite and > 0";
+    case CAIC_ERR_SUP_FOLLOWING:
+        return "following_max, stall_cmd, stall_length_m, stall_speed_m_s: must be finite, following_max > 0, the stall "
+               "bounds >= 0 and stall_speed_m_s > 0 where stall_cmd > 0";
     case CAIC_ERR_SUP_LENGTH_FIT: return "length_fit_m: must be finite and > 0";
     case CAIC_ERR_SUP_STATICS: return "statics_max_Nm, statics_filter_s: must be finite, the bound > 0 and the filter >= 0";
     case CAIC_ERR_CTL_PRE_GAIN: return "pretension kp, ki: must be finite and >= 0";

@@ -27,7 +27,8 @@ caic_status caic_sup_check(const caic_sup_cfg *cfg, size_t m)
     if (!finite_pos(cfg->joint_max_rad)) return CAIC_ERR_SUP_JOINT_MAX;
     if (!finite_pos(cfg->w_max)) return CAIC_ERR_SUP_W_MAX;
     if (!finite_nonneg(cfg->hold_ramp_s)) return CAIC_ERR_SUP_HOLD_RAMP;
-    if (!finite_pos(cfg->following_max) || !finite_nonneg(cfg->stall_cmd) || !finite_nonneg(cfg->stall_length_m)) {
+    if (!finite_pos(cfg->following_max) || !finite_nonneg(cfg->stall_cmd) || !finite_nonneg(cfg->stall_length_m)
+        || !finite_nonneg(cfg->stall_speed_m_s) || (cfg->stall_cmd > CAIC_R(0.0) && !(cfg->stall_speed_m_s > CAIC_R(0.0)))) {
         return CAIC_ERR_SUP_FOLLOWING;
     }
     if (!finite_pos(cfg->length_fit_m)) return CAIC_ERR_SUP_LENGTH_FIT;
@@ -142,10 +143,19 @@ static void evaluate(const caic_sup *s, const caic_sup_in *in, const caic_sup_sl
             const caic_real e = in->following_e[i];
             c->hit[CAIC_SUP_FOLLOWING][i] = (uint8_t)(CAIC_FINITE(e) && absr(e) > cfg->following_max);
         }
-        /* FOLLOWING, the drive's own side: asked for stall_cmd or more and its encoder still */
-        if (cfg->stall_cmd > CAIC_R(0.0) && in->cmd != NULL && CAIC_FINITE(in->cmd[i]) && ok && last->primed
-            && absr(in->cmd[i]) >= cfg->stall_cmd && absr(l - last->l_prev[i]) <= cfg->stall_length_m) {
-            c->hit[CAIC_SUP_FOLLOWING][i] = 1u;
+        /* FOLLOWING, the drive's own side: the command its motion does not explain, |cmd| less the
+           step the way the command drives (a positive one winds in: l falls; a step within
+           stall_length_m is none; any step is against a zero command) over the cycle's unloaded step at a command of 1, at least
+           stall_cmd. Compared without a division: the step at most (|cmd| - stall_cmd) v dt */
+        if (cfg->stall_cmd > CAIC_R(0.0) && in->cmd != NULL && CAIC_FINITE(in->cmd[i]) && ok && last->primed) {
+            const caic_real u = in->cmd[i];
+            caic_real step = last->l_prev[i] - l;
+            if (absr(step) <= cfg->stall_length_m) step = CAIC_R(0.0);
+            if (u < CAIC_R(0.0)) step = -step;
+            else if (!(u > CAIC_R(0.0))) step = -absr(step);   /* a zero command asks for no way at all */
+            if (step <= (absr(u) - cfg->stall_cmd) * cfg->stall_speed_m_s * cfg->dt_s) {
+                c->hit[CAIC_SUP_FOLLOWING][i] = 1u;
+            }
         }
         if (in->fit_r != NULL) {         /* likewise */
             const caic_real r = in->fit_r[i];

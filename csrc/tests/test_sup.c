@@ -357,41 +357,87 @@ static void a_reading_that_holds_its_code_while_the_nut_travels_is_stuck(ctest *
 /* FOLLOWING by the drive's own side: a command of stall_cmd or more with the encoder still for
    the debounce stops, without any following error given; a nut that moves, or a smaller
    command, does not; 0 turns it off */
-static void a_drive_asked_for_torque_whose_encoder_stands_still_is_not_following(ctest *t)
+/* Cable 2 of three (the others commanded nothing, still) commanded cmd each cycle while its length
+ * steps by dl [m] a cycle (dl < 0 winds in): the cycle (from 0) FOLLOWING stops the run with cable 2
+ * named, debounce 4, within 10 cycles; -1 if it did not. The 10 ms cycle, 0.295 m/s at a command of
+ * 1 (caic2dof.toml): 2.95 mm a cycle */
+static int stall_cycle(ctest *t, caic_real stall_cmd, caic_real cmd_2, caic_real dl)
 {
     static caic_sup s;
     caic_sup_cfg c = base_cfg();
     caic_real T[3] = {CAIC_R(100.0), CAIC_R(100.0), CAIC_R(100.0)};
     caic_real l[3] = {CAIC_R(0.03), CAIC_R(0.03), CAIC_R(0.03)};
-    caic_real cmd[3] = {CAIC_R(0.9), CAIC_R(-0.6), CAIC_R(-0.4)};
+    caic_real cmd[3] = {CAIC_R(0.0), CAIC_R(0.0), CAIC_R(0.0)};
     caic_sup_out out;
     caic_sup_in in = input(T, l, cmd);
-    int k, first = -1;
+    int k;
     memset(&out, 0, sizeof out);
+    cmd[1] = cmd_2;
     c.rule[CAIC_SUP_FOLLOWING].debounce = 4u;
     c.rule[CAIC_SUP_FOLLOWING].reaction = CAIC_SUP_REACT_STOP;
     c.rule[CAIC_SUP_STUCK].reaction = CAIC_SUP_OFF;
-    CHECK(t, caic_sup_init(&s, &c, 3u, 0u, pre, NULL, 0u) == CAIC_OK);   /* stall_cmd 0: off */
-    for (k = 0; k < 10; ++k) CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK);
-    CHECK(t, out.latched == 0u);
-    c.stall_cmd = CAIC_R(0.5);
+    c.rule[CAIC_SUP_LENGTH_STEP].reaction = CAIC_SUP_OFF;
+    c.stall_cmd = stall_cmd;
     c.stall_length_m = CAIC_R(5e-7);
+    c.stall_speed_m_s = CAIC_R(0.295);
     CHECK(t, caic_sup_init(&s, &c, 3u, 0u, pre, NULL, 0u) == CAIC_OK);
-    for (k = 0; k < 10 && first < 0; ++k) {   /* cable 1 moves 2 um a cycle; 2 stands at -0.6; 3 at -0.4 */
-        l[0] = CAIC_R(0.03) + CAIC_R(2e-6) * (caic_real)(k + 1);
+    for (k = 0; k < 10; ++k) {
+        l[1] = CAIC_R(0.03) + dl * (caic_real)(k + 1);
         CHECK(t, caic_sup_step(&s, &in, &out) == CAIC_OK);
-        if (out.state == CAIC_SUP_STOP) first = k;
+        if (out.state == CAIC_SUP_STOP) {
+            CHECK(t, out.cause_check == CAIC_SUP_FOLLOWING && out.cause_index == 1);
+            return k;
+        }
     }
+    CHECK(t, out.latched == 0u);
+    return -1;
+}
+
+static void a_drive_whose_motion_does_not_explain_its_command_is_not_following(ctest *t)
+{
     /* the first cycle has no previous length: counts from k = 1, the 4th at k = 4 */
-    CHECK(t, first == 4 && out.cause_check == CAIC_SUP_FOLLOWING && out.cause_index == 1);
-    CHECK(t, out.first_check == CAIC_SUP_FOLLOWING && out.first_index == 1);
+    CHECK(t, stall_cycle(t, CAIC_R(0.0), CAIC_R(-1.0), CAIC_R(0.0)) == -1);       /* stall_cmd 0: off */
+    CHECK(t, stall_cycle(t, CAIC_R(0.5), CAIC_R(-0.6), CAIC_R(0.0)) == 4);        /* still at -0.6 */
+    CHECK(t, stall_cycle(t, CAIC_R(0.5), CAIC_R(-0.4), CAIC_R(0.0)) == -1);       /* still at -0.4: below */
+    CHECK(t, stall_cycle(t, CAIC_R(0.5), CAIC_R(0.6), CAIC_R(-4e-7)) == 4);       /* within half a count */
+    /* a dead lead-screw nut pulled out by its cable at 1.1 um a cycle, the duty at -1 to pay out:
+       the motion goes the commanded way but explains 0.0004 of the command */
+    CHECK(t, stall_cycle(t, CAIC_R(0.5), CAIC_R(-1.0), CAIC_R(1.1e-6)) == 4);
+    CHECK(t, stall_cycle(t, CAIC_R(0.5), CAIC_R(0.9), CAIC_R(-2e-3)) == -1);      /* 0.9 - 0.68: loaded, moving */
+    CHECK(t, stall_cycle(t, CAIC_R(0.5), CAIC_R(-0.9), CAIC_R(2e-3)) == -1);      /* the same paying out */
+    /* the bound: at 0.8 a step of (0.8 - 0.5) 2.95 mm explains all but 0.5 */
+    CHECK(t, stall_cycle(t, CAIC_R(0.5), CAIC_R(0.8), CAIC_R(-8.7615e-4)) == 4);
+    CHECK(t, stall_cycle(t, CAIC_R(0.5), CAIC_R(0.8), CAIC_R(-8.9385e-4)) == -1);
+    /* driven against the command: a small one with the nut running the other way at 1.5 mm a
+       cycle (0.2 + 0.51), a large one creeping the other way */
+    CHECK(t, stall_cycle(t, CAIC_R(0.5), CAIC_R(0.2), CAIC_R(1.5e-3)) == 4);
+    CHECK(t, stall_cycle(t, CAIC_R(0.5), CAIC_R(0.2), CAIC_R(-1.5e-3)) == -1);
+    CHECK(t, stall_cycle(t, CAIC_R(0.5), CAIC_R(-0.6), CAIC_R(-2e-6)) == 4);
+    CHECK(t, stall_cycle(t, CAIC_R(0.5), CAIC_R(0.0), CAIC_R(1.5e-3)) == 4);      /* nothing asked, driven fast */
+    CHECK(t, stall_cycle(t, CAIC_R(0.5), CAIC_R(0.0), CAIC_R(1e-3)) == -1);
+}
+
+static void the_stall_bounds_are_checked_together(ctest *t)
+{
+    caic_sup_cfg c = base_cfg();
+    CHECK(t, caic_sup_check(&c, 3u) == CAIC_OK);                 /* off, no speed needed */
+    c.stall_cmd = CAIC_R(0.5);
+    CHECK(t, caic_sup_check(&c, 3u) == CAIC_ERR_SUP_FOLLOWING);  /* on without the unloaded speed */
+    c.stall_speed_m_s = CAIC_R(0.295);
+    CHECK(t, caic_sup_check(&c, 3u) == CAIC_OK);
     c.stall_length_m = CAIC_R(-1.0);
+    CHECK(t, caic_sup_check(&c, 3u) == CAIC_ERR_SUP_FOLLOWING);
+    c.stall_length_m = CAIC_R(0.0);
+    c.stall_speed_m_s = CAIC_R(-0.295);
+    CHECK(t, caic_sup_check(&c, 3u) == CAIC_ERR_SUP_FOLLOWING);
+    c.stall_speed_m_s = (caic_real)NAN;
     CHECK(t, caic_sup_check(&c, 3u) == CAIC_ERR_SUP_FOLLOWING);
 }
 
 const ctest_case sup_cases[] = {
     {"a_reading_that_holds_its_code_while_the_nut_travels_is_stuck", a_reading_that_holds_its_code_while_the_nut_travels_is_stuck},
-    {"a_drive_asked_for_torque_whose_encoder_stands_still_is_not_following", a_drive_asked_for_torque_whose_encoder_stands_still_is_not_following},
+    {"a_drive_whose_motion_does_not_explain_its_command_is_not_following", a_drive_whose_motion_does_not_explain_its_command_is_not_following},
+    {"the_stall_bounds_are_checked_together", the_stall_bounds_are_checked_together},
     {"tensions_that_carry_no_statics_are_seen", tensions_that_carry_no_statics_are_seen},
     {"the_statics_residual_is_filtered_before_its_bound", the_statics_residual_is_filtered_before_its_bound},
     {"lengths_that_fit_no_pose_are_seen", lengths_that_fit_no_pose_are_seen},

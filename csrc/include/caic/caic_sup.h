@@ -33,10 +33,17 @@
  *                                 (in->following_e, the inner loop's error in its own unit: the
  *                                 tension set-point less the tension, or the desired length less
  *                                 the length; a motor that is dead or runs away), or (if stall_cmd
- *                                 > 0) |cmd| >= stall_cmd while the length moves by no more than
- *                                 stall_length_m a cycle: the drive is asked for torque and its
- *                                 encoder does not move (a dead winding, a jammed nut), which an
- *                                 integral that keeps the live cables on their set-points cannot hide
+ *                                 > 0) the command the drive's motion does not explain is at least
+ *                                 stall_cmd: |cmd| - s / (stall_speed_m_s dt_s), s the length's step
+ *                                 this cycle the way the command drives it (a positive command winds
+ *                                 in: l falls; a step within stall_length_m, half a count, is none;
+ *                                 against the command or with none, s < 0), stall_speed_m_s the
+ *                                 nut's unloaded speed at a command of 1. A healthy drive's is the share of its
+ *                                 command its load takes; a dead winding's or a jammed nut's is its
+ *                                 whole command, whether its encoder stands or creeps the way the
+ *                                 cable pulls it; a nut driven against its command adds its speed.
+ *                                 An integral that keeps the live cables on their set-points hides
+ *                                 none of it
  *   sensors     STATICS           |r_j| > statics_max_Nm on a joint: the measured tensions do not
  *               (in statics)      carry the joint torques the mechanism needs at the estimated pose
  *                                 (in->statics_r, per joint: J(theta)' T less the support, gravity
@@ -127,8 +134,9 @@ typedef struct {
     caic_real statics_max_Nm;   /**< [N m] the largest statics residual on a joint (filtered), > 0 */
     caic_real statics_filter_s; /**< [s] the residual's first-order low-pass before the bound, >= 0 (0: none) */
     caic_real stuck_length_m;   /**< [m] STUCK: a length that moved more than this should move T, >= 0 (0: off) */
-    caic_real stall_cmd;        /**< [command] FOLLOWING: |cmd| at least this asks the nut to move, >= 0 (0: off) */
+    caic_real stall_cmd;        /**< [command] FOLLOWING: this much command that the motion does not explain is a stall, >= 0 (0: off) */
     caic_real stall_length_m;   /**< [m] FOLLOWING: a length step a cycle no larger than this is a still nut, >= 0 */
+    caic_real stall_speed_m_s;  /**< [m/s] FOLLOWING: the nut's unloaded speed at a command of 1, >= 0 (> 0 if stall_cmd > 0) */
     caic_real dt_s;             /**< [s] the cycle, > 0 */
     caic_real T_max_N[CAIC_SUP_MAX];  /**< [N] per actuator, each > slack_N */
 } caic_sup_cfg;
