@@ -29,7 +29,8 @@ caic_status caic_sup_check(const caic_sup_cfg *cfg, size_t m)
     if (!finite_pos(cfg->joint_max_rad)) return CAIC_ERR_SUP_JOINT_MAX;
     if (!finite_pos(cfg->w_max)) return CAIC_ERR_SUP_W_MAX;
     if (!finite_nonneg(cfg->hold_ramp_s)) return CAIC_ERR_SUP_HOLD_RAMP;
-    if (!finite_pos(cfg->following_max) || !finite_nonneg(cfg->stall_cmd) || !finite_nonneg(cfg->stall_length_m)) {
+    if (!finite_pos(cfg->following_max) || !finite_nonneg(cfg->stall_cmd) || !finite_nonneg(cfg->stall_length_m)
+        || !finite_nonneg(cfg->stall_speed_m_s) || (cfg->stall_cmd > CAIC_R(0.0) && !(cfg->stall_speed_m_s > CAIC_R(0.0)))) {
         return CAIC_ERR_SUP_FOLLOWING;
     }
     if (!finite_pos(cfg->length_fit_m)) return CAIC_ERR_SUP_LENGTH_FIT;
@@ -156,10 +157,20 @@ static void evaluate(const caic_sup *s, const caic_sup_in *in, const caic_sup_sl
             const caic_real e = fe[i];
             c->hit[CAIC_SUP_FOLLOWING][i] = (uint8_t)(CAIC_FINITE(e) && absr(e) > fol_max);
         }
-        /* FOLLOWING, the drive's own side: asked for stall_cmd or more and its encoder still */
-        if (stall_cmd > CAIC_R(0.0) && cmd != NULL && CAIC_FINITE(cmd[i]) && ok && primed
-            && absr(cmd[i]) >= stall_cmd && absr(l - last->l_prev[i]) <= stall_l) {
-            c->hit[CAIC_SUP_FOLLOWING][i] = 1u;
+        /* FOLLOWING, the drive's own side: the command its motion does not explain, |cmd| less the
+           step the way the command drives (a positive one winds in: l falls; a step within
+           stall_length_m is none; any step is against a zero command) over the cycle's unloaded step
+           at a command of 1, at least stall_cmd. Compared without a division: the step at most
+           (|cmd| - stall_cmd) v dt */
+        if (stall_cmd > CAIC_R(0.0) && cmd != NULL && CAIC_FINITE(cmd[i]) && ok && primed) {
+            const caic_real u = cmd[i];
+            caic_real step = last->l_prev[i] - l;
+            if (absr(step) <= stall_l) step = CAIC_R(0.0);
+            if (u < CAIC_R(0.0)) step = -step;
+            else if (!(u > CAIC_R(0.0))) step = -absr(step);   /* a zero command asks for no way at all */
+            if (step <= (absr(u) - stall_cmd) * cfg->stall_speed_m_s * cfg->dt_s) {
+                c->hit[CAIC_SUP_FOLLOWING][i] = 1u;
+            }
         }
         if (fr != NULL) {         /* likewise */
             const caic_real r = fr[i];
