@@ -1,70 +1,142 @@
-"""Speed of the Section VI experiment: prints a table and writes bench/results/rig.json.
+"""Software in the loop against its physics floor: prints a table and writes bench/results/rig.json.
 
-For each mode, one 50 s experiment (plus the pretension phase) as `caic sim rig` runs it; the
-realtime factor is simulated time over wall time, and, not depending on the machine's load, over
-this process's CPU time. Where the time goes: MuJoCo's mj_step is timed inside the same run; the
-rest is the control cycle in Python (sensors, friction, inverse kinematics, the controller's C
-call, recording). Target on the project's machine: realtime factor >= 40.
+For each path (issue 21, section 1), one experiment (the pretension phase, then --duration s of
+the trajectory) run as its command runs it, and this process's CPU time over it per control
+cycle. The floor is MuJoCo alone on the same run: a fresh copy of the plant's model (its MJCF,
+from the same parameters) stepped the same number of times under the same controls pattern (the
+actuators' inputs of every `Rig.advance` call of the run, replayed with mj_step), its CPU time
+per control cycle measured in the same process right after the run. Their ratio does not depend
+on the machine's load (both are CPU time, taken back to back); a lower ratio is a path nearer its
+floor. Targets, as that ratio (issue 21): 2-DOF in process <= 2.0, with the boards' 1 kHz loop
+<= 2.5, CAN lock-step <= 5 (2-DOF) and <= 3 (snake), the snake in process <= 1.3.
+
+Recording the controls costs one copy of data.ctrl per `advance` call (about 1 us, in the path's
+CPU: the ratio errs high by that). Each path runs --repeats times (default 1); the table gives
+the median run, rig.json every run.
+
+    .venv/bin/python bench/bench_rig.py [--duration S] [--repeats K] [--paths NAME,...]
 """
 from __future__ import annotations
 
+import argparse
 import sys
 import time
 
-
-import mujoco  # noqa: E402
+import mujoco
 
 import results_file  # noqa: E402
 
 import firmware_sim.rig as plant  # noqa: E402
-from caic.experiments.metrics import metrics  # noqa: E402
+from caic.experiments import hardware  # noqa: E402
 from caic.experiments.run import simulate  # noqa: E402
-from caic.experiments.section6 import DEFAULT_RIG, Scenario, load  # noqa: E402
+from caic.experiments.section6 import DEFAULT_RIG, RIGS, Scenario, load  # noqa: E402
+from caic.run_file import load_run  # noqa: E402
+
+# name: (the command it stands for, target ratio, the run)
+PATHS = {
+    "2dof": ("caic sim rig --mode tension", 2.0,
+             lambda d: simulate(load(DEFAULT_RIG), Scenario("tension", d))),
+    "2dof_board_loop": ("caic sim rig --mode tension --force-loop board", 2.5,
+                        lambda d: simulate(load(DEFAULT_RIG), Scenario("tension", d), force_loop="board")),
+    "2dof_can": ("caic run --lockstep --config firmware_sim/rigs/run_virtual.toml", 5.0,
+                 lambda d: _can(RIGS / "run_virtual.toml", d)),
+    "snake": ("caic sim rig --mode position --config firmware_sim/rigs/snake10.toml", 1.3,
+              lambda d: simulate(load(RIGS / "snake10.toml"), Scenario("position", d))),
+    "snake_can": ("caic run --lockstep --config firmware_sim/rigs/run_snake10.toml", 3.0,
+                  lambda d: _can(RIGS / "run_snake10.toml", d)),
+}
 
 
-def main() -> int:
-    setup = load(DEFAULT_RIG)
-    plant_params = setup.plant()
-    spent = [0.0]
-    original = mujoco.mj_step
+def _can(path, duration: float):
+    rf = load_run(path)
+    return hardware.run(rf, Scenario(rf.run.mode, duration), lockstep=True)[0]
 
-    def timed(m, d, nstep=1):
-        t0 = time.perf_counter()
-        original(m, d, nstep=nstep)
-        spent[0] += time.perf_counter() - t0
 
-    plant.mujoco.mj_step = timed
+class Recorder:
+    """Every plant built during a run and each one's advance calls: (ctrl, plant steps)."""
+
+    def __init__(self):
+        self.rigs = []   # (rig, [(ctrl, nstep), ...])
+        self._init, self._advance = plant.Rig.__init__, plant.Rig.advance
+
+    def __enter__(self):
+        rec = self
+        init, advance = self._init, self._advance
+
+        def __init__(self, p):
+            init(self, p)
+            self._bench_calls = []
+            rec.rigs.append((self, self._bench_calls))
+
+        def record(self, duty, nstep=None, powered=None):
+            advance(self, duty, nstep, powered)
+            self._bench_calls.append((self.data.ctrl.copy(), self.substeps if nstep is None else nstep))
+
+        plant.Rig.__init__, plant.Rig.advance = __init__, record
+        return self
+
+    def __exit__(self, *exc):
+        plant.Rig.__init__, plant.Rig.advance = self._init, self._advance
+
+
+def mujoco_alone(rig, calls) -> tuple:
+    """(CPU s, plant steps): a fresh copy of rig's model stepped as the run stepped it."""
+    m = mujoco.MjModel.from_xml_string(plant.mjcf(rig.p))
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    steps = 0
+    cpu0 = time.process_time()
+    for ctrl, nstep in calls:
+        d.ctrl[:] = ctrl
+        mujoco.mj_step(m, d, nstep=nstep)
+        steps += nstep
+    return time.process_time() - cpu0, steps
+
+
+def measure(name: str, duration: float) -> dict:
+    command, target, run_it = PATHS[name]
+    with Recorder() as rec:
+        cpu0 = time.process_time()
+        run = run_it(duration)
+        cpu = time.process_time() - cpu0
+    rig, calls = rec.rigs[-1]   # the run's plant (a run builds one)
+    period = rig.p.plant.control_period_s
+    cycles = int(round(rig.time / period))
+    mj_cpu, steps = mujoco_alone(rig, calls)
+    ratio = cpu / mj_cpu if mj_cpu > 0 else None
+    return {"path": name, "command": command, "simulated_s": rig.time, "control_cycles": cycles,
+            "plant_steps": steps, "advance_calls": len(calls), "ended": run.ended.how,
+            "cpu_s": cpu, "cpu_us_per_cycle": cpu / cycles * 1e6,
+            "mujoco_cpu_s": mj_cpu, "mujoco_us_per_cycle": mj_cpu / cycles * 1e6,
+            "ratio": ratio, "target_ratio": target, "met": ratio is not None and ratio <= target}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=10.0, help="trajectory time after pretension [s] (default 10)")
+    ap.add_argument("--repeats", type=int, default=1, help="runs per path (default 1); the table shows the median")
+    ap.add_argument("--paths", default=",".join(PATHS), help=f"comma-separated, of {', '.join(PATHS)}")
+    args = ap.parse_args(argv)
+    names = [x for x in args.paths.split(",") if x]
+    unknown = [x for x in names if x not in PATHS]
+    if unknown:
+        ap.error(f"--paths: unknown {', '.join(unknown)}; one of {', '.join(PATHS)}")
     rows = []
-    try:
-        for mode in ("pid", "position", "tension"):
-            print(f"running the 50 s {mode} experiment ...", file=sys.stderr)
-            spent[0] = 0.0
-            cpu0 = time.process_time()
-            run = simulate(setup, Scenario(mode, 50.0))
-            cpu = time.process_time() - cpu0
-            m = metrics(run)
-            cycles = int(round(run.simulated_s / setup.config.controller.period_s))
-            steps = cycles * int(round(setup.config.controller.period_s / plant_params.plant.step_s))
-            rows.append({"mode": mode, "simulated_s": run.simulated_s, "wall_s": run.wall_s,
-                         "realtime_factor": m["realtime_factor"], "cpu_s": cpu,
-                         "realtime_factor_cpu": run.simulated_s / cpu if cpu > 0 else None,
-                         "cpu_us_per_cycle": cpu / cycles * 1e6, "mujoco_s": spent[0],
-                         "mujoco_us_per_step": spent[0] / steps * 1e6,
-                         "python_us_per_cycle": (run.wall_s - spent[0]) / cycles * 1e6,
-                         "plant_steps": steps, "control_cycles": cycles})
-    finally:
-        plant.mujoco.mj_step = original
-    print(f"{'mode':>9} {'sim s':>6} {'wall s':>7} {'RTF':>6} {'RTF cpu':>8} {'cpu us/cycle':>13} "
-          f"{'MuJoCo s':>9} {'us/step':>8} {'cycle us':>9}")
+    for name in names:
+        runs = []
+        for k in range(args.repeats):
+            print(f"running {name} ({k + 1}/{args.repeats}), {args.duration:g} s ...", file=sys.stderr)
+            runs.append(measure(name, args.duration))
+        best = sorted(runs, key=lambda r: r["ratio"])[len(runs) // 2]
+        rows.append({**best, "runs": runs if len(runs) > 1 else []})
+    print(f"{'path':>16} {'cycles':>7} {'cpu us/cycle':>13} {'MuJoCo us/cycle':>16} {'ratio':>6} {'target':>7}  met")
     for r in rows:
-        print(f"{r['mode']:>9} {r['simulated_s']:>6.0f} {r['wall_s']:>7.2f} {r['realtime_factor']:>6.1f} "
-              f"{r['realtime_factor_cpu']:>8.1f} {r['cpu_us_per_cycle']:>13.0f} "
-              f"{r['mujoco_s']:>9.2f} {r['mujoco_us_per_step']:>8.2f} {r['python_us_per_cycle']:>9.1f}")
-    met = all(r["realtime_factor"] >= 40.0 for r in rows)
-    path = results_file.write("rig", {"plant_step_s": plant_params.plant.step_s, "rows": rows,
-                                      "target": {"realtime_factor_min": 40.0, "met": met}},
+        print(f"{r['path']:>16} {r['control_cycles']:>7} {r['cpu_us_per_cycle']:>13.0f} "
+              f"{r['mujoco_us_per_cycle']:>16.0f} {r['ratio']:>6.2f} {r['target_ratio']:>7.1f}  {r['met']}")
+    path = results_file.write("rig", {"duration_s": args.duration, "repeats": args.repeats, "rows": rows,
+                                      "target": {"met": all(r["met"] for r in rows)}},
                               mujoco=mujoco.__version__)
-    print(f"target met: {met}; wrote {path}")
+    print(f"wrote {path}")
     return 0
 
 
