@@ -3,16 +3,18 @@
 For each path (issue 21, section 1), one experiment (the pretension phase, then --duration s of
 the trajectory) run as its command runs it, and this process's CPU time over it per control
 cycle. The floor is MuJoCo alone on the same run: a fresh copy of the plant's model (its MJCF,
-from the same parameters) stepped the same number of times under the same controls pattern (the
-actuators' inputs of every `Rig.advance` call of the run, replayed with mj_step), its CPU time
-per control cycle measured in the same process right after the run. Their ratio does not depend
-on the machine's load (both are CPU time, taken back to back); a lower ratio is a path nearer its
-floor. Targets, as that ratio (issue 21): 2-DOF in process <= 2.0, with the boards' 1 kHz loop
-<= 2.5, CAN lock-step <= 5 (2-DOF) and <= 3 (snake), the snake in process <= 1.3.
+from the same parameters) stepped the same number of times under the same pattern as the run
+stepped it: each `Rig.advance` call's steps in one mj_step call, with what the plant set on
+MuJoCo for that call (the actuators' inputs, the nuts' friction levels and locks, the support,
+the tendons' rest lengths and stiffnesses as the call left them), its CPU time per control cycle
+measured in the same process right after the run. Their ratio does not depend on the machine's
+load (both are CPU time, taken back to back); a lower ratio is a path nearer its floor. Targets,
+as that ratio (issue 21): 2-DOF in process <= 2.0, with the boards' 1 kHz loop <= 2.5, CAN
+lock-step <= 5 (2-DOF) and <= 3 (snake), the snake in process <= 1.3.
 
-Recording the controls costs one copy of data.ctrl per `advance` call (about 1 us, in the path's
-CPU: the ratio errs high by that). Each path runs --repeats times (default 1); the table gives
-the median run, rig.json every run.
+Recording that pattern costs a few array copies per `advance` call; the same copies are timed
+again after the run and their CPU taken off the path's (`recording_cpu_s`). Each path runs
+--repeats times (default 1); the table gives the median run, rig.json every run.
 
     .venv/bin/python bench/bench_rig.py [--duration S] [--repeats K] [--paths NAME,...]
 """
@@ -52,11 +54,19 @@ def _can(path, duration: float):
     return hardware.run(rf, Scenario(rf.run.mode, duration), lockstep=True)[0]
 
 
+def _snapshot(rig) -> tuple:
+    """What the plant has set on MuJoCo: the actuators' inputs, the friction levels, the equality
+    constraints (the nuts' locks, the support) and the tendons' rest lengths and stiffnesses."""
+    m, d = rig.model, rig.data
+    return (d.ctrl.copy(), m.dof_frictionloss.copy(), d.eq_active.copy(), m.eq_data.copy(),
+            m.tendon_lengthspring.copy(), m.tendon_stiffness.copy())
+
+
 class Recorder:
-    """Every plant built during a run and each one's advance calls: (ctrl, plant steps)."""
+    """Every plant built during a run and each one's advance calls: (snapshot, plant steps)."""
 
     def __init__(self):
-        self.rigs = []   # (rig, [(ctrl, nstep), ...])
+        self.rigs = []   # (rig, [(snapshot, nstep), ...])
         self._init, self._advance = plant.Rig.__init__, plant.Rig.advance
 
     def __enter__(self):
@@ -70,13 +80,22 @@ class Recorder:
 
         def record(self, duty, nstep=None, powered=None):
             advance(self, duty, nstep, powered)
-            self._bench_calls.append((self.data.ctrl.copy(), self.substeps if nstep is None else nstep))
+            self._bench_calls.append((_snapshot(self), self.substeps if nstep is None else nstep))
 
         plant.Rig.__init__, plant.Rig.advance = __init__, record
         return self
 
     def __exit__(self, *exc):
         plant.Rig.__init__, plant.Rig.advance = self._init, self._advance
+
+
+def recording_cost(rig, calls: int) -> float:
+    """CPU s of `calls` snapshots and appends, as Recorder made them during the run."""
+    out = []
+    cpu0 = time.process_time()
+    for _ in range(calls):
+        out.append((_snapshot(rig), 1))
+    return time.process_time() - cpu0
 
 
 def mujoco_alone(rig, calls) -> tuple:
@@ -86,8 +105,13 @@ def mujoco_alone(rig, calls) -> tuple:
     mujoco.mj_forward(m, d)
     steps = 0
     cpu0 = time.process_time()
-    for ctrl, nstep in calls:
+    for (ctrl, friction, active, eq, spring, stiffness), nstep in calls:
         d.ctrl[:] = ctrl
+        m.dof_frictionloss[:] = friction
+        d.eq_active[:] = active
+        m.eq_data[:] = eq
+        m.tendon_lengthspring[:] = spring
+        m.tendon_stiffness[:] = stiffness
         mujoco.mj_step(m, d, nstep=nstep)
         steps += nstep
     return time.process_time() - cpu0, steps
@@ -100,13 +124,15 @@ def measure(name: str, duration: float) -> dict:
         run = run_it(duration)
         cpu = time.process_time() - cpu0
     rig, calls = rec.rigs[-1]   # the run's plant (a run builds one)
+    recording = recording_cost(rig, sum(len(c) for _, c in rec.rigs))
+    cpu -= recording
     period = rig.p.plant.control_period_s
     cycles = int(round(rig.time / period))
     mj_cpu, steps = mujoco_alone(rig, calls)
     ratio = cpu / mj_cpu if mj_cpu > 0 else None
     return {"path": name, "command": command, "simulated_s": rig.time, "control_cycles": cycles,
             "plant_steps": steps, "advance_calls": len(calls), "ended": run.ended.how,
-            "cpu_s": cpu, "cpu_us_per_cycle": cpu / cycles * 1e6,
+            "cpu_s": cpu, "recording_cpu_s": recording, "cpu_us_per_cycle": cpu / cycles * 1e6,
             "mujoco_cpu_s": mj_cpu, "mujoco_us_per_cycle": mj_cpu / cycles * 1e6,
             "ratio": ratio, "target_ratio": target, "met": ratio is not None and ratio <= target}
 
