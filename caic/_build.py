@@ -248,22 +248,34 @@ frame_builder.set_source(
 
 # the motor board's firmware (firmware_sim/board_loop.py): its own build of the force loop's C
 # source, as a board would link it, so the emulated boards run the same caic_pid without loading
-# the host's controller (caic._caic)
+# the host's controller (caic._caic); and the emulated plant's inner loop (firmware_sim/csrc/:
+# MuJoCo's steps with the capstan's slide between their halves, the plant's arithmetic bit for bit
+# as NumPy did it, hence no floating-point contraction)
 BOARD_CDEF = r"""
 typedef double caic_real;
 typedef int... caic_status;
 const char *caic_status_str(caic_status st);
 """ + PID_CDEF + r"""
+typedef void (*rig_mj_fn)(const void *m, void *d);
+typedef struct {
+    size_t n; double EA_N; const double *ten_length; double *lengthspring; double *stiffness;
+    const double *rest_below; const double *rest_above; const double *factor; const double *intact;
+    double *slid;
+} rig_capstan;
+void rig_capstan_apply(const rig_capstan *c);
+int rig_capstan_slide(const rig_capstan *c);
+size_t rig_steps(const rig_capstan *c, rig_mj_fn step1, rig_mj_fn passive, rig_mj_fn step2,
+                 const void *m, void *d, size_t nstep);
 """
 
 board_builder = FFI()
 board_builder.cdef(BOARD_CDEF)
 board_builder.set_source(
     "firmware_sim._board",
-    '#include "caic/caic_pid.h"',
-    sources=["csrc/src/caic_pid.c", "csrc/src/caic_status.c"],
-    include_dirs=["csrc/include"],
-    extra_compile_args=["-std=c99"],
+    '#include "caic/caic_pid.h"\n#include "rig_steps.h"',
+    sources=["csrc/src/caic_pid.c", "csrc/src/caic_status.c", "firmware_sim/csrc/rig_steps.c"],
+    include_dirs=["csrc/include", "firmware_sim/csrc"],
+    extra_compile_args=["-std=c99", "-ffp-contract=off"],
 )
 
 if __name__ == "__main__":

@@ -180,19 +180,12 @@ class Rig:
         # friction levels from the tensions at the nuts, the holes' capstan factors from the bends
         self.nut_friction.levels(self.nut_tension())
         self.capstan.bends()
-        model, data, slide = self.model, self.data, self.capstan.slide
+        steps = self.capstan.steps
         while left > 0:
             # near a rope's breaking load, step by step, so a break is found within one plant step
             chunk = min(left, 1 if self._near_break else self._friction_chunk)
             self.nut_friction.stick_or_slip()   # every FRICTION_UPDATE_S
-            for _ in range(chunk):              # the wire slides through the holes at every step
-                # the slide between MuJoCo's two halves of a step: on the tendons' lengths at this
-                # step's positions (after mj_step they are the step before's, and a slide one step
-                # late leaves the disc on the 30 mm wire's 1.9 MN/m alone: a 2 kHz limit cycle)
-                mujoco.mj_step1(model, data)
-                if slide():
-                    mujoco.mj_passive(model, data)   # the springs' forces on the new rest lengths
-                mujoco.mj_step2(model, data)
+            steps(chunk)                        # the wire slides through the holes at every step
             left -= chunk
             self._break_ropes((self._steps + nstep - left) * self.p.plant.step_s)
         self._duty_sum += d * nstep

@@ -28,7 +28,13 @@ rest lengths of the wire's two tendons, either side of them.
 """
 from __future__ import annotations
 
+import ctypes
+import pathlib
+
+import mujoco
 import numpy as np
+
+from firmware_sim._board import ffi, lib
 
 
 class NutFriction:
@@ -110,6 +116,18 @@ class Capstan:
         self._bends = tuple(np.array([t[q] for t in trip]) for q in range(3))
         self._bend_cable = np.array([t[3] for t in trip])
         self._one_bend = bool(np.array_equal(self._bend_cable, np.arange(n)))   # one bend per cable, in order
+        # the C side (firmware_sim/csrc/rig_steps.c) holds these arrays: each is updated in place
+        self._c = ffi.new("rig_capstan *")
+        self._held = (data.ten_length, model.tendon_lengthspring, model.tendon_stiffness, self.rest_below,
+                      self._rest_above, self.factor, self.intact, self.slid)
+        for name, a in zip(("ten_length", "lengthspring", "stiffness", "rest_below", "rest_above", "factor",
+                            "intact", "slid"), self._held):
+            if a.dtype != np.float64 or not a.flags.c_contiguous:
+                raise ValueError(f"capstan: {name} must be a contiguous float64 array")
+            setattr(self._c, name, ffi.cast("double *", ffi.from_buffer(a)))
+        self._c.n, self._c.EA_N = n, float(self._EA)
+        self._m = ffi.cast("void *", model._address)
+        self._d = ffi.cast("void *", data._address)
         self.apply()
 
     def bends(self) -> None:
@@ -122,7 +140,7 @@ class Capstan:
         cos = np.einsum("ij,ij->i", u, v) / (np.sqrt(np.einsum("ij,ij->i", u, u) * np.einsum("ij,ij->i", v, v)) + 1e-12)
         angle = np.arccos(np.minimum(np.maximum(cos, -1.0, out=cos), 1.0, out=cos))
         self.bend = angle if self._one_bend else np.bincount(self._bend_cable, weights=angle, minlength=self.n)
-        self.factor = np.exp(self._mu * self.bend)
+        np.exp(self._mu * self.bend, out=self.factor)   # in place: the C side holds it
 
     def peak_tensions(self) -> np.ndarray:
         """Each cable's higher tension [N] of its two sides."""
@@ -141,34 +159,37 @@ class Capstan:
         """The wire slides where the two sides' tensions have left the band [T_n / F, F T_n]: by
         the length that puts the higher side at F times the lower (each side's stiffness EA over
         its wire, linear over one step's slide). A wire slack on both sides stays where it is
-        unless one side would pull (then up to where neither does). Called after every plant step."""
-        ell, n, F = self.data.ten_length, self.n, self.factor
-        rb, ra = self.rest_below - self.slid, self._rest_above + self.slid
-        kb, ka = self._EA / rb, self._EA / ra
-        b, a = ell[:n] - rb, ell[n:2 * n] - ra            # each side's stretch
-        Tb, Ta = kb * np.maximum(b, 0.0), ka * np.maximum(a, 0.0)
-        up = Ta > F * Tb                                   # the disc's side pulls the wire through
-        down = Tb > F * Ta                                 # the nut's side does
-        if not (up.any() or down.any()):
-            return False
-        ds = np.where(up, (ka * a - F * kb * b) / (ka + F * kb),
-                      np.where(down, (F * ka * a - kb * b) / (kb + F * ka), 0.0))
-        slack = a + b <= 0.0                               # the whole wire is slack
-        ds = np.where(slack, np.minimum(np.maximum(0.0, a), -b), ds)
-        self.slid += ds * (self.intact > 0)
-        self.apply()
-        return True
+        unless one side would pull (then up to where neither does). Called after every plant step
+        (firmware_sim/csrc/rig_steps.c; True when a wire slid and the tendons changed)."""
+        return bool(lib.rig_capstan_slide(self._c))
+
+    def steps(self, nstep: int) -> None:
+        """nstep plant steps, in one C call: MuJoCo's step in its two halves with the slide between
+        them, on the tendons' lengths at this step's positions (after mj_step they are the step
+        before's, and a slide one step late leaves the disc on the 30 mm wire's 1.9 MN/m alone: a
+        2 kHz limit cycle), and the springs' forces on the new rest lengths where a wire slid."""
+        lib.rig_steps(self._c, _MJ["mj_step1"], _MJ["mj_passive"], _MJ["mj_step2"], self._m, self._d, nstep)
 
     def apply(self) -> None:
         """The two tendons' rest lengths and stiffnesses from the wire slid."""
-        n, m = self.n, self.model
-        rb, ra = self.rest_below - self.slid, self._rest_above + self.slid
-        m.tendon_lengthspring[:n, 1] = rb
-        m.tendon_lengthspring[n:2 * n, 1] = ra
-        m.tendon_stiffness[:n] = self.intact * self._EA / rb
-        m.tendon_stiffness[n:2 * n] = self.intact * self._EA / ra
+        lib.rig_capstan_apply(self._c)
 
     def cut(self, c: int) -> None:
         """Cable c no longer holds: neither side has stiffness (a broken or snapped rope)."""
         self.intact[c] = 0.0
         self.apply()
+
+
+def _mujoco_functions() -> dict:
+    """mj_step1, mj_passive and mj_step2 of the libmujoco the mujoco package loaded, as C function
+    pointers (for firmware_sim/csrc/rig_steps.c: no MuJoCo headers or library at build time)."""
+    here = pathlib.Path(mujoco.__file__).parent
+    found = sorted(here.glob("libmujoco.so*")) + sorted(here.glob("libmujoco*.dylib")) + sorted(here.glob("mujoco*.dll"))
+    if not found:
+        raise ImportError(f"firmware_sim.rig_friction: no libmujoco in {here}")
+    so = ctypes.CDLL(str(found[0]))   # the one already loaded: dlopen hands back its handle
+    return {name: ffi.cast("rig_mj_fn", ctypes.cast(getattr(so, name), ctypes.c_void_p).value)
+            for name in ("mj_step1", "mj_passive", "mj_step2")}
+
+
+_MJ = _mujoco_functions()
