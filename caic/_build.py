@@ -262,6 +262,24 @@ typedef struct {
     const double *rest_below; const double *rest_above; const double *factor; const double *intact;
     double *slid;
 } rig_capstan;
+typedef struct {
+    size_t n; double f0_N; double thread_per_N; double ratio; double v_stick_m_per_s;
+    const double *qpos; const double *qvel; const double *qfrc_constraint; const double *qfrc_smooth;
+    double *frictionloss; double *eq_data; size_t eq_stride; unsigned char *eq_active;
+    const int64_t *dof; const int64_t *nut_q; const int64_t *lock; unsigned char *held;
+    double *sliding; double *breakaway; const double *stribeck;
+} rig_nut;
+void rig_capstan_tensions(const rig_capstan *c, double *Tn, double *Td);
+double rig_capstan_peak(const rig_capstan *c, double *peak);
+void rig_nut_levels(const rig_nut *f, const rig_capstan *c);
+int rig_nut_stick_or_slip(const rig_nut *f);
+double rig_chunk(const rig_capstan *c, const rig_nut *f, rig_mj_fn step1, rig_mj_fn passive,
+                 rig_mj_fn step2, const void *m, void *d, size_t nstep, double *peak);
+void rig_bend_cosines(const double *site_xpos, const int64_t *a, const int64_t *h, const int64_t *b,
+                      size_t nbend, double *cos_out);
+void rig_load_cells(size_t n, const double *T_N, double inv_fs_per_N, double nl_N, double hy_N,
+                    double *hyst_N, const double *noise_N, double *out_N, double code_per_N,
+                    double top_code, int64_t *codes);
 void rig_capstan_apply(const rig_capstan *c);
 int rig_capstan_slide(const rig_capstan *c);
 size_t rig_steps(const rig_capstan *c, rig_mj_fn step1, rig_mj_fn passive, rig_mj_fn step2,

@@ -48,6 +48,7 @@ import sys
 import mujoco
 import numpy as np
 
+from firmware_sim._board import ffi, lib
 from firmware_sim.rig_friction import Capstan, NutFriction
 from firmware_sim.rig_model import cable_angle, mjcf  # noqa: F401 (cable_angle: by its old name)
 # the plant's parameters, by their old names too (pyproject.toml's caic.rig_tables and caic.plant
@@ -128,7 +129,9 @@ class Rig:
         self._powered = (True,) * n
         self._friction_chunk = max(1, int(round(self.FRICTION_UPDATE_S / p.plant.step_s)))
         self._fs = p.sensors.tension_range_N
-        self._hyst = np.zeros(n)   # the load cell's hysteresis (play) state [N]
+        self._hyst = np.zeros(n)   # the load cell's hysteresis (play) state [N] (the C side holds it)
+        self._hyst_c = ffi.cast("double *", ffi.from_buffer(self._hyst))
+        self._noise_block, self._noise_next = np.empty((0, n)), 0
         self._support_eq = np.array([m.equality(f"support{q}_{j}").id for j in range(p.n_seg) for q in (1, 2)])
         self._lock_eq = np.array([m.equality(f"lock{i}").id for i in range(n)])
         self._code_per_N = 1.0 / p.tension_N_per_code
@@ -178,16 +181,18 @@ class Rig:
         left = nstep
         # once per call (the tensions and the bends change little within a period): the nuts'
         # friction levels from the tensions at the nuts, the holes' capstan factors from the bends
-        self.nut_friction.levels(self.nut_tension())
-        self.capstan.bends()
-        steps = self.capstan.steps
+        capstan, nut_friction = self.capstan, self.nut_friction
+        nut_friction.levels(capstan)
+        capstan.bends()
         while left > 0:
             # near a rope's breaking load, step by step, so a break is found within one plant step
             chunk = min(left, 1 if self._near_break else self._friction_chunk)
-            self.nut_friction.stick_or_slip()   # every FRICTION_UPDATE_S
-            steps(chunk)                        # the wire slides through the holes at every step
+            # stick or slip every FRICTION_UPDATE_S, the wire's slide through the holes at every step
+            top = capstan.chunk(nut_friction, chunk)
             left -= chunk
-            self._break_ropes((self._steps + nstep - left) * self.p.plant.step_s)
+            self._near_break = top > self.NEAR_BREAK * self._breaking
+            if not top <= self._breaking:
+                self._break_ropes((self._steps + nstep - left) * self.p.plant.step_s, capstan.peak)
         self._duty_sum += d * nstep
         self._duty_steps += nstep
         self._steps += nstep
@@ -195,14 +200,15 @@ class Rig:
 
     NEAR_BREAK = 0.7   # of the breaking load: from there, a break is looked for after every plant step
 
-    def _break_ropes(self, now: float) -> None:
+    def _break_ropes(self, now: float, T: np.ndarray | None = None) -> None:
         """A rope whose tension has passed its breaking load ([cable] breaking_load_N) breaks: from
         then on it has no stiffness (and no tension), as a snapped cable (firmware_sim.inject's
         snap). Checked after every FRICTION_UPDATE_S of plant time, and after every plant step once
         a rope is past NEAR_BREAK of it (a load that moves to the others when one breaks rises by
         ~170 N in 4 ms), so the tension found passes the breaking load by what the cable gains in
         one step; `broken` says which and when."""
-        T = self.capstan.peak_tensions()   # a rope breaks where its tension is highest, either side
+        if T is None:   # a rope breaks where its tension is highest, either side
+            T = self.capstan.peak_tensions()
         self._near_break = bool(T.max() > self.NEAR_BREAK * self._breaking)
         if T.max() <= self._breaking:
             return
@@ -225,7 +231,7 @@ class Rig:
     @property
     def locked(self) -> np.ndarray:
         """Which nuts static friction holds."""
-        return np.array(self.nut_friction.held)
+        return self.nut_friction.held.copy()
 
     def read(self):
         """(encoder counts, tension ADC codes): integer arrays, one per cable, as the boards read them."""
@@ -248,6 +254,10 @@ class Rig:
         load cell's terminal-based non-linearity (a bow, zero at 0 and full scale, largest at
         mid-range) and hysteresis (a play of the bow's shape: the reading lags the load's
         direction), the amplifier's noise, the ADC's range and resolution."""
+        if self.injector is None:   # the cells and the ADC in one C call
+            codes = np.empty(self.n, dtype=np.int64)
+            self._cell_output(codes)
+            return codes
         codes = np.rint(self.tension_reading() * self._code_per_N)
         return np.minimum(np.maximum(codes, 0.0, out=codes), self._top, out=codes).astype(np.int64)
 
@@ -260,16 +270,31 @@ class Rig:
             out = self.injector.sensors(self.time - self.p.plant.pretension_s, "tension", out, self._fs)
         return out
 
-    def _cell_output(self) -> np.ndarray:
+    NOISE_BLOCK = 1000   # the amplifier's noise is drawn this many readings at a time (the same numbers)
+
+    def _noise(self) -> np.ndarray:
+        """The amplifier's noise [N] of the next reading, one per cable: drawn in blocks, which
+        the generator gives as the same stream as one draw a reading."""
+        if self._noise_next >= len(self._noise_block):
+            self._noise_block = self._rng.normal(0.0, self.p.sensors.tension_noise_N, (self.NOISE_BLOCK, self.n))
+            self._noise_next = 0
+        self._noise_next += 1
+        return self._noise_block[self._noise_next - 1]
+
+    def _cell_output(self, codes: np.ndarray | None = None) -> np.ndarray:
+        """The load cells' outputs [N] (in C, firmware_sim/csrc/rig_steps.c); with codes (n int64),
+        their ADC codes into it too."""
         s = self.p.sensors
         fs = self._fs
         nl, hy = s.tension_nonlinearity_FS * fs, 0.5 * s.tension_hysteresis_FS * fs
-        noise = self._rng.normal(0.0, s.tension_noise_N, self.n)
+        noise = self._noise()
+        out = np.empty(self.n)
         T = self.tension()
-        x = np.minimum(np.maximum(T * (1.0 / fs), 0.0), 1.0)
-        bow = 4.0 * x * (1.0 - x)
-        self._hyst = np.minimum(np.maximum(self._hyst, T - hy * bow), T + hy * bow)
-        return self._hyst + nl * bow + noise
+        lib.rig_load_cells(self.n, ffi.cast("double *", ffi.from_buffer(T)), 1.0 / fs, nl, hy, self._hyst_c,
+                           ffi.cast("double *", ffi.from_buffer(noise)), ffi.cast("double *", ffi.from_buffer(out)),
+                           self._code_per_N, self._top,
+                           ffi.NULL if codes is None else ffi.cast("int64_t *", ffi.from_buffer(codes)))
+        return out
 
     def sample(self):
         """The sensors read at a sample instant (a SYNC, a command frame, the myRIO tick), and
@@ -317,16 +342,15 @@ class Rig:
     # --- what no sensor sees ----------------------------------------------------------------
     def tension(self) -> np.ndarray:
         """True cable tensions [N] where the load cells sit ([cable] load_cell_at; zero when slack)."""
-        Tn, Td = self.capstan.tensions()
-        return Tn if self._cell_at_nut else Td
+        return self.capstan.side_tension(self._cell_at_nut)
 
     def nut_tension(self) -> np.ndarray:
         """True tensions [N] at the nuts: below the guide holes (what the screws carry)."""
-        return self.capstan.tensions()[0]
+        return self.capstan.side_tension(True)
 
     def disc_tension(self) -> np.ndarray:
         """True tensions [N] at the discs: above the guide holes (what moves the joints)."""
-        return self.capstan.tensions()[1]
+        return self.capstan.side_tension(False)
 
     def joint_angles(self) -> np.ndarray:
         """True joint angles (theta1, theta2 per segment, base to tip) [rad]."""

@@ -48,18 +48,37 @@ class NutFriction:
         self._thread = p.thread_friction_per_N
         self._ratio = p.friction.breakaway_ratio
         self._vs = p.friction.stribeck_velocity_m_per_s
-        self._nut_q, self._dof, self._lock = list(nut_q), np.asarray(nut_dof), np.asarray(lock_eq)
+        self._nut_q = np.asarray(nut_q, dtype=np.int64)
+        self._dof = np.asarray(nut_dof, dtype=np.int64)
+        self._lock = np.asarray(lock_eq, dtype=np.int64)
         n = len(self._dof)
-        self.held = [False] * n        # nuts held by static friction
-        self.sliding = [0.0] * n       # their sliding (Coulomb) levels [N]
-        self.breakaway = [0.0] * n     # the force that breaks a stopped nut away [N]
+        self.held = np.zeros(n, dtype=bool)   # nuts held by static friction
+        self.sliding = np.zeros(n)            # their sliding (Coulomb) levels [N]
+        self.breakaway = np.zeros(n)          # the force that breaks a stopped nut away [N]
+        self._stribeck = np.ones(n)           # 1 + (ratio - 1) e^(-(v/v_s)^2) at the nuts' speeds
+        # the C side (firmware_sim/csrc/rig_steps.c) holds these arrays: each is updated in place
+        c = self._c = ffi.new("rig_nut *")
+        c.n, c.f0_N, c.thread_per_N, c.ratio = n, float(self._f0), float(self._thread), float(self._ratio)
+        c.v_stick_m_per_s = self.V_STICK
+        self._held_arrays = [data.qpos, data.qvel, data.qfrc_constraint, data.qfrc_smooth, model.dof_frictionloss,
+                             model.eq_data, self.sliding, self.breakaway, self._stribeck]
+        for name, a in zip(("qpos", "qvel", "qfrc_constraint", "qfrc_smooth", "frictionloss", "eq_data",
+                            "sliding", "breakaway"), self._held_arrays):
+            setattr(c, name, ffi.cast("double *", ffi.from_buffer(_contiguous(a, np.float64, name))))
+        c.eq_stride = model.eq_data.shape[1]
+        for name, a in (("eq_active", data.eq_active), ("held", self.held)):
+            self._held_arrays.append(a)
+            c_a = ffi.from_buffer(_contiguous(a, np.bool_, name))
+            setattr(c, name, ffi.cast("unsigned char *", c_a))
+            self._held_arrays.append(c_a)
+        for name, a in (("dof", self._dof), ("nut_q", self._nut_q), ("lock", self._lock)):
+            setattr(c, name, ffi.cast("int64_t *", ffi.from_buffer(a)))
+        c.stribeck = ffi.cast("double *", ffi.from_buffer(self._stribeck)) if self._ratio > 1.0 else ffi.NULL
 
-    def levels(self, tension_at_nut: np.ndarray) -> None:
-        """The levels [N] from the cables' tensions at the nuts: the constant part (nut, motor)
-        plus the thread's, which grows with the axial load."""
-        slide = self._f0 + self._thread * np.asarray(tension_at_nut)
-        self.sliding = slide.tolist()
-        self.breakaway = (self._ratio * slide).tolist()
+    def levels(self, capstan) -> None:
+        """The levels [N] from the cables' tensions at the nuts (capstan: the holes' Capstan): the
+        constant part (nut, motor) plus the thread's, which grows with the axial load."""
+        lib.rig_nut_levels(self._c, capstan._c)
 
     def stick_or_slip(self) -> None:
         """Sliding, the friction is MuJoCo's frictionloss at the Stribeck level of the nut's speed.
@@ -68,28 +87,24 @@ class NutFriction:
         under a 100 N cable: no screw would hold), so a nut that has stopped (slower than
         V_STICK) with less force on it than its breakaway level is held by an equality
         constraint at its position, and let go once the force needed to hold it exceeds that
-        level. Called every Rig.FRICTION_UPDATE_S."""
-        d, m = self.data, self.model
-        qv, qfc, qfs, fl = d.qvel, d.qfrc_constraint, d.qfrc_smooth, m.dof_frictionloss
+        level. Called every Rig.FRICTION_UPDATE_S (in C, firmware_sim/csrc/rig_steps.c, the
+        Stribeck factor from NumPy's exp)."""
+        self.stribeck()
+        lib.rig_nut_stick_or_slip(self._c)
+
+    def stribeck(self) -> None:
+        """The Stribeck factor of each nut's level at its speed now (for the C side's next stick or
+        slip; nothing without a Stribeck rise)."""
         if self._ratio > 1.0:
-            v = qv[self._dof] / self._vs
-            level = (np.asarray(self.sliding) * (1.0 + (self._ratio - 1.0) * np.exp(-v * v))).tolist()
-        else:
-            level = self.sliding
-        changed = False
-        for i, dof in enumerate(self._dof.tolist()):
-            breakaway = self.breakaway[i]
-            if self.held[i]:
-                if abs(qfc[dof]) > breakaway:           # the force to hold it exceeds breakaway: slip
-                    self.held[i] = False
-                    changed = True
-            elif abs(qv[dof]) < self.V_STICK and abs(qfs[dof]) < breakaway:   # stopped, and held: stick
-                self.held[i] = True
-                m.eq_data[self._lock[i], 0] = d.qpos[self._nut_q[i]]
-                changed = True
-            fl[dof] = 0.0 if self.held[i] else level[i]
-        if changed:
-            d.eq_active[self._lock] = self.held
+            v = self.data.qvel[self._dof] / self._vs
+            self._stribeck[:] = 1.0 + (self._ratio - 1.0) * np.exp(-v * v)
+
+
+def _contiguous(a: np.ndarray, dtype, name: str) -> np.ndarray:
+    """a itself, checked to be what the C side takes (it holds a pointer into it)."""
+    if a.dtype != dtype or not a.flags.c_contiguous:
+        raise ValueError(f"rig friction: {name} must be a contiguous {np.dtype(dtype).name} array")
+    return a
 
 
 class Capstan:
@@ -113,7 +128,12 @@ class Capstan:
         # every bend of every wire as (site before, hole, site after), and its cable
         trip = [(path[k - 1], path[k], path[k + 1], i) for i, path in enumerate(paths)
                 for k in range(1, len(path) - 1)]
-        self._bends = tuple(np.array([t[q] for t in trip]) for q in range(3))
+        self._bends = tuple(np.array([t[q] for t in trip], dtype=np.int64) for q in range(3))
+        self._bends_c = tuple(ffi.cast("int64_t *", ffi.from_buffer(x)) for x in self._bends)
+        self._cos = np.empty(len(trip))
+        self._cos_c = ffi.cast("double *", ffi.from_buffer(self._cos))
+        self._site_xpos = data.site_xpos   # (nsite, 3), MuJoCo's
+        self._xpos = ffi.cast("double *", ffi.from_buffer(_contiguous(self._site_xpos, np.float64, "site_xpos")))
         self._bend_cable = np.array([t[3] for t in trip])
         self._one_bend = bool(np.array_equal(self._bend_cable, np.arange(n)))   # one bend per cable, in order
         # the C side (firmware_sim/csrc/rig_steps.c) holds these arrays: each is updated in place
@@ -122,9 +142,9 @@ class Capstan:
                       self._rest_above, self.factor, self.intact, self.slid)
         for name, a in zip(("ten_length", "lengthspring", "stiffness", "rest_below", "rest_above", "factor",
                             "intact", "slid"), self._held):
-            if a.dtype != np.float64 or not a.flags.c_contiguous:
-                raise ValueError(f"capstan: {name} must be a contiguous float64 array")
-            setattr(self._c, name, ffi.cast("double *", ffi.from_buffer(a)))
+            setattr(self._c, name, ffi.cast("double *", ffi.from_buffer(_contiguous(a, np.float64, name))))
+        self.peak = np.empty(n)   # [N] each cable's peak tension after the last `chunk`
+        self._peak_c = ffi.cast("double *", ffi.from_buffer(self.peak))
         self._c.n, self._c.EA_N = n, float(self._EA)
         self._m = ffi.cast("void *", model._address)
         self._d = ffi.cast("void *", data._address)
@@ -134,26 +154,37 @@ class Capstan:
         """Each wire's bend over its holes (the angle between the runs into and out of each hole,
         summed) and its capstan factor, from the sites' positions now. One array pass over every
         bend of every cable: the 3 of the 2-DOF rig, the 165 of the 10-segment snake."""
-        a, h, b = self._bends
-        x = self.data.site_xpos
-        u, v = x[h] - x[a], x[b] - x[h]
-        cos = np.einsum("ij,ij->i", u, v) / (np.sqrt(np.einsum("ij,ij->i", u, u) * np.einsum("ij,ij->i", v, v)) + 1e-12)
-        angle = np.arccos(np.minimum(np.maximum(cos, -1.0, out=cos), 1.0, out=cos))
+        lib.rig_bend_cosines(self._xpos, *self._bends_c, len(self._cos), self._cos_c)   # C, NumPy's bits
+        angle = np.arccos(self._cos)
         self.bend = angle if self._one_bend else np.bincount(self._bend_cable, weights=angle, minlength=self.n)
         np.exp(self._mu * self.bend, out=self.factor)   # in place: the C side holds it
 
     def peak_tensions(self) -> np.ndarray:
         """Each cable's higher tension [N] of its two sides."""
-        Tn, Td = self.tensions()
-        return np.maximum(Tn, Td)
+        T = np.empty(self.n)
+        lib.rig_capstan_peak(self._c, ffi.cast("double *", ffi.from_buffer(T)))
+        return T
 
     def tensions(self) -> tuple:
         """(at the nut's side, at the disc's side) [N], zero when slack, from the tendons' lengths."""
-        ell, n = self.data.ten_length, self.n
-        rb, ra = self.rest_below - self.slid, self._rest_above + self.slid
-        Tn = self.intact * self._EA / rb * np.maximum(ell[:n] - rb, 0.0)
-        Td = self.intact * self._EA / ra * np.maximum(ell[n:2 * n] - ra, 0.0)
+        Tn, Td = np.empty(self.n), np.empty(self.n)
+        lib.rig_capstan_tensions(self._c, ffi.cast("double *", ffi.from_buffer(Tn)),
+                                 ffi.cast("double *", ffi.from_buffer(Td)))
         return Tn, Td
+
+    def side_tension(self, at_nut: bool) -> np.ndarray:
+        """One side's tensions [N] (the nut's, or the disc's), as `tensions` gives them."""
+        T = np.empty(self.n)
+        p = ffi.cast("double *", ffi.from_buffer(T))
+        lib.rig_capstan_tensions(self._c, p, ffi.NULL) if at_nut else lib.rig_capstan_tensions(self._c, ffi.NULL, p)
+        return T
+
+    def chunk(self, nut_friction: NutFriction, nstep: int) -> float:
+        """Stick or slip, then nstep plant steps (`steps`), in one C call; returns the highest peak
+        tension [N] after them (`peak` holds each cable's)."""
+        nut_friction.stribeck()
+        return lib.rig_chunk(self._c, nut_friction._c, _MJ["mj_step1"], _MJ["mj_passive"], _MJ["mj_step2"],
+                             self._m, self._d, nstep, self._peak_c)
 
     def slide(self) -> bool:
         """The wire slides where the two sides' tensions have left the band [T_n / F, F T_n]: by

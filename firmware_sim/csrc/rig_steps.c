@@ -3,6 +3,8 @@
  * (built without floating-point contraction: -ffp-contract=off). */
 #include "rig_steps.h"
 
+#include <math.h>
+
 void rig_capstan_apply(const rig_capstan *c)
 {
     size_t n = c->n;
@@ -18,6 +20,75 @@ void rig_capstan_apply(const rig_capstan *c)
 }
 
 static double max0(double x) { return x >= 0.0 ? x : 0.0; }
+
+void rig_capstan_tensions(const rig_capstan *c, double *Tn, double *Td)
+{
+    size_t n = c->n;
+    const double *ell = c->ten_length;
+    for (size_t i = 0; i < n; ++i) {
+        double rb = c->rest_below[i] - c->slid[i], ra = c->rest_above[i] + c->slid[i];
+        double k = c->intact[i] * c->EA_N;
+        if (Tn)
+            Tn[i] = k / rb * max0(ell[i] - rb);
+        if (Td)
+            Td[i] = k / ra * max0(ell[n + i] - ra);
+    }
+}
+
+double rig_capstan_peak(const rig_capstan *c, double *peak)
+{
+    size_t n = c->n;
+    const double *ell = c->ten_length;
+    double top = 0.0;
+    for (size_t i = 0; i < n; ++i) {
+        double rb = c->rest_below[i] - c->slid[i], ra = c->rest_above[i] + c->slid[i];
+        double k = c->intact[i] * c->EA_N;
+        double Tn = k / rb * max0(ell[i] - rb), Td = k / ra * max0(ell[n + i] - ra);
+        double T = (Tn >= Td || Tn != Tn) ? Tn : Td;   /* np.maximum: NaN wins */
+        peak[i] = T;
+        if (i == 0 || (top == top && (T > top || T != T)))   /* np.max: NaN wins */
+            top = T;
+    }
+    return top;
+}
+
+void rig_nut_levels(const rig_nut *f, const rig_capstan *c)
+{
+    size_t n = f->n;
+    const double *ell = c->ten_length;
+    for (size_t i = 0; i < n; ++i) {
+        double rb = c->rest_below[i] - c->slid[i];
+        double Tn = c->intact[i] * c->EA_N / rb * max0(ell[i] - rb);
+        double slide = f->f0_N + f->thread_per_N * Tn;
+        f->sliding[i] = slide;
+        f->breakaway[i] = f->ratio * slide;
+    }
+}
+
+int rig_nut_stick_or_slip(const rig_nut *f)
+{
+    int changed = 0;
+    for (size_t i = 0; i < f->n; ++i) {
+        int64_t dof = f->dof[i];
+        double level = f->stribeck ? f->sliding[i] * f->stribeck[i] : f->sliding[i];
+        double breakaway = f->breakaway[i];
+        if (f->held[i]) {
+            if (fabs(f->qfrc_constraint[dof]) > breakaway) {   /* the force to hold it exceeds breakaway: slip */
+                f->held[i] = 0;
+                changed = 1;
+            }
+        } else if (fabs(f->qvel[dof]) < f->v_stick_m_per_s && fabs(f->qfrc_smooth[dof]) < breakaway) {
+            f->held[i] = 1;                                     /* stopped, and held: stick */
+            f->eq_data[(size_t)f->lock[i] * f->eq_stride] = f->qpos[f->nut_q[i]];
+            changed = 1;
+        }
+        f->frictionloss[dof] = f->held[i] ? 0.0 : level;
+    }
+    if (changed)
+        for (size_t i = 0; i < f->n; ++i)
+            f->eq_active[f->lock[i]] = f->held[i];
+    return changed;
+}
 
 int rig_capstan_slide(const rig_capstan *c)
 {
@@ -67,4 +138,55 @@ size_t rig_steps(const rig_capstan *c, rig_mj_fn step1, rig_mj_fn passive, rig_m
         step2(m, d);
     }
     return slid;
+}
+
+double rig_chunk(const rig_capstan *c, const rig_nut *f, rig_mj_fn step1, rig_mj_fn passive,
+                 rig_mj_fn step2, const void *m, void *d, size_t nstep, double *peak)
+{
+    rig_nut_stick_or_slip(f);
+    rig_steps(c, step1, passive, step2, m, d, nstep);
+    return rig_capstan_peak(c, peak);
+}
+
+void rig_bend_cosines(const double *site_xpos, const int64_t *a, const int64_t *h, const int64_t *b,
+                      size_t nbend, double *cos_out)
+{
+    for (size_t k = 0; k < nbend; ++k) {
+        const double *xa = site_xpos + 3 * a[k], *xh = site_xpos + 3 * h[k], *xb = site_xpos + 3 * b[k];
+        double u[3], v[3];
+        for (int j = 0; j < 3; ++j) {
+            u[j] = xh[j] - xa[j];
+            v[j] = xb[j] - xh[j];
+        }
+        double uv = (u[0] * v[0] + u[2] * v[2]) + u[1] * v[1];
+        double uu = (u[0] * u[0] + u[2] * u[2]) + u[1] * u[1];
+        double vv = (v[0] * v[0] + v[2] * v[2]) + v[1] * v[1];
+        double cs = uv / (sqrt(uu * vv) + 1e-12);
+        cs = cs >= -1.0 ? cs : -1.0;   /* np.maximum, then np.minimum */
+        cos_out[k] = cs <= 1.0 ? cs : 1.0;
+    }
+}
+
+void rig_load_cells(size_t n, const double *T_N, double inv_fs_per_N, double nl_N, double hy_N,
+                    double *hyst_N, const double *noise_N, double *out_N, double code_per_N,
+                    double top_code, int64_t *codes)
+{
+    for (size_t i = 0; i < n; ++i) {
+        double T = T_N[i];
+        double x = T * inv_fs_per_N;
+        x = x >= 0.0 ? x : 0.0;
+        x = x <= 1.0 ? x : 1.0;
+        double bow = 4.0 * x * (1.0 - x);
+        double lo = T - hy_N * bow, hi = T + hy_N * bow, y = hyst_N[i];
+        y = y >= lo ? y : lo;
+        y = y <= hi ? y : hi;
+        hyst_N[i] = y;
+        out_N[i] = y + nl_N * bow + noise_N[i];
+        if (codes) {
+            double q = rint(out_N[i] * code_per_N);
+            q = q >= 0.0 ? q : 0.0;
+            q = q <= top_code ? q : top_code;
+            codes[i] = (int64_t)q;
+        }
+    }
 }

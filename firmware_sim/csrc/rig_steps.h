@@ -6,6 +6,7 @@
 #define RIG_STEPS_H
 
 #include <stddef.h>
+#include <stdint.h>
 
 #ifdef __cplusplus
 extern "C" {
@@ -30,6 +31,38 @@ typedef struct {
     double *slid;               /**< [m] n, wire slid from the nut's side to the disc's */
 } rig_capstan;
 
+/** The nuts' friction (firmware_sim/rig_friction.py, NutFriction): MuJoCo's arrays it reads and
+ *  writes, its levels and which nuts are held. */
+typedef struct {
+    size_t n;                      /**< nuts (cables) */
+    double f0_N;                   /**< [N] the constant sliding level (nut, motor) */
+    double thread_per_N;           /**< the thread's level per N of tension at the nut */
+    double ratio;                  /**< breakaway over sliding level */
+    double v_stick_m_per_s;        /**< [m/s] a nut slower than this may stick */
+    const double *qpos, *qvel, *qfrc_constraint, *qfrc_smooth;   /**< mjData's */
+    double *frictionloss;          /**< mjModel.dof_frictionloss */
+    double *eq_data;               /**< mjModel.eq_data, (neq, eq_stride): column 0 of the locks written */
+    size_t eq_stride;
+    unsigned char *eq_active;      /**< mjData.eq_active (mjtByte) */
+    const int64_t *dof, *nut_q, *lock;   /**< n each: the nut's dof, qpos address and lock */
+    unsigned char *held;           /**< n: held by static friction */
+    double *sliding, *breakaway;   /**< [N] n each */
+    const double *stribeck;        /**< n, 1 + (ratio - 1) e^(-(v/v_s)^2) at the nuts' speeds now, or NULL (none) */
+} rig_nut;
+
+/** Each cable's tension [N] at the nut's side (Tn) and the disc's (Td), zero when slack
+ *  (Capstan.tensions); either may be NULL. */
+void rig_capstan_tensions(const rig_capstan *c, double *Tn, double *Td);
+
+/** Each cable's higher tension of its two sides into peak (n); returns the highest (NaN if any is). */
+double rig_capstan_peak(const rig_capstan *c, double *peak);
+
+/** The nuts' sliding and breakaway levels from the tensions at the nuts (NutFriction.levels). */
+void rig_nut_levels(const rig_nut *f, const rig_capstan *c);
+
+/** Stick or slip (NutFriction.stick_or_slip); returns 1 when a nut was held or let go. */
+int rig_nut_stick_or_slip(const rig_nut *f);
+
 /** The tendons' rest lengths and stiffnesses from the wire slid (Capstan.apply). */
 void rig_capstan_apply(const rig_capstan *c);
 
@@ -41,6 +74,26 @@ int rig_capstan_slide(const rig_capstan *c);
  *  slid), mj_step2. Returns the number of steps at which a wire slid. */
 size_t rig_steps(const rig_capstan *c, rig_mj_fn step1, rig_mj_fn passive, rig_mj_fn step2,
                  const void *m, void *d, size_t nstep);
+
+/** Each bend's cosine (Capstan.bends): the runs into and out of hole h[k] from site a[k] and to
+ *  site b[k] (site_xpos, nsite x 3), clamped to [-1, 1]; the dot products summed as NumPy's einsum
+ *  sums three terms ((x z) then y), so the cosines are its bits. */
+void rig_bend_cosines(const double *site_xpos, const int64_t *a, const int64_t *h, const int64_t *b,
+                      size_t nbend, double *cos_out);
+
+/** The load cells (Rig.tension_reading before any fault): each of n cables' tension T_N at the
+ *  cell, its terminal non-linearity nl_N (a bow, zero at 0 and full
+ *  scale, inv_fs_per_N = 1 / full scale) and hysteresis (a play of half-width hy_N times the bow,
+ *  state hyst_N), plus noise_N: out_N (n). With codes non-NULL, the ADC too (Rig.read_tension):
+ *  rint(out_N * code_per_N) within [0, top_code]. */
+void rig_load_cells(size_t n, const double *T_N, double inv_fs_per_N, double nl_N, double hy_N,
+                    double *hyst_N, const double *noise_N, double *out_N, double code_per_N,
+                    double top_code, int64_t *codes);
+
+/** One chunk of Rig.advance: stick or slip, nstep plant steps (rig_steps), then each cable's peak
+ *  tension (rig_capstan_peak); returns the highest. */
+double rig_chunk(const rig_capstan *c, const rig_nut *f, rig_mj_fn step1, rig_mj_fn passive,
+                 rig_mj_fn step2, const void *m, void *d, size_t nstep, double *peak);
 
 #ifdef __cplusplus
 }
