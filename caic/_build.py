@@ -280,6 +280,10 @@ void rig_bend_cosines(const double *site_xpos, const int64_t *a, const int64_t *
 void rig_load_cells(size_t n, const double *T_N, double inv_fs_per_N, double nl_N, double hy_N,
                     double *hyst_N, const double *noise_N, double *out_N, double code_per_N,
                     double top_code, int64_t *codes);
+void board_bank_step(caic_pid *const *loop, const int64_t *board, const double *ff_duty_per_N, size_t count,
+                     const double *setpoint_N, const int64_t *codes, double N_per_code, double *duty);
+void rig_duty(size_t n, const double *duty, int clip, const unsigned char *on, double volts, double nstep,
+              double *ctrl, double *duty_sum);
 void rig_capstan_apply(const rig_capstan *c);
 int rig_capstan_slide(const rig_capstan *c);
 size_t rig_steps(const rig_capstan *c, rig_mj_fn step1, rig_mj_fn passive, rig_mj_fn step2,
@@ -290,8 +294,9 @@ board_builder = FFI()
 board_builder.cdef(BOARD_CDEF)
 board_builder.set_source(
     "firmware_sim._board",
-    '#include "caic/caic_pid.h"\n#include "rig_steps.h"',
-    sources=["csrc/src/caic_pid.c", "csrc/src/caic_status.c", "firmware_sim/csrc/rig_steps.c"],
+    '#include "caic/caic_pid.h"\n#include "board_bank.h"\n#include "rig_steps.h"',
+    sources=["csrc/src/caic_pid.c", "csrc/src/caic_status.c", "firmware_sim/csrc/board_bank.c",
+             "firmware_sim/csrc/rig_steps.c"],
     include_dirs=["csrc/include", "firmware_sim/csrc"],
     extra_compile_args=["-std=c99", "-ffp-contract=off"],
 )

@@ -215,6 +215,17 @@ class Boards:
             for kind, g in gains.items():
                 loops[kind].configure(**g)
 
+    def latch_all(self, kind: str | None, targets) -> None:
+        """Every board's command for the coming period, one kind (latch, for each board)."""
+        if kind is not None and kind not in COMMANDS:
+            raise ValueError(f"command kind: {kind!r}")
+        if kind in LOOPS:
+            for i, k in enumerate(self.kinds):
+                if k != kind:
+                    self.loops[i][kind].reset()
+        self.kinds = [kind] * len(self.kinds)
+        self.targets[:] = targets
+
     def latch(self, i: int, kind: str | None, target: float) -> None:
         """Board i's command for the coming period; a board that enters a tension loop starts
         it afresh."""
@@ -239,13 +250,20 @@ class Boards:
             self.servo.run_period(kinds, self.targets.tolist(), None if slices is None else per * self.tick_s)
             return
         duty = np.array([t if k == DUTY else 0.0 for k, t in zip(kinds, self.targets)])
-        powered = [k is not None for k in kinds]   # None: the power stage is off, the motor free-wheels
+        powered = tuple(k is not None for k in kinds)   # None: the power stage is off, the motor free-wheels
         looped = [(i, self.loops[i][k]) for i, k in enumerate(kinds) if k in LOOPS]
         if not looped:
             rig.advance(duty, None if slices is None else per * self._sub, powered=powered)
             return
+        # every looped board's loop in one C call a loop period (firmware_sim/csrc/board_bank.c)
+        states = ffi.new("caic_pid *[]", [loop._s for _, loop in looped])
+        boards = np.array([i for i, _ in looped], dtype=np.int64)
+        ff = np.array([loop._ff_per_N for _, loop in looped])
+        targets = np.array(self.targets, dtype=float)
+        args = (states, ffi.cast("int64_t *", ffi.from_buffer(boards)), ffi.cast("double *", ffi.from_buffer(ff)),
+                len(looped), ffi.cast("double *", ffi.from_buffer(targets)))
+        out = ffi.cast("double *", ffi.from_buffer(duty))
         for _ in range(per):   # the duty applied is the rig's to record (Rig.sample)
             codes = rig.read_tension()
-            for i, loop in looped:
-                duty[i] = loop.step(self.targets[i], codes[i] * self._n_per_code)
+            lib.board_bank_step(*args, ffi.cast("int64_t *", ffi.from_buffer(codes)), self._n_per_code, out)
             rig.advance(duty, self._sub, powered)

@@ -77,8 +77,7 @@ class DirectLink(Link):
         if self.io_delay_cycles:
             self._queued.append((cmd, kind))
             cmd, kind = self._queued.popleft()
-        for i in range(self.n):
-            self.boards.latch(i, kind, cmd[i])
+        self.boards.latch_all(kind, cmd)
         self.boards.run_period()
         self._fb = None   # the period has run: the next read samples its end
 

@@ -126,7 +126,9 @@ class Rig:
         self._nut_site = np.array([m.site(f"nut{i}").id for i in range(n)])
         self._nut_dof = np.array([m.jnt_dofadr[m.joint(f"nut{i}").id] for i in range(n)])
         self._back_emf = float(-m.actuator_biasprm[0, 2])
-        self._powered = (True,) * n
+        self._powered = self._all_on = (True,) * n
+        self._on = bytes(self._powered)   # the same, for the C side
+        self._ctrl = ffi.cast("double *", ffi.from_buffer(self.data.ctrl))
         self._friction_chunk = max(1, int(round(self.FRICTION_UPDATE_S / p.plant.step_s)))
         self._fs = p.sensors.tension_range_N
         self._hyst = np.zeros(n)   # the load cell's hysteresis (play) state [N] (the C side holds it)
@@ -145,6 +147,7 @@ class Rig:
         self.time = 0.0
         self._steps = 0
         self._duty_sum, self._duty_steps = np.zeros(n), 0
+        self._duty_sum_c = ffi.cast("double *", ffi.from_buffer(self._duty_sum))
         self.sampled = None   # the truth at the last sample (see `sample`)
         self.injector = None  # faults injected into the sensors and the plant (firmware_sim.inject)
         if p.inject:          # the rig file's own [[inject]]
@@ -165,19 +168,23 @@ class Rig:
         """Hold duty (one per cable in [-1, 1], positive winds the cable in) for one control period, or
         for nstep plant steps (a board's faster loop). powered[i] False: that motor's power stage
         is off (no voltage, no back-EMF braking: the motor free-wheels)."""
-        d = np.asarray(duty, dtype=float).clip(-1.0, 1.0)
         nstep = self.substeps if nstep is None else nstep
-        on = (True,) * self.n if powered is None else tuple(bool(x) for x in powered)
+        on = self._all_on if powered is None else tuple(map(bool, powered))
+        clip = 1
         if self.injector is not None:   # the motors' and cables' faults (firmware_sim.inject)
             t = self.time - self.p.plant.pretension_s
-            d, on = self.injector.duty(t, d.copy(), on)
+            duty, on = self.injector.duty(t, np.asarray(duty, dtype=float).clip(-1.0, 1.0), on)
+            clip = 0   # what the fault gives is applied as it is
             self.injector.plant(t, self)
         if on != self._powered:
             self.model.actuator_biasprm[:self.n, 2] = [-self._back_emf if x else 0.0 for x in on]
             self._powered = on
-        if not all(on):
-            d = d * np.array(on, dtype=float)
-        self.data.ctrl[:] = d * self._volts
+            self._on = bytes(on)
+        # the duties clipped, zero where the power stage is off, the actuators' inputs and the
+        # duties' sum for `sample` (firmware_sim/csrc/rig_steps.c)
+        d = np.ascontiguousarray(duty, dtype=float)
+        lib.rig_duty(self.n, ffi.cast("double *", ffi.from_buffer(d)), clip, self._on, self._volts, nstep,
+                     self._ctrl, self._duty_sum_c)
         left = nstep
         # once per call (the tensions and the bends change little within a period): the nuts'
         # friction levels from the tensions at the nuts, the holes' capstan factors from the bends
@@ -193,7 +200,6 @@ class Rig:
             self._near_break = top > self.NEAR_BREAK * self._breaking
             if not top <= self._breaking:
                 self._break_ropes((self._steps + nstep - left) * self.p.plant.step_s, capstan.peak)
-        self._duty_sum += d * nstep
         self._duty_steps += nstep
         self._steps += nstep
         self.time = self._steps * self.p.plant.step_s
@@ -303,7 +309,8 @@ class Rig:
         counts, codes = self.read()
         truth = self.truth()
         truth["applied"] = self._duty_sum / self._duty_steps if self._duty_steps else np.zeros(self.n)
-        self._duty_sum, self._duty_steps = np.zeros(self.n), 0
+        self._duty_sum.fill(0.0)   # in place: the C side holds it
+        self._duty_steps = 0
         self.sampled = truth
         return counts, codes
 

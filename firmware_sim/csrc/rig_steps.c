@@ -190,3 +190,17 @@ void rig_load_cells(size_t n, const double *T_N, double inv_fs_per_N, double nl_
         }
     }
 }
+
+void rig_duty(size_t n, const double *duty, int clip, const unsigned char *on, double volts, double nstep,
+              double *ctrl, double *duty_sum)
+{
+    for (size_t i = 0; i < n; ++i) {
+        double d = duty[i];
+        if (clip && d == d)   /* np.clip: NaN stays NaN */
+            d = d < -1.0 ? -1.0 : (d > 1.0 ? 1.0 : d);
+        if (!on[i])
+            d = d * 0.0;
+        ctrl[i] = d * volts;
+        duty_sum[i] += d * nstep;
+    }
+}

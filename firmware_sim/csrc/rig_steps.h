@@ -90,6 +90,12 @@ void rig_load_cells(size_t n, const double *T_N, double inv_fs_per_N, double nl_
                     double *hyst_N, const double *noise_N, double *out_N, double code_per_N,
                     double top_code, int64_t *codes);
 
+/** Rig.advance's duties (n): clipped to [-1, 1] where clip is 1 (NaN stays NaN), times 0.0 where
+ *  the power stage is off (on[i] 0), the actuators' inputs ctrl = duty * volts, and the duties'
+ *  sum over the plant steps duty_sum += duty * nstep. */
+void rig_duty(size_t n, const double *duty, int clip, const unsigned char *on, double volts, double nstep,
+              double *ctrl, double *duty_sum);
+
 /** One chunk of Rig.advance: stick or slip, nstep plant steps (rig_steps), then each cable's peak
  *  tension (rig_capstan_peak); returns the highest. */
 double rig_chunk(const rig_capstan *c, const rig_nut *f, rig_mj_fn step1, rig_mj_fn passive,
