@@ -7,12 +7,14 @@ from the same parameters) stepped the same number of times under the same patter
 stepped it: each `Rig.advance` call's steps in one mj_step call, with what the plant set on
 MuJoCo for that call (the actuators' inputs, the nuts' friction levels and locks, the support,
 the tendons' rest lengths and stiffnesses as the call left them), its CPU time per control cycle
-measured in the same process right after the run. Their ratio does not depend on the machine's
+measured in the same process right after the run, less that of setting those inputs (the same
+loop again without mj_step). Their ratio does not depend on the machine's
 load (both are CPU time, taken back to back); a lower ratio is a path nearer its floor. Targets,
 as that ratio (issue 21): 2-DOF in process <= 2.0, with the boards' 1 kHz loop <= 2.5, CAN
 lock-step <= 5 (2-DOF) and <= 3 (snake), the snake in process <= 1.3.
 
-Recording that pattern costs a few array copies per `advance` call; the same copies are timed
+Each path runs once unmeasured first (0.1 s after the pretension): the imports and caches a
+process pays once are not a control cycle's. Recording that pattern costs a few array copies per `advance` call; the same copies are timed
 again after the run and their CPU taken off the path's (`recording_cpu_s`). Each path runs
 --repeats times (default 1); the table gives the median run, rig.json every run.
 
@@ -99,22 +101,26 @@ def recording_cost(rig, calls: int) -> float:
 
 
 def mujoco_alone(rig, calls) -> tuple:
-    """(CPU s, plant steps): a fresh copy of rig's model stepped as the run stepped it."""
+    """(CPU s, plant steps): a fresh copy of rig's model stepped as the run stepped it; the CPU of
+    setting each call's inputs (the same loop without mj_step) taken off."""
     m = mujoco.MjModel.from_xml_string(plant.mjcf(rig.p))
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
-    steps = 0
-    cpu0 = time.process_time()
-    for (ctrl, friction, active, eq, spring, stiffness), nstep in calls:
-        d.ctrl[:] = ctrl
-        m.dof_frictionloss[:] = friction
-        d.eq_active[:] = active
-        m.eq_data[:] = eq
-        m.tendon_lengthspring[:] = spring
-        m.tendon_stiffness[:] = stiffness
-        mujoco.mj_step(m, d, nstep=nstep)
-        steps += nstep
-    return time.process_time() - cpu0, steps
+
+    def replay(step) -> float:
+        cpu0 = time.process_time()
+        for (ctrl, friction, active, eq, spring, stiffness), nstep in calls:
+            d.ctrl[:] = ctrl
+            m.dof_frictionloss[:] = friction
+            d.eq_active[:] = active
+            m.eq_data[:] = eq
+            m.tendon_lengthspring[:] = spring
+            m.tendon_stiffness[:] = stiffness
+            step(m, d, nstep=nstep)
+        return time.process_time() - cpu0
+    stepped = replay(mujoco.mj_step)
+    inputs = replay(lambda m, d, nstep: None)
+    return stepped - inputs, sum(n for _, n in calls)
 
 
 def measure(name: str, duration: float) -> dict:
@@ -149,6 +155,10 @@ def main(argv=None) -> int:
         ap.error(f"--paths: unknown {', '.join(unknown)}; one of {', '.join(PATHS)}")
     rows = []
     for name in names:
+        # once, unmeasured: what the first run of a path does once per process (imports, caches)
+        print(f"warming up {name} ...", file=sys.stderr)
+        with Recorder():
+            PATHS[name][2](0.1)
         runs = []
         for k in range(args.repeats):
             print(f"running {name} ({k + 1}/{args.repeats}), {args.duration:g} s ...", file=sys.stderr)
