@@ -135,6 +135,18 @@ class Controller:
         self._ok_ptr = ffi.from_buffer("uint8_t[]", self._ok)
         self.blackbox_rows = rows
         self._row = int(lib.caic_sup_row_len(self.m))
+        # the output's arrays as views into caic_ctl_out, made once: a cycle copies them out
+        o, m, nj = self._out, self.m, self.n_joints
+
+        def view(field, n, dtype=np.float64):
+            return np.frombuffer(ffi.buffer(field), dtype=dtype)[:n]
+        self._views = tuple(view(getattr(o, f), n) for f, n in (
+            ("cmd", m), ("theta_d", nj), ("ld_m", m), ("l_m", m), ("T_N", m), ("sp_N", m), ("u_N", m),
+            ("T_ff_N", m)))
+        self._w = view(o.w, 4 * m).reshape(m, 4)
+        self._theta, self._fit_r = view(o.theta, nj), view(o.fit_r, m)
+        self._flags = view(o.flags, m, np.uint16)
+        self._statics_r = view(o.statics_r, nj)
 
     def step(self, counts, tension_N=None, codes=None, drive_ok=None, seq=None,
              theta_d=None, theta_d_dot=None) -> Step:
@@ -161,18 +173,14 @@ class Controller:
         return self._record()
 
     def _record(self) -> Step:
-        o, m, nj = self._out, self.m, self.n_joints
-
-        def arr(field, n):
-            return np.frombuffer(ffi.buffer(field), dtype=np.float64)[:n].copy()
-
-        sup_cause, first, fault, latched = sup_record(lambda name: getattr(o.sup, name))
-        return Step(arr(o.cmd, m), UNITS[o.unit], PHASES[o.phase], CAUSES[o.cause], int(o.cause_index),
-                    STATES[o.sup.state], sup_cause, int(o.cycle), float(o.t_s), arr(o.theta_d, nj),
-                    arr(o.ld_m, m), arr(o.l_m, m), arr(o.T_N, m), arr(o.sp_N, m), arr(o.u_N, m),
-                    arr(o.T_ff_N, m), arr(o.w, 4 * m).reshape(m, 4), arr(o.theta, nj), arr(o.fit_r, m),
-                    np.frombuffer(ffi.buffer(o.flags), dtype=np.uint16)[:m].copy(),
-                    arr(o.statics_r, nj) if o.has_statics_r else None, first, fault, latched)
+        o = self._out
+        cmd, theta_d, ld, l, T, sp, u, T_ff = (v.copy() for v in self._views)
+        sup = o.sup
+        sup_cause, first, fault, latched = sup_record(lambda name: getattr(sup, name))
+        return Step(cmd, UNITS[o.unit], PHASES[o.phase], CAUSES[o.cause], int(o.cause_index),
+                    STATES[sup.state], sup_cause, int(o.cycle), float(o.t_s), theta_d,
+                    ld, l, T, sp, u, T_ff, self._w.copy(), self._theta.copy(), self._fit_r.copy(),
+                    self._flags.copy(), self._statics_r.copy() if o.has_statics_r else None, first, fault, latched)
 
     def blackbox(self) -> np.ndarray:
         """The supervisor's last cycles, oldest first: (rows, 3 + 8m) as caic.sup.Supervisor.blackbox."""

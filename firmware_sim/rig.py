@@ -169,7 +169,7 @@ class Rig:
         for nstep plant steps (a board's faster loop). powered[i] False: that motor's power stage
         is off (no voltage, no back-EMF braking: the motor free-wheels)."""
         nstep = self.substeps if nstep is None else nstep
-        on = self._all_on if powered is None else tuple(map(bool, powered))
+        on = self._all_on if powered is None or powered == self._all_on else tuple(map(bool, powered))
         clip = 1
         if self.injector is not None:   # the motors' and cables' faults (firmware_sim.inject)
             t = self.time - self.p.plant.pretension_s

@@ -56,6 +56,7 @@ class NutFriction:
         self.sliding = np.zeros(n)            # their sliding (Coulomb) levels [N]
         self.breakaway = np.zeros(n)          # the force that breaks a stopped nut away [N]
         self._stribeck = np.ones(n)           # 1 + (ratio - 1) e^(-(v/v_s)^2) at the nuts' speeds
+        self.rises = self._ratio > 1.0        # a Stribeck rise above the sliding level
         # the C side (firmware_sim/csrc/rig_steps.c) holds these arrays: each is updated in place
         c = self._c = ffi.new("rig_nut *")
         c.n, c.f0_N, c.thread_per_N, c.ratio = n, float(self._f0), float(self._thread), float(self._ratio)
@@ -148,6 +149,7 @@ class Capstan:
         self._c.n, self._c.EA_N = n, float(self._EA)
         self._m = ffi.cast("void *", model._address)
         self._d = ffi.cast("void *", data._address)
+        self._mj = (_MJ["mj_step1"], _MJ["mj_passive"], _MJ["mj_step2"], self._m, self._d)   # rig_steps' arguments
         self.apply()
 
     def bends(self) -> None:
@@ -182,9 +184,9 @@ class Capstan:
     def chunk(self, nut_friction: NutFriction, nstep: int) -> float:
         """Stick or slip, then nstep plant steps (`steps`), in one C call; returns the highest peak
         tension [N] after them (`peak` holds each cable's)."""
-        nut_friction.stribeck()
-        return lib.rig_chunk(self._c, nut_friction._c, _MJ["mj_step1"], _MJ["mj_passive"], _MJ["mj_step2"],
-                             self._m, self._d, nstep, self._peak_c)
+        if nut_friction.rises:
+            nut_friction.stribeck()
+        return lib.rig_chunk(self._c, nut_friction._c, *self._mj, nstep, self._peak_c)
 
     def slide(self) -> bool:
         """The wire slides where the two sides' tensions have left the band [T_n / F, F T_n]: by
@@ -199,7 +201,7 @@ class Capstan:
         them, on the tendons' lengths at this step's positions (after mj_step they are the step
         before's, and a slide one step late leaves the disc on the 30 mm wire's 1.9 MN/m alone: a
         2 kHz limit cycle), and the springs' forces on the new rest lengths where a wire slid."""
-        lib.rig_steps(self._c, _MJ["mj_step1"], _MJ["mj_passive"], _MJ["mj_step2"], self._m, self._d, nstep)
+        lib.rig_steps(self._c, *self._mj, nstep)
 
     def apply(self) -> None:
         """The two tendons' rest lengths and stiffnesses from the wire slid."""
