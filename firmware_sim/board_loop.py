@@ -260,10 +260,10 @@ class Boards:
         boards = np.array([i for i, _ in looped], dtype=np.int64)
         ff = np.array([loop._ff_per_N for _, loop in looped])
         targets = np.array(self.targets, dtype=float)
-        args = (states, ffi.cast("int64_t *", ffi.from_buffer(boards)), ffi.cast("double *", ffi.from_buffer(ff)),
-                len(looped), ffi.cast("double *", ffi.from_buffer(targets)))
-        out = ffi.cast("double *", ffi.from_buffer(duty))
+        args = (states, ffi.from_buffer("int64_t[]", boards), ffi.from_buffer("double[]", ff),
+                len(looped), ffi.from_buffer("double[]", targets))
+        out = ffi.from_buffer("double[]", duty)
         for _ in range(per):   # the duty applied is the rig's to record (Rig.sample)
             codes = rig.read_tension()
-            lib.board_bank_step(*args, ffi.cast("int64_t *", ffi.from_buffer(codes)), self._n_per_code, out)
+            lib.board_bank_step(*args, ffi.from_buffer("int64_t[]", codes), self._n_per_code, out)
             rig.advance(duty, self._sub, powered)

@@ -133,6 +133,8 @@ class Rig:
         self._fs = p.sensors.tension_range_N
         self._hyst = np.zeros(n)   # the load cell's hysteresis (play) state [N] (the C side holds it)
         self._hyst_c = ffi.cast("double *", ffi.from_buffer(self._hyst))
+        fs = self._fs   # the cells' 1 / full scale, non-linearity and hysteresis half-band [N]
+        self._cell = (1.0 / fs, p.sensors.tension_nonlinearity_FS * fs, 0.5 * p.sensors.tension_hysteresis_FS * fs)
         self._noise_block, self._noise_next = np.empty((0, n)), 0
         self._support_eq = np.array([m.equality(f"support{q}_{j}").id for j in range(p.n_seg) for q in (1, 2)])
         self._lock_eq = np.array([m.equality(f"lock{i}").id for i in range(n)])
@@ -183,7 +185,7 @@ class Rig:
         # the duties clipped, zero where the power stage is off, the actuators' inputs and the
         # duties' sum for `sample` (firmware_sim/csrc/rig_steps.c)
         d = np.ascontiguousarray(duty, dtype=float)
-        lib.rig_duty(self.n, ffi.cast("double *", ffi.from_buffer(d)), clip, self._on, self._volts, nstep,
+        lib.rig_duty(self.n, ffi.from_buffer("double[]", d), clip, self._on, self._volts, nstep,
                      self._ctrl, self._duty_sum_c)
         left = nstep
         # once per call (the tensions and the bends change little within a period): the nuts'
@@ -278,28 +280,25 @@ class Rig:
 
     NOISE_BLOCK = 1000   # the amplifier's noise is drawn this many readings at a time (the same numbers)
 
-    def _noise(self) -> np.ndarray:
-        """The amplifier's noise [N] of the next reading, one per cable: drawn in blocks, which
-        the generator gives as the same stream as one draw a reading."""
+    def _noise(self):
+        """The amplifier's noise [N] of the next reading, one per cable (a C pointer into its block):
+        drawn in blocks, which the generator gives as the same stream as one draw a reading."""
         if self._noise_next >= len(self._noise_block):
             self._noise_block = self._rng.normal(0.0, self.p.sensors.tension_noise_N, (self.NOISE_BLOCK, self.n))
+            self._noise_c = ffi.from_buffer("double[]", self._noise_block)
             self._noise_next = 0
         self._noise_next += 1
-        return self._noise_block[self._noise_next - 1]
+        return self._noise_c + (self._noise_next - 1) * self.n
 
     def _cell_output(self, codes: np.ndarray | None = None) -> np.ndarray:
         """The load cells' outputs [N] (in C, firmware_sim/csrc/rig_steps.c); with codes (n int64),
         their ADC codes into it too."""
-        s = self.p.sensors
-        fs = self._fs
-        nl, hy = s.tension_nonlinearity_FS * fs, 0.5 * s.tension_hysteresis_FS * fs
         noise = self._noise()
         out = np.empty(self.n)
         T = self.tension()
-        lib.rig_load_cells(self.n, ffi.cast("double *", ffi.from_buffer(T)), 1.0 / fs, nl, hy, self._hyst_c,
-                           ffi.cast("double *", ffi.from_buffer(noise)), ffi.cast("double *", ffi.from_buffer(out)),
-                           self._code_per_N, self._top,
-                           ffi.NULL if codes is None else ffi.cast("int64_t *", ffi.from_buffer(codes)))
+        lib.rig_load_cells(self.n, ffi.from_buffer("double[]", T), *self._cell, self._hyst_c, noise,
+                           ffi.from_buffer("double[]", out), self._code_per_N, self._top,
+                           ffi.NULL if codes is None else ffi.from_buffer("int64_t[]", codes))
         return out
 
     def sample(self):

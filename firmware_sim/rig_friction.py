@@ -73,7 +73,7 @@ class NutFriction:
             setattr(c, name, ffi.cast("unsigned char *", c_a))
             self._held_arrays.append(c_a)
         for name, a in (("dof", self._dof), ("nut_q", self._nut_q), ("lock", self._lock)):
-            setattr(c, name, ffi.cast("int64_t *", ffi.from_buffer(a)))
+            setattr(c, name, ffi.from_buffer("int64_t[]", a))
         c.stribeck = ffi.cast("double *", ffi.from_buffer(self._stribeck)) if self._ratio > 1.0 else ffi.NULL
 
     def levels(self, capstan) -> None:
@@ -130,7 +130,7 @@ class Capstan:
         trip = [(path[k - 1], path[k], path[k + 1], i) for i, path in enumerate(paths)
                 for k in range(1, len(path) - 1)]
         self._bends = tuple(np.array([t[q] for t in trip], dtype=np.int64) for q in range(3))
-        self._bends_c = tuple(ffi.cast("int64_t *", ffi.from_buffer(x)) for x in self._bends)
+        self._bends_c = tuple(ffi.from_buffer("int64_t[]", x) for x in self._bends)
         self._cos = np.empty(len(trip))
         self._cos_c = ffi.cast("double *", ffi.from_buffer(self._cos))
         self._site_xpos = data.site_xpos   # (nsite, 3), MuJoCo's
@@ -164,20 +164,20 @@ class Capstan:
     def peak_tensions(self) -> np.ndarray:
         """Each cable's higher tension [N] of its two sides."""
         T = np.empty(self.n)
-        lib.rig_capstan_peak(self._c, ffi.cast("double *", ffi.from_buffer(T)))
+        lib.rig_capstan_peak(self._c, ffi.from_buffer("double[]", T))
         return T
 
     def tensions(self) -> tuple:
         """(at the nut's side, at the disc's side) [N], zero when slack, from the tendons' lengths."""
         Tn, Td = np.empty(self.n), np.empty(self.n)
-        lib.rig_capstan_tensions(self._c, ffi.cast("double *", ffi.from_buffer(Tn)),
-                                 ffi.cast("double *", ffi.from_buffer(Td)))
+        lib.rig_capstan_tensions(self._c, ffi.from_buffer("double[]", Tn),
+                                 ffi.from_buffer("double[]", Td))
         return Tn, Td
 
     def side_tension(self, at_nut: bool) -> np.ndarray:
         """One side's tensions [N] (the nut's, or the disc's), as `tensions` gives them."""
         T = np.empty(self.n)
-        p = ffi.cast("double *", ffi.from_buffer(T))
+        p = ffi.from_buffer("double[]", T)
         lib.rig_capstan_tensions(self._c, p, ffi.NULL) if at_nut else lib.rig_capstan_tensions(self._c, ffi.NULL, p)
         return T
 
