@@ -4,7 +4,7 @@ For each path (issue 21, section 1), one experiment (the pretension phase, then 
 the trajectory) run as its command runs it, and this process's CPU time over it per control
 cycle. The floor is MuJoCo alone on the same run: a fresh copy of the plant's model (its MJCF,
 from the same parameters) stepped the same number of times under the same pattern as the run
-stepped it: each `Rig.advance` call's steps in one mj_step call, with what the plant set on
+stepped it: each call's steps (Rig._run: an `advance`, or a board loop's slice) in one mj_step call, with what the plant set on
 MuJoCo for that call (the actuators' inputs, the nuts' friction levels and locks, the support,
 the tendons' rest lengths and stiffnesses as the call left them), its CPU time per control cycle
 measured in the same process right after the run, less that of setting those inputs (the same
@@ -14,7 +14,7 @@ as that ratio (issue 21): 2-DOF in process <= 2.0, with the boards' 1 kHz loop <
 lock-step <= 5 (2-DOF) and <= 3 (snake), the snake in process <= 1.3.
 
 Each path runs once unmeasured first (0.1 s after the pretension): the imports and caches a
-process pays once are not a control cycle's. Recording that pattern costs a few array copies per `advance` call; the same copies are timed
+process pays once are not a control cycle's. Recording that pattern costs a few array copies per call; the same copies are timed
 again after the run and their CPU taken off the path's (`recording_cpu_s`). Each path runs
 --repeats times (default 1); the table gives the median run, rig.json every run.
 
@@ -65,30 +65,30 @@ def _snapshot(rig) -> tuple:
 
 
 class Recorder:
-    """Every plant built during a run and each one's advance calls: (snapshot, plant steps)."""
+    """Every plant built during a run and each one's stepping calls (Rig._run): (snapshot, plant steps)."""
 
     def __init__(self):
         self.rigs = []   # (rig, [(snapshot, nstep), ...])
-        self._init, self._advance = plant.Rig.__init__, plant.Rig.advance
+        self._init, self._run = plant.Rig.__init__, plant.Rig._run
 
     def __enter__(self):
         rec = self
-        init, advance = self._init, self._advance
+        init, run = self._init, self._run
 
         def __init__(self, p):
             init(self, p)
             self._bench_calls = []
             rec.rigs.append((self, self._bench_calls))
 
-        def record(self, duty, nstep=None, powered=None):
-            advance(self, duty, nstep, powered)
-            self._bench_calls.append((_snapshot(self), self.substeps if nstep is None else nstep))
+        def record(self, nstep):
+            run(self, nstep)
+            self._bench_calls.append((_snapshot(self), nstep))
 
-        plant.Rig.__init__, plant.Rig.advance = __init__, record
+        plant.Rig.__init__, plant.Rig._run = __init__, record
         return self
 
     def __exit__(self, *exc):
-        plant.Rig.__init__, plant.Rig.advance = self._init, self._advance
+        plant.Rig.__init__, plant.Rig._run = self._init, self._run
 
 
 def recording_cost(rig, calls: int) -> float:

@@ -284,6 +284,17 @@ void board_bank_step(caic_pid *const *loop, const int64_t *board, const double *
                      const double *setpoint_N, const int64_t *codes, double N_per_code, double *duty);
 void rig_duty(size_t n, const double *duty, int clip, const unsigned char *on, double volts, double nstep,
               double *ctrl, double *duty_sum);
+typedef struct {
+    const rig_capstan *capstan; const rig_nut *nut; int cell_at_nut;
+    double inv_fs_per_N, nl_N, hy_N, code_per_N, top_code;
+    double *hyst_N; double *T_N; double *cell_N; int64_t *codes;
+    caic_pid *const *loop; const int64_t *board; const double *ff_duty_per_N; size_t count;
+    const double *setpoint_N; double N_per_code;
+    double *duty; const unsigned char *on; double volts; double *ctrl; double *duty_sum;
+    const double *site_xpos; const int64_t *bend_a; const int64_t *bend_h; const int64_t *bend_b; size_t nbend;
+    double *cos_out;
+} rig_board_slice;
+void rig_board_slice_in(const rig_board_slice *s, const double *noise_N, size_t nstep);
 void rig_capstan_apply(const rig_capstan *c);
 int rig_capstan_slide(const rig_capstan *c);
 size_t rig_steps(const rig_capstan *c, rig_mj_fn step1, rig_mj_fn passive, rig_mj_fn step2,

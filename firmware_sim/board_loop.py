@@ -262,6 +262,9 @@ class Boards:
         targets = np.array(self.targets, dtype=float)
         args = (states, ffi.from_buffer("int64_t[]", boards), ffi.from_buffer("double[]", ff),
                 len(looped), ffi.from_buffer("double[]", targets))
+        if rig.injector is None:   # the read, the loops and the plant's inputs in one C call a slice
+            rig.board_slices(args, duty, self._sub, powered, per)
+            return
         out = ffi.from_buffer("double[]", duty)
         for _ in range(per):   # the duty applied is the rig's to record (Rig.sample)
             codes = rig.read_tension()

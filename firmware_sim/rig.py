@@ -178,21 +178,58 @@ class Rig:
             duty, on = self.injector.duty(t, np.asarray(duty, dtype=float).clip(-1.0, 1.0), on)
             clip = 0   # what the fault gives is applied as it is
             self.injector.plant(t, self)
-        if on != self._powered:
-            self.model.actuator_biasprm[:self.n, 2] = [-self._back_emf if x else 0.0 for x in on]
-            self._powered = on
-            self._on = bytes(on)
+        self._power(on)
         # the duties clipped, zero where the power stage is off, the actuators' inputs and the
         # duties' sum for `sample` (firmware_sim/csrc/rig_steps.c)
         d = np.ascontiguousarray(duty, dtype=float)
         lib.rig_duty(self.n, ffi.from_buffer("double[]", d), clip, self._on, self._volts, nstep,
                      self._ctrl, self._duty_sum_c)
-        left = nstep
         # once per call (the tensions and the bends change little within a period): the nuts'
         # friction levels from the tensions at the nuts, the holes' capstan factors from the bends
+        self.nut_friction.levels(self.capstan)
+        self.capstan.bends()
+        self._run(nstep)
+
+    def _power(self, on: tuple) -> None:
+        """The motors' power stages (True: on), their back-EMF braking with them."""
+        if on != self._powered:
+            self.model.actuator_biasprm[:self.n, 2] = [-self._back_emf if x else 0.0 for x in on]
+            self._powered = on
+            self._on = bytes(on)
+
+    def board_slices(self, bank: tuple, duty: np.ndarray, nstep: int, powered, count: int) -> None:
+        """count loop periods of boards whose tension loops read this plant's load cells, each
+        nstep plant steps: what read_tension, the loops (bank: board_bank_step's loops, boards,
+        feedforwards, count and set-points, firmware_sim.board_loop) and advance(duty, nstep,
+        powered) do in turn, the part before the steps in one C call (rig_board_slice_in). duty
+        (n, float64): the held duties, the loops' written into it. Not with faults injected (their
+        hooks sit in read_tension and advance)."""
+        if self.injector is not None:
+            raise ValueError("board_slices: the injected faults need read_tension and advance")
+        self._power(tuple(map(bool, powered)))
+        n, cap = self.n, self.capstan
+        keep = [np.empty(n), np.empty(n), np.empty(n, dtype=np.int64), ffi.from_buffer(self._on)]   # held while it runs
+        s = ffi.new("rig_board_slice *", {
+            "capstan": cap._c, "nut": self.nut_friction._c, "cell_at_nut": int(self._cell_at_nut),
+            "inv_fs_per_N": self._cell[0], "nl_N": self._cell[1], "hy_N": self._cell[2],
+            "code_per_N": self._code_per_N, "top_code": self._top, "hyst_N": self._hyst_c,
+            "T_N": ffi.from_buffer("double[]", keep[0]), "cell_N": ffi.from_buffer("double[]", keep[1]),
+            "codes": ffi.from_buffer("int64_t[]", keep[2]),
+            "loop": bank[0], "board": bank[1], "ff_duty_per_N": bank[2], "count": bank[3], "setpoint_N": bank[4],
+            "N_per_code": self.p.tension_N_per_code, "duty": ffi.from_buffer("double[]", duty), "on": keep[3],
+            "volts": self._volts, "ctrl": self._ctrl, "duty_sum": self._duty_sum_c, "site_xpos": cap._xpos,
+            "bend_a": cap._bends_c[0], "bend_h": cap._bends_c[1], "bend_b": cap._bends_c[2],
+            "nbend": len(cap._cos), "cos_out": cap._cos_c})
+        for _ in range(count):
+            lib.rig_board_slice_in(s, self._noise(), nstep)
+            cap.factors()
+            self._run(nstep)
+
+    def _run(self, nstep: int) -> None:
+        """nstep plant steps under what advance has set: in chunks of FRICTION_UPDATE_S (stick or
+        slip before each), a rope's break looked for after each."""
         capstan, nut_friction = self.capstan, self.nut_friction
-        nut_friction.levels(capstan)
-        capstan.bends()
+        left = nstep
         while left > 0:
             # near a rope's breaking load, step by step, so a break is found within one plant step
             chunk = min(left, 1 if self._near_break else self._friction_chunk)

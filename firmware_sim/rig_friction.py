@@ -157,6 +157,11 @@ class Capstan:
         summed) and its capstan factor, from the sites' positions now. One array pass over every
         bend of every cable: the 3 of the 2-DOF rig, the 165 of the 10-segment snake."""
         lib.rig_bend_cosines(self._xpos, *self._bends_c, len(self._cos), self._cos_c)   # C, NumPy's bits
+        self.factors()
+
+    def factors(self) -> None:
+        """`bends` from the bends' cosines (`_cos`, once the C side has them): the angles, each
+        wire's sum and its capstan factor (NumPy's arccos and exp, whose bits glibc's do not share)."""
         angle = np.arccos(self._cos)
         self.bend = angle if self._one_bend else np.bincount(self._bend_cable, weights=angle, minlength=self.n)
         np.exp(self._mu * self.bend, out=self.factor)   # in place: the C side holds it

@@ -488,3 +488,62 @@ def test_a_universal_joints_bearing_friction_holds_the_disc_below_it_and_lets_go
         return np.abs(rig.joint_angles()).max()
     assert turned(0.02) < 1e-4
     assert turned(0.1) > 1e-2
+
+
+def test_the_plants_c_models_give_the_bits_of_their_numpy_formulas():
+    """firmware_sim/csrc/rig_steps.c does the plant's per-step and per-slice arithmetic that NumPy
+    did: the same numbers bit for bit (so a run's time series stay as they were), here against the
+    NumPy formulas on random states of the snake (165 bends, 30 cables)."""
+    from firmware_sim._board import ffi, lib
+    rig = Rig(RigParams.from_file(DEFAULT_RIG.parent / "snake10.toml"))
+    cap, rng = rig.capstan, np.random.default_rng(7)
+    a, h, b = cap._bends
+    for _ in range(20):
+        rig.data.site_xpos[:] = rng.normal(0.0, 0.1, rig.data.site_xpos.shape)
+        x = rig.data.site_xpos
+        u, v = x[h] - x[a], x[b] - x[h]
+        cos = np.einsum("ij,ij->i", u, v) / (np.sqrt(np.einsum("ij,ij->i", u, u) * np.einsum("ij,ij->i", v, v)) + 1e-12)
+        expect = np.minimum(np.maximum(cos, -1.0), 1.0)
+        cap.bends()
+        assert np.array_equal(cap._cos, expect)
+        assert np.array_equal(cap.factor, np.exp(cap._mu * cap.bend))
+    for _ in range(20):   # both sides' tensions, from stretched and slack wires
+        rig.data.ten_length[:2 * cap.n] = rng.uniform(0.95, 1.05, 2 * cap.n) * np.concatenate(
+            [cap.rest_below - cap.slid, cap._rest_above + cap.slid])
+        rb, ra = cap.rest_below - cap.slid, cap._rest_above + cap.slid
+        ell, n = rig.data.ten_length, cap.n
+        Tn, Td = cap.tensions()
+        assert np.array_equal(Tn, cap.intact * cap._EA / rb * np.maximum(ell[:n] - rb, 0.0))
+        assert np.array_equal(Td, cap.intact * cap._EA / ra * np.maximum(ell[n:2 * n] - ra, 0.0))
+    fs = rig._fs
+    inv, nl, hy = rig._cell
+    hyst = np.zeros(rig.n)
+    for _ in range(50):   # the load cells' bow, play and ADC
+        T = rng.uniform(-10.0, 1.2 * fs, rig.n)
+        noise = rng.normal(0.0, 1.0, rig.n)
+        x = np.minimum(np.maximum(T * (1.0 / fs), 0.0), 1.0)
+        bow = 4.0 * x * (1.0 - x)
+        hyst_before = hyst.copy()
+        hyst = np.minimum(np.maximum(hyst, T - hy * bow), T + hy * bow)
+        expect = hyst + nl * bow + noise
+        state, out, codes = hyst_before.copy(), np.empty(rig.n), np.empty(rig.n, dtype=np.int64)
+        lib.rig_load_cells(rig.n, ffi.from_buffer("double[]", T), inv, nl, hy, ffi.from_buffer("double[]", state),
+                           ffi.from_buffer("double[]", noise), ffi.from_buffer("double[]", out), rig._code_per_N,
+                           rig._top, ffi.from_buffer("int64_t[]", codes))
+        assert np.array_equal(state, hyst) and np.array_equal(out, expect)
+        q = np.rint(expect * rig._code_per_N)
+        assert np.array_equal(codes, np.minimum(np.maximum(q, 0.0), rig._top).astype(np.int64))
+
+
+def test_the_amplifiers_noise_drawn_in_blocks_is_the_stream_drawn_a_reading_at_a_time():
+    rig = Rig(P)
+    rng = np.random.default_rng(P.sensors.seed)
+    for _ in range(2 * Rig.NOISE_BLOCK + 3):
+        expect = rng.normal(0.0, P.sensors.tension_noise_N, rig.n)
+        got = np.frombuffer(ffi_buffer(rig._noise(), rig.n))
+        assert np.array_equal(got, expect)
+
+
+def ffi_buffer(ptr, n: int):
+    from firmware_sim._board import ffi
+    return ffi.buffer(ptr, 8 * n)

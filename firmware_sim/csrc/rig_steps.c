@@ -5,6 +5,8 @@
 
 #include <math.h>
 
+#include "board_bank.h"
+
 void rig_capstan_apply(const rig_capstan *c)
 {
     size_t n = c->n;
@@ -203,4 +205,17 @@ void rig_duty(size_t n, const double *duty, int clip, const unsigned char *on, d
         ctrl[i] = d * volts;
         duty_sum[i] += d * nstep;
     }
+}
+
+void rig_board_slice_in(const rig_board_slice *s, const double *noise_N, size_t nstep)
+{
+    const rig_capstan *c = s->capstan;
+    rig_capstan_tensions(c, s->cell_at_nut ? s->T_N : NULL, s->cell_at_nut ? NULL : s->T_N);
+    rig_load_cells(c->n, s->T_N, s->inv_fs_per_N, s->nl_N, s->hy_N, s->hyst_N, noise_N, s->cell_N,
+                   s->code_per_N, s->top_code, s->codes);
+    board_bank_step(s->loop, s->board, s->ff_duty_per_N, s->count, s->setpoint_N, s->codes, s->N_per_code,
+                    s->duty);
+    rig_duty(c->n, s->duty, 1, s->on, s->volts, (double)nstep, s->ctrl, s->duty_sum);
+    rig_nut_levels(s->nut, c);
+    rig_bend_cosines(s->site_xpos, s->bend_a, s->bend_h, s->bend_b, s->nbend, s->cos_out);
 }

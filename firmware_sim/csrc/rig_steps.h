@@ -8,6 +8,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "caic/caic_pid.h"
+
 #ifdef __cplusplus
 extern "C" {
 #endif
@@ -95,6 +97,38 @@ void rig_load_cells(size_t n, const double *T_N, double inv_fs_per_N, double nl_
  *  sum over the plant steps duty_sum += duty * nstep. */
 void rig_duty(size_t n, const double *duty, int clip, const unsigned char *on, double volts, double nstep,
               double *ctrl, double *duty_sum);
+
+/** One loop period of boards that run their tension loops on the plant's load cells
+ *  (firmware_sim/board_loop.py, Boards.run_period; Rig.board_slices): what Rig.read_tension, the
+ *  boards' loops (board_bank_step) and Rig.advance do before the plant steps, in one call. */
+typedef struct {
+    const rig_capstan *capstan;
+    const rig_nut *nut;
+    int cell_at_nut;                              /**< the load cells sit at the nut (1) or the disc (0) */
+    double inv_fs_per_N, nl_N, hy_N, code_per_N, top_code;   /**< as rig_load_cells takes them */
+    double *hyst_N;                               /**< n, the cells' play */
+    double *T_N, *cell_N;                         /**< n each, scratch */
+    int64_t *codes;                               /**< n, the ADC codes read */
+    caic_pid *const *loop;                        /**< count: the looped boards' loops ... */
+    const int64_t *board;                         /**< ... their boards */
+    const double *ff_duty_per_N;                  /**< ... their feedforward */
+    size_t count;
+    const double *setpoint_N;                     /**< [N] n, every board's latched target */
+    double N_per_code;
+    double *duty;                                 /**< n: the held duties in, the loops' written */
+    const unsigned char *on;                      /**< n: the power stages */
+    double volts;
+    double *ctrl, *duty_sum;                      /**< as rig_duty takes them */
+    const double *site_xpos;                      /**< the bends, as rig_bend_cosines takes them */
+    const int64_t *bend_a, *bend_h, *bend_b;
+    size_t nbend;
+    double *cos_out;
+} rig_board_slice;
+
+/** The load cells read (noise_N: n, this reading's noise), every looped board's loop stepped,
+ *  the duties applied for nstep plant steps (rig_duty, clipped), the nuts' levels and the
+ *  bends' cosines: the plant then takes the bends' factors and its steps (Rig.board_slices). */
+void rig_board_slice_in(const rig_board_slice *s, const double *noise_N, size_t nstep);
 
 /** One chunk of Rig.advance: stick or slip, nstep plant steps (rig_steps), then each cable's peak
  *  tension (rig_capstan_peak); returns the highest. */
