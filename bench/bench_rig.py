@@ -3,12 +3,15 @@
 For each path (issue 21, section 1), one experiment (the pretension phase, then --duration s of
 the trajectory) run as its command runs it, and this process's CPU time over it per control
 cycle. The floor is MuJoCo alone on the same run: a fresh copy of the plant's model (its MJCF,
-from the same parameters) stepped the same number of times under the same pattern as the run
-stepped it: each call's steps (Rig._run: an `advance`, or a board loop's slice) in one mj_step call, with what the plant set on
-MuJoCo for that call (the actuators' inputs, the nuts' friction levels and locks, the support,
-the tendons' rest lengths and stiffnesses as the call left them), its CPU time per control cycle
-measured in the same process right after the run, less that of setting those inputs (the same
-loop again without mj_step). Their ratio does not depend on the machine's
+from the same parameters) stepped the same number of times as the run stepped it, call by call
+(Rig._run: an `advance`, or a board loop's slice): each call's steps in one mj_step call from
+MuJoCo's state as the call found it (mj_setState, mjSTATE_INTEGRATION: positions, velocities,
+the actuators' inputs, the constraints' switches and warm start), with what the plant set on
+the model during it (the nuts' friction levels and locks, the tendons' rest lengths and
+stiffnesses as the call left them), its CPU time per control cycle measured in the same process
+right after the run, less that of setting those inputs (the same loop again without mj_step).
+What the floor leaves out: the capstan's slide between the halves of each step and the second
+mj_passive where a wire slid (the plant's own physics, done in C). Their ratio does not depend on the machine's
 load (both are CPU time, taken back to back); a lower ratio is a path nearer its floor. Targets,
 as that ratio (issue 21): 2-DOF in process <= 2.0, with the boards' 1 kHz loop <= 2.5, CAN
 lock-step <= 5 (2-DOF) and <= 3 (snake), the snake in process <= 1.3.
@@ -27,6 +30,7 @@ import sys
 import time
 
 import mujoco
+import numpy as np
 
 import results_file  # noqa: E402
 
@@ -56,12 +60,22 @@ def _can(path, duration: float):
     return hardware.run(rf, Scenario(rf.run.mode, duration), lockstep=True)[0]
 
 
-def _snapshot(rig) -> tuple:
-    """What the plant has set on MuJoCo: the actuators' inputs, the friction levels, the equality
-    constraints (the nuts' locks, the support) and the tendons' rest lengths and stiffnesses."""
-    m, d = rig.model, rig.data
-    return (d.ctrl.copy(), m.dof_frictionloss.copy(), d.eq_active.copy(), m.eq_data.copy(),
-            m.tendon_lengthspring.copy(), m.tendon_stiffness.copy())
+STATE = mujoco.mjtState.mjSTATE_INTEGRATION   # everything mj_step reads from mjData
+
+
+def _snapshot(rig, state) -> tuple:
+    """MuJoCo's state before a call (state: mj_getState's mjSTATE_INTEGRATION, the actuators'
+    inputs and the equality constraints' switches in it) and what the plant set on the model
+    during it: the friction levels, the nuts' locks, the tendons' rest lengths and stiffnesses."""
+    m = rig.model
+    return (state, m.dof_frictionloss.copy(), m.eq_data.copy(), m.tendon_lengthspring.copy(),
+            m.tendon_stiffness.copy())
+
+
+def _state(rig) -> np.ndarray:
+    state = np.empty(mujoco.mj_stateSize(rig.model, STATE))
+    mujoco.mj_getState(rig.model, rig.data, state, STATE)
+    return state
 
 
 class Recorder:
@@ -81,8 +95,9 @@ class Recorder:
             rec.rigs.append((self, self._bench_calls))
 
         def record(self, nstep):
+            state = _state(self)
             run(self, nstep)
-            self._bench_calls.append((_snapshot(self), nstep))
+            self._bench_calls.append((_snapshot(self, state), nstep))
 
         plant.Rig.__init__, plant.Rig._run = __init__, record
         return self
@@ -96,7 +111,7 @@ def recording_cost(rig, calls: int) -> float:
     out = []
     cpu0 = time.process_time()
     for _ in range(calls):
-        out.append((_snapshot(rig), 1))
+        out.append((_snapshot(rig, _state(rig)), 1))
     return time.process_time() - cpu0
 
 
@@ -109,10 +124,9 @@ def mujoco_alone(rig, calls) -> tuple:
 
     def replay(step) -> float:
         cpu0 = time.process_time()
-        for (ctrl, friction, active, eq, spring, stiffness), nstep in calls:
-            d.ctrl[:] = ctrl
+        for (state, friction, eq, spring, stiffness), nstep in calls:
+            mujoco.mj_setState(m, d, state, STATE)
             m.dof_frictionloss[:] = friction
-            d.eq_active[:] = active
             m.eq_data[:] = eq
             m.tendon_lengthspring[:] = spring
             m.tendon_stiffness[:] = stiffness
