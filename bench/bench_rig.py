@@ -11,14 +11,16 @@ the model during it (the nuts' friction levels and locks, the tendons' rest leng
 stiffnesses as the call left them), its CPU time per control cycle measured in the same process
 right after the run, less that of setting those inputs (the same loop again without mj_step).
 What the floor leaves out: the capstan's slide between the halves of each step and the second
-mj_passive where a wire slid (the plant's own physics, done in C). Their ratio does not depend on the machine's
-load (both are CPU time, taken back to back); a lower ratio is a path nearer its floor. Targets,
-as that ratio (issue 21): 2-DOF in process <= 2.0, with the boards' 1 kHz loop <= 2.5, CAN
+mj_passive where a wire slid (the plant's own physics, done in C); a call whose steps go unstable
+without them MuJoCo resets and warns of. Their ratio does not depend on the machine's load
+(both are CPU time, taken back to back); a lower ratio is a path nearer its floor. Targets, as
+that ratio (issue 21): 2-DOF in process <= 2.0, with the boards' 1 kHz loop <= 2.5, CAN
 lock-step <= 5 (2-DOF) and <= 3 (snake), the snake in process <= 1.3.
 
 Each path runs once unmeasured first (0.1 s after the pretension): the imports and caches a
-process pays once are not a control cycle's. Recording that pattern costs a few array copies per call; the same copies are timed
-again after the run and their CPU taken off the path's (`recording_cpu_s`). Each path runs
+process pays once are not a control cycle's. Recording that pattern costs a few array copies
+per call; the same copies are timed again after the run and their CPU taken off the path's
+(`recording_cpu_s`). Each path runs
 --repeats times (default 1); the table gives the median run, rig.json every run.
 
     .venv/bin/python bench/bench_rig.py [--duration S] [--repeats K] [--paths NAME,...]
