@@ -250,22 +250,68 @@ frame_builder.set_source(
 
 # the motor board's firmware (firmware_sim/board_loop.py): its own build of the force loop's C
 # source, as a board would link it, so the emulated boards run the same caic_pid without loading
-# the host's controller (caic._caic)
+# the host's controller (caic._caic); and the emulated plant's inner loop (firmware_sim/csrc/:
+# MuJoCo's steps with the capstan's slide between their halves, the plant's arithmetic bit for bit
+# as NumPy did it, hence no floating-point contraction)
 BOARD_CDEF = r"""
 typedef double caic_real;
 typedef int... caic_status;
 const char *caic_status_str(caic_status st);
 """ + PID_CDEF + r"""
+typedef void (*rig_mj_fn)(const void *m, void *d);
+typedef struct {
+    size_t n; double EA_N; const double *ten_length; double *lengthspring; double *stiffness;
+    const double *rest_below; const double *rest_above; const double *factor; const double *intact;
+    double *slid;
+} rig_capstan;
+typedef struct {
+    size_t n; double f0_N; double thread_per_N; double ratio; double v_stick_m_per_s;
+    const double *qpos; const double *qvel; const double *qfrc_constraint; const double *qfrc_smooth;
+    double *frictionloss; double *eq_data; size_t eq_stride; unsigned char *eq_active;
+    const int64_t *dof; const int64_t *nut_q; const int64_t *lock; unsigned char *held;
+    double *sliding; double *breakaway; const double *stribeck;
+} rig_nut;
+void rig_capstan_tensions(const rig_capstan *c, double *Tn, double *Td);
+double rig_capstan_peak(const rig_capstan *c, double *peak);
+void rig_nut_levels(const rig_nut *f, const rig_capstan *c);
+int rig_nut_stick_or_slip(const rig_nut *f);
+double rig_chunk(const rig_capstan *c, const rig_nut *f, rig_mj_fn step1, rig_mj_fn passive,
+                 rig_mj_fn step2, const void *m, void *d, size_t nstep, double *peak);
+void rig_bend_cosines(const double *site_xpos, const int64_t *a, const int64_t *h, const int64_t *b,
+                      size_t nbend, double *cos_out);
+void rig_load_cells(size_t n, const double *T_N, double inv_fs_per_N, double nl_N, double hy_N,
+                    double *hyst_N, const double *noise_N, double *out_N, double code_per_N,
+                    double top_code, int64_t *codes);
+void board_bank_step(caic_pid *const *loop, const int64_t *board, const double *ff_duty_per_N, size_t count,
+                     const double *setpoint_N, const int64_t *codes, double N_per_code, double *duty);
+void rig_duty(size_t n, const double *duty, int clip, const unsigned char *on, double volts, double nstep,
+              double *ctrl, double *duty_sum);
+typedef struct {
+    const rig_capstan *capstan; const rig_nut *nut; int cell_at_nut;
+    double inv_fs_per_N, nl_N, hy_N, code_per_N, top_code;
+    double *hyst_N; double *T_N; double *cell_N; int64_t *codes;
+    caic_pid *const *loop; const int64_t *board; const double *ff_duty_per_N; size_t count;
+    const double *setpoint_N; double N_per_code;
+    double *duty; const unsigned char *on; double volts; double *ctrl; double *duty_sum;
+    const double *site_xpos; const int64_t *bend_a; const int64_t *bend_h; const int64_t *bend_b; size_t nbend;
+    double *cos_out;
+} rig_board_slice;
+void rig_board_slice_in(const rig_board_slice *s, const double *noise_N, size_t nstep);
+void rig_capstan_apply(const rig_capstan *c);
+int rig_capstan_slide(const rig_capstan *c);
+size_t rig_steps(const rig_capstan *c, rig_mj_fn step1, rig_mj_fn passive, rig_mj_fn step2,
+                 const void *m, void *d, size_t nstep);
 """
 
 board_builder = FFI()
 board_builder.cdef(BOARD_CDEF)
 board_builder.set_source(
     "firmware_sim._board",
-    '#include "caic/caic_pid.h"',
-    sources=["csrc/src/caic_pid.c", "csrc/src/caic_status.c"],
-    include_dirs=["csrc/include"],
-    extra_compile_args=["-std=c99"],
+    '#include "caic/caic_pid.h"\n#include "board_bank.h"\n#include "rig_steps.h"',
+    sources=["csrc/src/caic_pid.c", "csrc/src/caic_status.c", "firmware_sim/csrc/board_bank.c",
+             "firmware_sim/csrc/rig_steps.c"],
+    include_dirs=["csrc/include", "firmware_sim/csrc"],
+    extra_compile_args=["-std=c99", "-ffp-contract=off"],
 )
 
 if __name__ == "__main__":

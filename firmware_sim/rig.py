@@ -48,6 +48,7 @@ import sys
 import mujoco
 import numpy as np
 
+from firmware_sim._board import ffi, lib
 from firmware_sim.rig_friction import Capstan, NutFriction
 from firmware_sim.rig_model import cable_angle, mjcf  # noqa: F401 (cable_angle: by its old name)
 # the plant's parameters, by their old names too (pyproject.toml's caic.rig_tables and caic.plant
@@ -125,10 +126,16 @@ class Rig:
         self._nut_site = np.array([m.site(f"nut{i}").id for i in range(n)])
         self._nut_dof = np.array([m.jnt_dofadr[m.joint(f"nut{i}").id] for i in range(n)])
         self._back_emf = float(-m.actuator_biasprm[0, 2])
-        self._powered = (True,) * n
+        self._powered = self._all_on = (True,) * n
+        self._on = bytes(self._powered)   # the same, for the C side
+        self._ctrl = ffi.cast("double *", ffi.from_buffer(self.data.ctrl))
         self._friction_chunk = max(1, int(round(self.FRICTION_UPDATE_S / p.plant.step_s)))
         self._fs = p.sensors.tension_range_N
-        self._hyst = np.zeros(n)   # the load cell's hysteresis (play) state [N]
+        self._hyst = np.zeros(n)   # the load cell's hysteresis (play) state [N] (the C side holds it)
+        self._hyst_c = ffi.cast("double *", ffi.from_buffer(self._hyst))
+        fs = self._fs   # the cells' 1 / full scale, non-linearity and hysteresis half-band [N]
+        self._cell = (1.0 / fs, p.sensors.tension_nonlinearity_FS * fs, 0.5 * p.sensors.tension_hysteresis_FS * fs)
+        self._noise_block, self._noise_next = np.empty((0, n)), 0
         self._support_eq = np.array([m.equality(f"support{q}_{j}").id for j in range(p.n_seg) for q in (1, 2)])
         self._lock_eq = np.array([m.equality(f"lock{i}").id for i in range(n)])
         self._code_per_N = 1.0 / p.tension_N_per_code
@@ -142,6 +149,7 @@ class Rig:
         self.time = 0.0
         self._steps = 0
         self._duty_sum, self._duty_steps = np.zeros(n), 0
+        self._duty_sum_c = ffi.cast("double *", ffi.from_buffer(self._duty_sum))
         self.sampled = None   # the truth at the last sample (see `sample`)
         self.injector = None  # faults injected into the sensors and the plant (firmware_sim.inject)
         if p.inject:          # the rig file's own [[inject]]
@@ -162,54 +170,90 @@ class Rig:
         """Hold duty (one per cable in [-1, 1], positive winds the cable in) for one control period, or
         for nstep plant steps (a board's faster loop). powered[i] False: that motor's power stage
         is off (no voltage, no back-EMF braking: the motor free-wheels)."""
-        d = np.asarray(duty, dtype=float).clip(-1.0, 1.0)
         nstep = self.substeps if nstep is None else nstep
-        on = (True,) * self.n if powered is None else tuple(bool(x) for x in powered)
+        on = self._all_on if powered is None or powered == self._all_on else tuple(map(bool, powered))
+        clip = 1
         if self.injector is not None:   # the motors' and cables' faults (firmware_sim.inject)
             t = self.time - self.p.plant.pretension_s
-            d, on = self.injector.duty(t, d.copy(), on)
+            duty, on = self.injector.duty(t, np.asarray(duty, dtype=float).clip(-1.0, 1.0), on)
+            clip = 0   # what the fault gives is applied as it is
             self.injector.plant(t, self)
+        self._power(on)
+        # the duties clipped, zero where the power stage is off, the actuators' inputs and the
+        # duties' sum for `sample` (firmware_sim/csrc/rig_steps.c)
+        d = np.ascontiguousarray(duty, dtype=float)
+        lib.rig_duty(self.n, ffi.from_buffer("double[]", d), clip, self._on, self._volts, nstep,
+                     self._ctrl, self._duty_sum_c)
+        # once per call (the tensions and the bends change little within a period): the nuts'
+        # friction levels from the tensions at the nuts, the holes' capstan factors from the bends
+        self.nut_friction.levels(self.capstan)
+        self.capstan.bends()
+        self._run(nstep)
+
+    def _power(self, on: tuple) -> None:
+        """The motors' power stages (True: on), their back-EMF braking with them."""
         if on != self._powered:
             self.model.actuator_biasprm[:self.n, 2] = [-self._back_emf if x else 0.0 for x in on]
             self._powered = on
-        if not all(on):
-            d = d * np.array(on, dtype=float)
-        self.data.ctrl[:] = d * self._volts
+            self._on = bytes(on)
+
+    def board_slices(self, bank: tuple, duty: np.ndarray, nstep: int, powered, count: int) -> None:
+        """count loop periods of boards whose tension loops read this plant's load cells, each
+        nstep plant steps: what read_tension, the loops (bank: board_bank_step's loops, boards,
+        feedforwards, count and set-points, firmware_sim.board_loop) and advance(duty, nstep,
+        powered) do in turn, the part before the steps in one C call (rig_board_slice_in). duty
+        (n, float64): the held duties, the loops' written into it. Not with faults injected (their
+        hooks sit in read_tension and advance)."""
+        if self.injector is not None:
+            raise ValueError("board_slices: the injected faults need read_tension and advance")
+        self._power(tuple(map(bool, powered)))
+        n, cap = self.n, self.capstan
+        keep = [np.empty(n), np.empty(n), np.empty(n, dtype=np.int64), ffi.from_buffer(self._on)]   # held while it runs
+        s = ffi.new("rig_board_slice *", {
+            "capstan": cap._c, "nut": self.nut_friction._c, "cell_at_nut": int(self._cell_at_nut),
+            "inv_fs_per_N": self._cell[0], "nl_N": self._cell[1], "hy_N": self._cell[2],
+            "code_per_N": self._code_per_N, "top_code": self._top, "hyst_N": self._hyst_c,
+            "T_N": ffi.from_buffer("double[]", keep[0]), "cell_N": ffi.from_buffer("double[]", keep[1]),
+            "codes": ffi.from_buffer("int64_t[]", keep[2]),
+            "loop": bank[0], "board": bank[1], "ff_duty_per_N": bank[2], "count": bank[3], "setpoint_N": bank[4],
+            "N_per_code": self.p.tension_N_per_code, "duty": ffi.from_buffer("double[]", duty), "on": keep[3],
+            "volts": self._volts, "ctrl": self._ctrl, "duty_sum": self._duty_sum_c, "site_xpos": cap._xpos,
+            "bend_a": cap._bends_c[0], "bend_h": cap._bends_c[1], "bend_b": cap._bends_c[2],
+            "nbend": len(cap._cos), "cos_out": cap._cos_c})
+        for _ in range(count):
+            lib.rig_board_slice_in(s, self._noise(), nstep)
+            cap.factors()
+            self._run(nstep)
+
+    def _run(self, nstep: int) -> None:
+        """nstep plant steps under what advance has set: in chunks of FRICTION_UPDATE_S (stick or
+        slip before each), a rope's break looked for after each."""
+        capstan, nut_friction = self.capstan, self.nut_friction
         left = nstep
-        # once per call (the tensions and the bends change little within a period): the nuts'
-        # friction levels from the tensions at the nuts, the holes' capstan factors from the bends
-        self.nut_friction.levels(self.nut_tension())
-        self.capstan.bends()
-        model, data, slide = self.model, self.data, self.capstan.slide
         while left > 0:
             # near a rope's breaking load, step by step, so a break is found within one plant step
             chunk = min(left, 1 if self._near_break else self._friction_chunk)
-            self.nut_friction.stick_or_slip()   # every FRICTION_UPDATE_S
-            for _ in range(chunk):              # the wire slides through the holes at every step
-                # the slide between MuJoCo's two halves of a step: on the tendons' lengths at this
-                # step's positions (after mj_step they are the step before's, and a slide one step
-                # late leaves the disc on the 30 mm wire's 1.9 MN/m alone: a 2 kHz limit cycle)
-                mujoco.mj_step1(model, data)
-                if slide():
-                    mujoco.mj_passive(model, data)   # the springs' forces on the new rest lengths
-                mujoco.mj_step2(model, data)
+            # stick or slip every FRICTION_UPDATE_S, the wire's slide through the holes at every step
+            top = capstan.chunk(nut_friction, chunk)
             left -= chunk
-            self._break_ropes((self._steps + nstep - left) * self.p.plant.step_s)
-        self._duty_sum += d * nstep
+            self._near_break = top > self.NEAR_BREAK * self._breaking
+            if not top <= self._breaking:
+                self._break_ropes((self._steps + nstep - left) * self.p.plant.step_s, capstan.peak)
         self._duty_steps += nstep
         self._steps += nstep
         self.time = self._steps * self.p.plant.step_s
 
     NEAR_BREAK = 0.7   # of the breaking load: from there, a break is looked for after every plant step
 
-    def _break_ropes(self, now: float) -> None:
+    def _break_ropes(self, now: float, T: np.ndarray | None = None) -> None:
         """A rope whose tension has passed its breaking load ([cable] breaking_load_N) breaks: from
         then on it has no stiffness (and no tension), as a snapped cable (firmware_sim.inject's
         snap). Checked after every FRICTION_UPDATE_S of plant time, and after every plant step once
         a rope is past NEAR_BREAK of it (a load that moves to the others when one breaks rises by
         ~170 N in 4 ms), so the tension found passes the breaking load by what the cable gains in
         one step; `broken` says which and when."""
-        T = self.capstan.peak_tensions()   # a rope breaks where its tension is highest, either side
+        if T is None:   # a rope breaks where its tension is highest, either side
+            T = self.capstan.peak_tensions()
         self._near_break = bool(T.max() > self.NEAR_BREAK * self._breaking)
         if T.max() <= self._breaking:
             return
@@ -232,7 +276,7 @@ class Rig:
     @property
     def locked(self) -> np.ndarray:
         """Which nuts static friction holds."""
-        return np.array(self.nut_friction.held)
+        return self.nut_friction.held.copy()
 
     def read(self):
         """(encoder counts, tension ADC codes): integer arrays, one per cable, as the boards read them."""
@@ -255,6 +299,10 @@ class Rig:
         load cell's terminal-based non-linearity (a bow, zero at 0 and full scale, largest at
         mid-range) and hysteresis (a play of the bow's shape: the reading lags the load's
         direction), the amplifier's noise, the ADC's range and resolution."""
+        if self.injector is None:   # the cells and the ADC in one C call
+            codes = np.empty(self.n, dtype=np.int64)
+            self._cell_output(codes)
+            return codes
         codes = np.rint(self.tension_reading() * self._code_per_N)
         return np.minimum(np.maximum(codes, 0.0, out=codes), self._top, out=codes).astype(np.int64)
 
@@ -267,16 +315,28 @@ class Rig:
             out = self.injector.sensors(self.time - self.p.plant.pretension_s, "tension", out, self._fs)
         return out
 
-    def _cell_output(self) -> np.ndarray:
-        s = self.p.sensors
-        fs = self._fs
-        nl, hy = s.tension_nonlinearity_FS * fs, 0.5 * s.tension_hysteresis_FS * fs
-        noise = self._rng.normal(0.0, s.tension_noise_N, self.n)
+    NOISE_BLOCK = 1000   # the amplifier's noise is drawn this many readings at a time (the same numbers)
+
+    def _noise(self):
+        """The amplifier's noise [N] of the next reading, one per cable (a C pointer into its block):
+        drawn in blocks, which the generator gives as the same stream as one draw a reading."""
+        if self._noise_next >= len(self._noise_block):
+            self._noise_block = self._rng.normal(0.0, self.p.sensors.tension_noise_N, (self.NOISE_BLOCK, self.n))
+            self._noise_c = ffi.from_buffer("double[]", self._noise_block)
+            self._noise_next = 0
+        self._noise_next += 1
+        return self._noise_c + (self._noise_next - 1) * self.n
+
+    def _cell_output(self, codes: np.ndarray | None = None) -> np.ndarray:
+        """The load cells' outputs [N] (in C, firmware_sim/csrc/rig_steps.c); with codes (n int64),
+        their ADC codes into it too."""
+        noise = self._noise()
+        out = np.empty(self.n)
         T = self.tension()
-        x = np.minimum(np.maximum(T * (1.0 / fs), 0.0), 1.0)
-        bow = 4.0 * x * (1.0 - x)
-        self._hyst = np.minimum(np.maximum(self._hyst, T - hy * bow), T + hy * bow)
-        return self._hyst + nl * bow + noise
+        lib.rig_load_cells(self.n, ffi.from_buffer("double[]", T), *self._cell, self._hyst_c, noise,
+                           ffi.from_buffer("double[]", out), self._code_per_N, self._top,
+                           ffi.NULL if codes is None else ffi.from_buffer("int64_t[]", codes))
+        return out
 
     def sample(self):
         """The sensors read at a sample instant (a SYNC, a command frame, the myRIO tick), and
@@ -285,7 +345,8 @@ class Rig:
         counts, codes = self.read()
         truth = self.truth()
         truth["applied"] = self._duty_sum / self._duty_steps if self._duty_steps else np.zeros(self.n)
-        self._duty_sum, self._duty_steps = np.zeros(self.n), 0
+        self._duty_sum.fill(0.0)   # in place: the C side holds it
+        self._duty_steps = 0
         self.sampled = truth
         return counts, codes
 
@@ -324,16 +385,15 @@ class Rig:
     # --- what no sensor sees ----------------------------------------------------------------
     def tension(self) -> np.ndarray:
         """True cable tensions [N] where the load cells sit ([cable] load_cell_at; zero when slack)."""
-        Tn, Td = self.capstan.tensions()
-        return Tn if self._cell_at_nut else Td
+        return self.capstan.side_tension(self._cell_at_nut)
 
     def nut_tension(self) -> np.ndarray:
         """True tensions [N] at the nuts: below the guide holes (what the screws carry)."""
-        return self.capstan.tensions()[0]
+        return self.capstan.side_tension(True)
 
     def disc_tension(self) -> np.ndarray:
         """True tensions [N] at the discs: above the guide holes (what moves the joints)."""
-        return self.capstan.tensions()[1]
+        return self.capstan.side_tension(False)
 
     def joint_angles(self) -> np.ndarray:
         """True joint angles (theta1, theta2 per segment, base to tip) [rad]."""
