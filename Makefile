@@ -12,7 +12,7 @@ PYTHON ?= python3
 VENV := .venv
 VPY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-CORE := $(wildcard csrc/src/*.c csrc/include/caic/*.h)
+CORE := $(wildcard csrc/src/*.c csrc/include/caic/*.h firmware_sim/csrc/*.c firmware_sim/csrc/*.h firmware_sim/_build*.py)
 APT_PACKAGES := gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm clang libclang-rt-dev llvm
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
