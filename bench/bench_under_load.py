@@ -7,8 +7,10 @@ processes of pure Python arithmetic (BUSY) keep the machine's cores busy (2 vCPU
 its drives and the busy pair contend). run_hub and run_multicast get a fresh `caic boards` (and
 `caic hub`) per run (bench_multicast.pair), as a user would start them. A run's figures are every
 number in its metrics.json but the wall clock's (wall_time_s, realtime_factor and whatever
-FIGURES_SKIP names), with each bus's measured load and frame count: identical means equal to the
-last digit across the runs of one file.
+FIGURES_SKIP names), with each bus's measured load and frame count (an emulated bus in the run's
+process; across processes `caic boards`' own count of the SYNCs it served instead, their heartbeats
+being on threads of the wall clock there): identical means equal to the last digit across the runs
+of one file.
 
     python bench/bench_under_load.py [--repeats 5] [--duration 6] [--files run_virtual,run_epos4,...]
 
@@ -77,6 +79,7 @@ def run_once(name: str, duration: float, out: pathlib.Path) -> dict:
     status, how it ended, its figures."""
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
+    extra = {}
     if name in ACROSS:
         try:
             x = bench_multicast.pair(ACROSS[name], "3", out, duration)
@@ -85,6 +88,7 @@ def run_once(name: str, duration: float, out: pathlib.Path) -> dict:
             doc, status, error = {}, 3, str(exc)[-300:]
         else:
             doc = json.loads((out / "run" / "metrics.json").read_text())
+            extra["boards.cycles"] = x["cycles"]   # the SYNCs `caic boards` served, the bring-up's among them
     else:
         p = subprocess.run(CAIC + ["run", "--config", str(RIGS / f"{name}.toml"), "--lockstep",
                                    "--duration", f"{duration:g}", "--out", str(out / "run")],
@@ -93,7 +97,7 @@ def run_once(name: str, duration: float, out: pathlib.Path) -> dict:
         path = out / "run" / "metrics.json"
         doc = json.loads(path.read_text()) if path.exists() else {}
     return {"file": name, "exit_status": status, "ended": (doc.get("ended") or {}).get("how"),
-            "error": error, "wall_s": time.monotonic() - t0, "figures": figures(doc)}
+            "error": error, "wall_s": time.monotonic() - t0, "figures": {**figures(doc), **extra}}
 
 
 def compare(runs: list) -> dict:

@@ -16,6 +16,7 @@ BENCH = pathlib.Path(__file__).resolve().parent.parent / "bench"
 sys.path.insert(0, str(BENCH))
 
 import bench_multicast  # noqa: E402
+import bench_under_load  # noqa: E402
 
 GROUP = "239.74.163.2"   # run_multicast.toml's, python-can's IPv4 default
 CAIC = bench_multicast.CAIC
@@ -27,19 +28,21 @@ def _udp_port():
 
 def test_a_lockstep_run_on_multicast_completes_with_the_figures_of_the_hub_run(tmp_path):
     """Two real processes (`caic boards`, `caic run --lockstep`, 6 s: tracking is taken over t >= 5 s)
-    against the same pair through `caic hub`. The same commands on the same plant: successive hub
-    runs differ by up to 3% in tracking (README, "Running a rig"), so 5% here, and the measured
-    tensions' extremes by two steps of their 1.22 N resolution (seen: 109.89 and 111.11 N)."""
+    against the same pair through `caic hub`: the same commands on the same plant, the same SYNCs
+    from the bring-up's first (it walks the drives one 402 step a SYNC, CanLink._walk_to_enabled),
+    so every figure of metrics.json agrees to the last digit, and the boards served as many SYNCs.
+    With canopen's walk (SYNC and RPDOs on threads of the wall clock) the plant advanced as many
+    bring-up periods as the machine let it: five hub runs gave tracking 1.574-1.613e-4 m, five
+    multicast runs 1.567-1.594e-4 m and their measured tensions one 1.22 N code apart."""
     hub = bench_multicast.pair("hub", "3", tmp_path / "hub", 6.0)
     mc = bench_multicast.pair("multicast", "3", tmp_path / "multicast", 6.0)
     assert mc["metrics"]["link"]["bus"]["interface"] == "udp_multicast"
-    assert mc["metrics"]["ended"] == hub["metrics"]["ended"]
-    assert mc["metrics"]["constraint_violations"] == 0
-    a, b = hub["metrics"]["tracking_error_max_m"], mc["metrics"]["tracking_error_max_m"]
-    assert a is not None and b == pytest.approx(a, rel=0.05)
-    for key in ("tension_measured_min_N", "tension_measured_max_N"):
-        assert mc["metrics"][key] == pytest.approx(hub["metrics"][key], abs=2.5)
-    assert abs(mc["cycles"] - hub["cycles"]) <= 5   # the same run: the SYNCs of its bring-up may differ
+    assert mc["metrics"]["ended"]["how"] == hub["metrics"]["ended"]["how"] == "completed"
+    assert mc["metrics"]["constraint_violations"] == 0 and hub["metrics"]["tracking_error_max_m"] is not None
+    a, b = (bench_under_load.figures(x["metrics"]) for x in (hub, mc))
+    assert len(a) > 20 and set(a) == set(b)
+    assert {k: (v, b[k]) for k, v in a.items() if b[k] != v} == {}
+    assert mc["cycles"] == hub["cycles"]   # the boards' own count of SYNCs, the bring-up's among them
     assert set(mc["cpu_us_per_cycle"]) == {"run", "boards"}   # two processes: no hub
 
 

@@ -5,7 +5,7 @@ leaves it, is sent there by NMT first; then the PDO mapping downloaded and read 
 interpolation period 0x60C2, cyclic synchronous torque mode and its display 0x6061 read back, the
 drive's tension and travel scales, its RPDO timeout, and with force_loop "board" the gains of
 each board's tension loop), NMT to OPERATIONAL, the
-402 state machine to OPERATION ENABLED, then per cycle: the RPDOs (controlword, mode, target torque
+402 state machine to OPERATION ENABLED (one step a SYNC, the same SYNCs every bring-up), then per cycle: the RPDOs (controlword, mode, target torque
 or target tension) and a SYNC; each drive answers with TPDO1 (statusword, position,
 cable tension) and, every 10th SYNC, TPDO2 (velocity, torque); see caic.protocol.cia402 and its
 devices/caic_drive.eds (the drive's object dictionary and PDO mapping) and caic_drive.dbc (the
@@ -22,7 +22,7 @@ import time
 import can
 import canopen
 import numpy as np
-from canopen.profiles.p402 import BaseNode402
+from canopen.profiles.p402 import BaseNode402, State402
 
 from caic.drivers import DUTY, FORCE_LOOPS, Feedback, FeedbackTimeout, Link, LinkError, describe
 from caic.protocol import check_loop_gains
@@ -87,16 +87,6 @@ def _socketcand_bus(**kwargs) -> can.BusABC:
     return Socketcand(**kwargs)
 
 
-def _thread(producer):
-    """The thread of a canopen producer (SYNC, a periodic PDO), to wait for once it is stopped:
-    canopen's and python-can's cyclic tasks stop without waiting for it. It is python-can's
-    ThreadBasedCyclicSendTask.thread behind canopen's PeriodicMessageTask; None where either is
-    not (another adapter's own cyclic sending: nothing to wait for)."""
-    task = getattr(getattr(producer, "_task", None), "_task", None)
-    thread = getattr(task, "thread", None)
-    return thread if isinstance(thread, threading.Thread) and thread is not threading.current_thread() else None
-
-
 class CanLink(Link):
     def __init__(self, bus: can.BusABC | None = None, node_ids=(1, 2, 3), eds=EDS,
                  heartbeat_timeout: float = 0.5, rpdo_timeout_ms: int = 100,
@@ -128,18 +118,11 @@ class CanLink(Link):
         self.nodes = [BaseNode402(nid, self._object_dictionary(eds, nid)) for nid in self.ids]
         for node in self.nodes:
             self.network.add_node(node)
-            # canopen waits 0.4 s for each state change and 0.8 s for the last: a loaded host with
-            # 30 drives on one bus missed that at bring-up; a drive that answers at all does so in ms.
-            # And 0.2 s for each TPDO with the statusword: on a machine at load average 18 (2 cores)
-            # the drives' answers to the bring-up's SYNCs came later than that, in every snake run
-            node.TIMEOUT_SWITCH_STATE_SINGLE, node.TIMEOUT_SWITCH_STATE_FINAL = 2.0, 4.0
-            node.TIMEOUT_CHECK_TPDO = 2.0
         self.heartbeat_timeout = heartbeat_timeout
         self.rpdo_timeout_ms = rpdo_timeout_ms
-        # [s] the SYNC and RPDO period while canopen walks the drives' state machines: it only sets
-        # how fast that goes (a lock-step plant does not advance on them in this process); at 10 ms
-        # the drives of a machine at load average 18 (2 cores) fell seconds behind, and the snake's
-        # and every cross-process bring-up timed out waiting for a statusword
+        # [s] the shortest interval between the SYNCs of the walk to OPERATION ENABLED
+        # (_walk_to_enabled): it only sets how fast that goes, one step a SYNC; at 10 ms the drives of
+        # a machine at load average 18 (2 cores) fell seconds behind canopen's own walk
         self._bringup_period = sync_during_bringup
         self._lock = threading.Lock()  # the notifier thread (bring-up, close) against the cycle
         self._got = set()   # node ids whose TPDO1 arrived since the last SYNC
@@ -352,39 +335,23 @@ class CanLink(Link):
             node.rpdo[1]["Target torque"].raw = 0
             node.rpdo[1]["Target tension"].raw = 0
 
+    ENABLE_S = 10.0   # [s] for every drive to reach OPERATION ENABLED (canopen's own walk: 4 s a drive)
+    # [s] a SYNC of the walk waits this long for every drive's TPDO1: on a machine at load average 18
+    # (2 cores) the drives' answers to the bring-up's SYNCs came later than canopen's 0.2 s, in every snake run
+    ANSWER_S = 2.0
+
     def _enable(self) -> None:
-        """NMT to OPERATIONAL, every drive to OPERATION ENABLED, then the cycle's own routing."""
+        """NMT to OPERATIONAL, every drive to OPERATION ENABLED (`_walk_to_enabled`), then the
+        cycle's own routing."""
         self._rpdo_cob = [node.rpdo[1].cob_id for node in self.nodes]
         self._step = "switching the network to OPERATIONAL"
         self.network.nmt.state = "OPERATIONAL"
         time.sleep(0.05)
-        # canopen's 402 state machine sets the controlword in the (synchronous) RPDO and waits for
-        # statuswords, which come on SYNC: keep RPDOs and SYNC running while it does
-        for node in self.nodes:
-            node.rpdo[1].start(self._bringup_period)
-        self.network.sync.start(self._bringup_period)
-        try:
-            for node in self.nodes:
-                # from SWITCH ON DISABLED: a drive that a master before this one left enabled (killed
-                # mid-run) is disabled first, so that this master's controlwords, not the dead one's
-                # last, walk it up (its RPDO otherwise carries the mapping's initial controlword, 0,
-                # which disables a drive already enabled once this master's SYNCs apply it)
-                self._step = f"at node {node.id}: 402 state machine to SWITCH ON DISABLED"
-                node.state = "SWITCH ON DISABLED"
-                self._step = f"at node {node.id}: 402 state machine to OPERATION ENABLED"
-                node.state = "OPERATION ENABLED"
-        finally:
-            producers = [self.network.sync] + [node.rpdo[1] for node in self.nodes]
-            threads = [_thread(p) for p in producers]
-            for p in producers:
-                p.stop()
-            for thread in threads:   # done: none sends a frame into the run (a thread the machine
-                if thread is not None:   # held between its check and its send could, on a loaded one)
-                    thread.join(1.0)
         # From here on the TPDOs come to this link (canopen's own PDO maps, which decode every mapped
-        # object for BaseNode402's cache, cost about 60 us a cycle and are only needed by its state
-        # machine): Network.unsubscribe/subscribe, canopen's public routing. TPDO2 (velocity,
-        # torque every 10th SYNC) is on the bus for tools and logs; the cycle does not use it.
+        # object for BaseNode402's cache, cost about 60 us a cycle and are not needed: the walk below
+        # reads the statuswords from this link's own TPDO1): Network.unsubscribe/subscribe, canopen's
+        # public routing. TPDO2 (velocity, torque every 10th SYNC) is on the bus for tools and logs;
+        # the cycle does not use it.
         for node in self.nodes:
             for pdo in (node.tpdo[1], node.tpdo[2]):
                 self.network.unsubscribe(pdo.cob_id, pdo.on_message)
@@ -392,9 +359,65 @@ class CanLink(Link):
                                    lambda can_id, data, ts, nid=node.id: self._on_tpdo1(nid, data))
         # and the cycle's own thread reads the bus: one thread hand-off less per cycle
         self._stop_reader()
+        self._walk_to_enabled()
         self.opened = True
         self._step = "the first exchange"
         self.write(np.zeros(self.n), self.command)  # one exchange, so the first read has feedback
+
+    def _walk_to_enabled(self) -> None:
+        """Every drive's 402 state machine to SWITCH ON DISABLED, then to OPERATION ENABLED, all
+        at once, one step per SYNC as a synchronous master drives them: each SYNC goes after the
+        RPDOs with each drive's next controlword (canopen's transition table, State402, from the
+        state its last TPDO1 reported: a drive that a master before this one left enabled, killed
+        mid-run, is disabled first, so that this master's controlwords walk it up; a drive in
+        FAULT is reset), and the next SYNC only once every drive answered this one (or ANSWER_S
+        passed), at least sync_during_bringup apart. So the drives see the same SYNCs, as many,
+        every bring-up, however the machine schedules the processes (4 for drives in SWITCH ON
+        DISABLED): a lock-step plant in another process (`caic boards`), which advances one
+        period at each SYNC from the NMT start, meets the run's first cycle in the same state
+        every run. canopen's own walk (BaseNode402.state) sent SYNC and RPDOs from two threads of
+        the wall clock and waited for the statuswords in a third: its count of SYNCs varied with
+        the load (a run_hub plant 1.57-1.61e-4 m in tracking over five runs)."""
+        want = {nid: "SWITCH ON DISABLED" for nid in self.ids}
+        state = {nid: state_of(0) for nid in self.ids}   # none heard yet: as canopen's cache starts
+        heard = set(self.ids)   # the drives that answered the last SYNC (none sent yet: all)
+        bus, net = self.network.bus, self.network
+        deadline = time.monotonic() + self.ENABLE_S
+        while True:
+            for nid in self.ids:
+                if state[nid] == want[nid] == "SWITCH ON DISABLED":
+                    want[nid] = "OPERATION ENABLED"
+            if all(state[nid] == "OPERATION ENABLED" for nid in self.ids):
+                return
+            self._step = ("walking the drives' 402 state machines to OPERATION ENABLED (now "
+                          + ", ".join(f"node {nid} {state[nid]}" if nid in heard else f"node {nid} silent"
+                                      for nid in self.ids) + ")")
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"not every drive in OPERATION ENABLED after {self.ENABLE_S:g} s")
+            for node in self.nodes:
+                s, goal = state[node.id], want[node.id]
+                step = goal if (s, goal) in State402.TRANSITIONTABLE else State402.next_state_indirect(s)
+                node.rpdo_pointers[0x6040].raw = State402.TRANSITIONTABLE.get((s, step), State402.CW_DISABLE_VOLTAGE)
+            with self._lock:
+                self._got.clear()
+            pace = time.monotonic() + self._bringup_period
+            for node in self.nodes:
+                node.rpdo_pointers[0x6040].pdo_parent.transmit()
+            net.sync.transmit()
+            until = time.monotonic() + self.ANSWER_S
+            while not set(self.ids) <= self._got:
+                msg = bus.recv(max(until - time.monotonic(), 0.0))
+                if msg is None:
+                    break
+                net.notify(msg.arbitration_id, msg.data, msg.timestamp)
+            dispatch_pending(bus, net)
+            with self._lock:
+                heard = set(self._got)
+                for nid in heard:
+                    state[nid] = state_of(self._tpdo1[nid][0])
+            while (left := pace - time.monotonic()) > 0:   # the walk's SYNCs no faster than its period
+                STOP.check()
+                time.sleep(min(left, 0.1))
 
     PDO_VALID = 0x80000000   # a PDO COB-ID's bit 31: set, the PDO is not valid (disabled)
 
