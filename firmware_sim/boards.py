@@ -227,11 +227,13 @@ class BusDrives:
     the wall clock, a frame stamped when it came off the bus. A drive that is not OPERATIONAL takes
     no PDO and sends none; the others go on answering SYNC, and the plant runs while any is.
 
-    hold_until_detached (lock-step in one thread, `caic run --lockstep`): the host's bring-up runs
-    its SYNC and RPDOs on threads of the wall clock, so how many SYNCs it takes varies with the
-    machine's load. Until `detach` (the host's cycle takes over) a SYNC answers (states, TPDOs
-    with the encoders as they stand and the last analog reading) but neither samples the sensors
-    (their noise draws) nor advances the plant: a run's figures do not depend on its bring-up.
+    hold_until_detached (lock-step in one thread, `caic run --lockstep`): the host's bring-up
+    sends SYNCs of its own (caic.drivers.can402 walks the drives to OPERATION ENABLED one step a
+    SYNC, the same SYNCs every run: what lets a plant that counts them, `caic boards` in another
+    process, start every run alike). Until `detach` (the host's cycle takes over) a SYNC answers
+    (states, TPDOs with the encoders as they stand and the last analog reading) but neither
+    samples the sensors (their noise draws) nor advances the plant: a run's figures do not depend
+    on its bring-up.
     From `detach` the drives' own heartbeats (0x1017) come from their SYNCs, every 0x1017 ms of
     the plant's time (DriveNmt), drive k's first k SYNCs after the first (as drives powered up one
     after another: an assumption, their phases are whatever their power-up left), not from a

@@ -57,6 +57,23 @@ def test_drives_reach_operation_enabled_and_report_their_scales(bench):
     assert fb.status == ("OPERATION ENABLED",) * 3 and fb.counts.dtype.kind == "i"
 
 
+def test_the_bring_up_walks_every_drive_up_one_402_step_a_sync_the_same_syncs_every_time(bench):
+    """Disable voltage, shutdown, switch on, enable operation: every drive at once, one step a SYNC,
+    the next SYNC once every drive answered, then the first exchange (CanLink._walk_to_enabled). So
+    a plant that advances at each SYNC (`caic boards` in another process) has advanced 5 periods
+    when the run's first cycle comes, every run. canopen's walk, SYNC and RPDOs from threads of the
+    wall clock and one drive after another, took as many as the machine's timing gave (9 at least)."""
+    rig, boards, link, _ = bench
+    seen = []   # (the SYNCs the boards had handled, drive, controlword) at each SYNC
+    for i, d in enumerate(boards.drives):
+        d.command = lambda cw, i=i, command=d.command: (seen.append((boards.cycles, i, cw)), command(cw))[1]
+    link.open()
+    link.read(0.5)
+    assert boards.cycles == 5 and boards.states() == ["OPERATION ENABLED"] * 3
+    walk = [(c, i, cw) for c, cw in enumerate((0x00, 0x06, 0x07, 0x0F, 0x0F)) for i in range(3)]
+    assert seen == walk
+
+
 def test_pdo_layouts_match_the_eds_mapping():
     from caic.protocol.cia402 import RPDO1, TPDO1, TPDO2
     od = canopen.import_od(str(EDS), 1)

@@ -4,10 +4,10 @@ Set-up by SDO in PRE-OPERATIONAL (a drive heard in another NMT state, as a maste
 leaves it, is sent there by NMT first; then the PDO mapping downloaded and read back, the SYNC COB-ID, the
 interpolation period 0x60C2, cyclic synchronous torque mode and its display 0x6061 read back, the
 drive's tension and travel scales, its RPDO timeout, and with force_loop "board" the gains of
-each board's tension loop), NMT to OPERATIONAL, the
-402 state machine to OPERATION ENABLED (one step a SYNC, the same SYNCs every bring-up), then per cycle: the RPDOs (controlword, mode, target torque
-or target tension) and a SYNC; each drive answers with TPDO1 (statusword, position,
-cable tension) and, every 10th SYNC, TPDO2 (velocity, torque); see caic.protocol.cia402 and its
+each board's tension loop), NMT to OPERATIONAL, the 402 state machine to OPERATION ENABLED (one
+step a SYNC, the same SYNCs every bring-up), then per cycle: the RPDOs (controlword, mode, target
+torque or target tension) and a SYNC; each drive answers with TPDO1 (statusword, position, cable
+tension) and, every 10th SYNC, TPDO2 (velocity, torque); see caic.protocol.cia402 and its
 devices/caic_drive.eds (the drive's object dictionary and PDO mapping) and caic_drive.dbc (the
 traffic, for tools). A fault stops the run in a defined way: an EMCY, a missing heartbeat, or a
 drive leaving OPERATION ENABLED raises LinkError naming the node and the code, after every drive
@@ -336,8 +336,9 @@ class CanLink(Link):
             node.rpdo[1]["Target tension"].raw = 0
 
     ENABLE_S = 10.0   # [s] for every drive to reach OPERATION ENABLED (canopen's own walk: 4 s a drive)
-    # [s] a SYNC of the walk waits this long for every drive's TPDO1: on a machine at load average 18
-    # (2 cores) the drives' answers to the bring-up's SYNCs came later than canopen's 0.2 s, in every snake run
+    # [s] a SYNC of the walk waits this long for every drive's TPDO1: on a machine at load average
+    # 18 (2 cores) the drives' answers to the bring-up's SYNCs came later than canopen's 0.2 s, in
+    # every snake run
     ANSWER_S = 2.0
 
     def _enable(self) -> None:
@@ -397,7 +398,8 @@ class CanLink(Link):
             for node in self.nodes:
                 s, goal = state[node.id], want[node.id]
                 step = goal if (s, goal) in State402.TRANSITIONTABLE else State402.next_state_indirect(s)
-                node.rpdo_pointers[0x6040].raw = State402.TRANSITIONTABLE.get((s, step), State402.CW_DISABLE_VOLTAGE)
+                cw = State402.TRANSITIONTABLE.get((s, step), State402.CW_DISABLE_VOLTAGE)
+                node.rpdo_pointers[0x6040].raw = cw
             with self._lock:
                 self._got.clear()
             pace = time.monotonic() + self._bringup_period
