@@ -371,8 +371,10 @@ class CanLink(Link):
         RPDOs with each drive's next controlword (canopen's transition table, State402, from the
         state its last TPDO1 reported: a drive that a master before this one left enabled, killed
         mid-run, is disabled first, so that this master's controlwords walk it up; a drive in
-        FAULT is reset), and the next SYNC only once every drive answered this one (or ANSWER_S
-        passed), at least sync_during_bringup apart. So the drives see the same SYNCs, as many,
+        FAULT is reset; a drive there keeps enable operation while the others walk, as a drive
+        whose RPDO comes after its SYNC, host_tx_buffers > 1, lags a SYNC a step), and the next
+        SYNC only once every drive answered this one (or ANSWER_S passed), at least
+        sync_during_bringup apart. So the drives see the same SYNCs, as many,
         every bring-up, however the machine schedules the processes (4 for drives in SWITCH ON
         DISABLED): a lock-step plant in another process (`caic boards`), which advances one
         period at each SYNC from the NMT start, meets the run's first cycle in the same state
@@ -397,8 +399,11 @@ class CanLink(Link):
                 raise RuntimeError(f"not every drive in OPERATION ENABLED after {self.ENABLE_S:g} s")
             for node in self.nodes:
                 s, goal = state[node.id], want[node.id]
-                step = goal if (s, goal) in State402.TRANSITIONTABLE else State402.next_state_indirect(s)
-                cw = State402.TRANSITIONTABLE.get((s, step), State402.CW_DISABLE_VOLTAGE)
+                if s == goal:   # there (OPERATION ENABLED): it keeps its controlword while others walk
+                    cw = State402.CW_OPERATION_ENABLED
+                else:
+                    step = goal if (s, goal) in State402.TRANSITIONTABLE else State402.next_state_indirect(s)
+                    cw = State402.TRANSITIONTABLE.get((s, step), State402.CW_DISABLE_VOLTAGE)
                 node.rpdo_pointers[0x6040].raw = cw
             with self._lock:
                 self._got.clear()
