@@ -4,10 +4,10 @@ Set-up by SDO in PRE-OPERATIONAL (a drive heard in another NMT state, as a maste
 leaves it, is sent there by NMT first; then the PDO mapping downloaded and read back, the SYNC COB-ID, the
 interpolation period 0x60C2, cyclic synchronous torque mode and its display 0x6061 read back, the
 drive's tension and travel scales, its RPDO timeout, and with force_loop "board" the gains of
-each board's tension loop), NMT to OPERATIONAL, the
-402 state machine to OPERATION ENABLED, then per cycle: the RPDOs (controlword, mode, target torque
-or target tension) and a SYNC; each drive answers with TPDO1 (statusword, position,
-cable tension) and, every 10th SYNC, TPDO2 (velocity, torque); see caic.protocol.cia402 and its
+each board's tension loop), NMT to OPERATIONAL, the 402 state machine to OPERATION ENABLED (one
+step a SYNC, the same SYNCs every bring-up), then per cycle: the RPDOs (controlword, mode, target
+torque or target tension) and a SYNC; each drive answers with TPDO1 (statusword, position, cable
+tension) and, every 10th SYNC, TPDO2 (velocity, torque); see caic.protocol.cia402 and its
 devices/caic_drive.eds (the drive's object dictionary and PDO mapping) and caic_drive.dbc (the
 traffic, for tools). A fault stops the run in a defined way: an EMCY, a missing heartbeat, or a
 drive leaving OPERATION ENABLED raises LinkError naming the node and the code, after every drive
@@ -122,18 +122,11 @@ class CanLink(BringUp, Link):
         self.nodes = [BaseNode402(nid, self._object_dictionary(eds, nid)) for nid in self.ids]
         for node in self.nodes:
             self.network.add_node(node)
-            # canopen waits 0.4 s for each state change and 0.8 s for the last: a loaded host with
-            # 30 drives on one bus missed that at bring-up; a drive that answers at all does so in ms.
-            # And 0.2 s for each TPDO with the statusword: on a machine at load average 18 (2 cores)
-            # the drives' answers to the bring-up's SYNCs came later than that, in every snake run
-            node.TIMEOUT_SWITCH_STATE_SINGLE, node.TIMEOUT_SWITCH_STATE_FINAL = 2.0, 4.0
-            node.TIMEOUT_CHECK_TPDO = 2.0
         self.heartbeat_timeout = heartbeat_timeout
         self.rpdo_timeout_ms = rpdo_timeout_ms
-        # [s] the SYNC and RPDO period while canopen walks the drives' state machines: it only sets
-        # how fast that goes (a lock-step plant does not advance on them in this process); at 10 ms
-        # the drives of a machine at load average 18 (2 cores) fell seconds behind, and the snake's
-        # and every cross-process bring-up timed out waiting for a statusword
+        # [s] the shortest interval between the SYNCs of the walk to OPERATION ENABLED
+        # (_walk_to_enabled): it only sets how fast that goes, one step a SYNC; at 10 ms the drives of
+        # a machine at load average 18 (2 cores) fell seconds behind canopen's own walk
         self._bringup_period = sync_during_bringup
         self._lock = threading.Lock()  # the notifier thread (bring-up, close) against the cycle
         self._got = set()   # node ids whose TPDO1 arrived since the last SYNC

@@ -16,27 +16,17 @@ settings (CanLink.__init__) and its cycle (`write`, `_stop_reader`, `_on_tpdo1`)
 from __future__ import annotations
 
 import logging
-import threading
 import time
 
 import canopen
 import numpy as np
+from canopen.profiles.p402 import State402
 
 from caic.drivers import LinkError
-from caic.protocol.cia402 import CST, LOOP_GAINS, LOOP_OBJECTS, PDO_OBJECTS, SYNC_COB
+from caic.protocol.cia402 import CST, LOOP_GAINS, LOOP_OBJECTS, PDO_OBJECTS, SYNC_COB, dispatch_pending, state_of
 from caic.stop import STOP
 
 log = logging.getLogger("caic.can")
-
-def _thread(producer):
-    """The thread of a canopen producer (SYNC, a periodic PDO), to wait for once it is stopped:
-    canopen's and python-can's cyclic tasks stop without waiting for it. It is python-can's
-    ThreadBasedCyclicSendTask.thread behind canopen's PeriodicMessageTask; None where either is
-    not (another adapter's own cyclic sending: nothing to wait for)."""
-    task = getattr(getattr(producer, "_task", None), "_task", None)
-    thread = getattr(task, "thread", None)
-    return thread if isinstance(thread, threading.Thread) and thread is not threading.current_thread() else None
-
 
 
 class BringUp:
@@ -169,39 +159,24 @@ class BringUp:
             node.rpdo[1]["Target torque"].raw = 0
             node.rpdo[1]["Target tension"].raw = 0
 
+    ENABLE_S = 10.0   # [s] for every drive to reach OPERATION ENABLED (canopen's own walk: 4 s a drive)
+    # [s] a SYNC of the walk waits this long for every drive's TPDO1: on a machine at load average
+    # 18 (2 cores) the drives' answers to the bring-up's SYNCs came later than canopen's 0.2 s, in
+    # every snake run
+    ANSWER_S = 2.0
+
     def _enable(self) -> None:
-        """NMT to OPERATIONAL, every drive to OPERATION ENABLED, then the cycle's own routing."""
+        """NMT to OPERATIONAL, every drive to OPERATION ENABLED (`_walk_to_enabled`), then the
+        cycle's own routing."""
         self._rpdo_cob = [node.rpdo[1].cob_id for node in self.nodes]
         self._step = "switching the network to OPERATIONAL"
         self.network.nmt.state = "OPERATIONAL"
         time.sleep(0.05)
-        # canopen's 402 state machine sets the controlword in the (synchronous) RPDO and waits for
-        # statuswords, which come on SYNC: keep RPDOs and SYNC running while it does
-        for node in self.nodes:
-            node.rpdo[1].start(self._bringup_period)
-        self.network.sync.start(self._bringup_period)
-        try:
-            for node in self.nodes:
-                # from SWITCH ON DISABLED: a drive that a master before this one left enabled (killed
-                # mid-run) is disabled first, so that this master's controlwords, not the dead one's
-                # last, walk it up (its RPDO otherwise carries the mapping's initial controlword, 0,
-                # which disables a drive already enabled once this master's SYNCs apply it)
-                self._step = f"at node {node.id}: 402 state machine to SWITCH ON DISABLED"
-                node.state = "SWITCH ON DISABLED"
-                self._step = f"at node {node.id}: 402 state machine to OPERATION ENABLED"
-                node.state = "OPERATION ENABLED"
-        finally:
-            producers = [self.network.sync] + [node.rpdo[1] for node in self.nodes]
-            threads = [_thread(p) for p in producers]
-            for p in producers:
-                p.stop()
-            for thread in threads:   # done: none sends a frame into the run (a thread the machine
-                if thread is not None:   # held between its check and its send could, on a loaded one)
-                    thread.join(1.0)
         # From here on the TPDOs come to this link (canopen's own PDO maps, which decode every mapped
-        # object for BaseNode402's cache, cost about 60 us a cycle and are only needed by its state
-        # machine): Network.unsubscribe/subscribe, canopen's public routing. TPDO2 (velocity,
-        # torque every 10th SYNC) is on the bus for tools and logs; the cycle does not use it.
+        # object for BaseNode402's cache, cost about 60 us a cycle and are not needed: the walk below
+        # reads the statuswords from this link's own TPDO1): Network.unsubscribe/subscribe, canopen's
+        # public routing. TPDO2 (velocity, torque every 10th SYNC) is on the bus for tools and logs;
+        # the cycle does not use it.
         for node in self.nodes:
             for pdo in (node.tpdo[1], node.tpdo[2]):
                 self.network.unsubscribe(pdo.cob_id, pdo.on_message)
@@ -209,9 +184,73 @@ class BringUp:
                                    lambda can_id, data, ts, nid=node.id: self._on_tpdo1(nid, data))
         # and the cycle's own thread reads the bus: one thread hand-off less per cycle
         self._stop_reader()
+        self._walk_to_enabled()
         self.opened = True
         self._step = "the first exchange"
         self.write(np.zeros(self.n), self.command)  # one exchange, so the first read has feedback
+
+    def _walk_to_enabled(self) -> None:
+        """Every drive's 402 state machine to SWITCH ON DISABLED, then to OPERATION ENABLED, all
+        at once, one step per SYNC as a synchronous master drives them: each SYNC goes after the
+        RPDOs with each drive's next controlword (canopen's transition table, State402, from the
+        state its last TPDO1 reported: a drive that a master before this one left enabled, killed
+        mid-run, is disabled first, so that this master's controlwords walk it up; a drive in
+        FAULT is reset; a drive there keeps enable operation while the others walk, as a drive
+        whose RPDO comes after its SYNC, host_tx_buffers > 1, lags a SYNC a step), and the next
+        SYNC only once every drive answered this one (or ANSWER_S passed), at least
+        sync_during_bringup apart. So the drives see the same SYNCs, as many,
+        every bring-up, however the machine schedules the processes (4 for drives in SWITCH ON
+        DISABLED): a lock-step plant in another process (`caic boards`), which advances one
+        period at each SYNC from the NMT start, meets the run's first cycle in the same state
+        every run. canopen's own walk (BaseNode402.state) sent SYNC and RPDOs from two threads of
+        the wall clock and waited for the statuswords in a third: its count of SYNCs varied with
+        the load (a run_hub plant 1.57-1.61e-4 m in tracking over five runs)."""
+        want = {nid: "SWITCH ON DISABLED" for nid in self.ids}
+        state = {nid: state_of(0) for nid in self.ids}   # none heard yet: as canopen's cache starts
+        heard = set(self.ids)   # the drives that answered the last SYNC (none sent yet: all)
+        bus, net = self.network.bus, self.network
+        deadline = time.monotonic() + self.ENABLE_S
+        while True:
+            for nid in self.ids:
+                if state[nid] == want[nid] == "SWITCH ON DISABLED":
+                    want[nid] = "OPERATION ENABLED"
+            if all(state[nid] == "OPERATION ENABLED" for nid in self.ids):
+                return
+            self._step = ("walking the drives' 402 state machines to OPERATION ENABLED (now "
+                          + ", ".join(f"node {nid} {state[nid]}" if nid in heard else f"node {nid} silent"
+                                      for nid in self.ids) + ")")
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"not every drive in OPERATION ENABLED after {self.ENABLE_S:g} s")
+            for node in self.nodes:
+                s, goal = state[node.id], want[node.id]
+                if s == goal:   # there (OPERATION ENABLED): it keeps its controlword while others walk
+                    cw = State402.CW_OPERATION_ENABLED
+                else:
+                    step = goal if (s, goal) in State402.TRANSITIONTABLE else State402.next_state_indirect(s)
+                    cw = State402.TRANSITIONTABLE.get((s, step), State402.CW_DISABLE_VOLTAGE)
+                node.rpdo_pointers[0x6040].raw = cw
+            with self._lock:
+                self._got.clear()
+            pace = time.monotonic() + self._bringup_period
+            for node in self.nodes:
+                node.rpdo_pointers[0x6040].pdo_parent.transmit()
+            net.sync.transmit()
+            until = time.monotonic() + self.ANSWER_S
+            while not set(self.ids) <= self._got:
+                msg = bus.recv(max(until - time.monotonic(), 0.0))
+                if msg is None:
+                    break
+                net.notify(msg.arbitration_id, msg.data, msg.timestamp)
+            dispatch_pending(bus, net)
+            with self._lock:
+                heard = set(self._got)
+                for nid in heard:
+                    state[nid] = state_of(self._tpdo1[nid][0])
+            while (left := pace - time.monotonic()) > 0:   # the walk's SYNCs no faster than its period
+                STOP.check()
+                time.sleep(min(left, 0.1))
+
+    PDO_VALID = 0x80000000   # a PDO COB-ID's bit 31: set, the PDO is not valid (disabled)
 
     PDO_VALID = 0x80000000   # a PDO COB-ID's bit 31: set, the PDO is not valid (disabled)
 
