@@ -61,6 +61,7 @@ def within(lo, hi, what: str = ""):
 def one_of(*choices):
     def rule(v):
         return None if v in choices else f"must be {', '.join(map(str, choices[:-1]))} or {choices[-1]}"
+    rule.choices = choices   # what a reader (a test, a listing) may enumerate
     return rule
 
 

@@ -32,10 +32,9 @@ import can
 import canopen
 
 from caic.run_file import CanLinkConfig, load_run
-from caic.drivers import LinkError, describe
+from caic.drivers import LinkError, describe, links
 from caic.drivers.can402 import open_bus
 from caic.schema import ConfigFileError
-from firmware_sim.boards import EmulatedBoards
 from firmware_sim.hub import HANDSHAKE_S
 import numpy as np
 
@@ -160,11 +159,8 @@ def run(run_file, out="out/boards", stop: threading.Event | None = None, own_clo
 
     try:   # the bus is open: whatever fails from here shuts it down (python-can warns otherwise)
         rig = power_on()
-        if rf.link.profile == "epos4":   # the run file's drives: EPOS4s, or this project's boards
-            from firmware_sim.epos4 import EmulatedEpos4
-            boards = EmulatedEpos4(rig, net, node_ids=ids, own_clock=own_clock)
-        else:
-            boards = EmulatedBoards(rig, net, node_ids=ids, own_clock=own_clock)
+        # the run file's drives (EPOS4s, or this project's boards), by its type and profile
+        boards = links.emulation(links.key(rf.link))(rig, net, node_ids=ids, own_clock=own_clock)
         # before announcing any drive (and before touching OUT: it may be the other process's): is
         # one of these ids on the bus already?
         listen_s = LISTEN_HEARTBEATS * boards.heartbeat_s()

@@ -90,7 +90,22 @@ def _socketcand_bus(**kwargs) -> can.BusABC:
     return Socketcand(**kwargs)
 
 
+def common_args(cfg, period_s: float) -> dict:
+    """What every CiA 402 link takes from a run file's [link]."""
+    return {"node_ids": cfg.node_ids, "heartbeat_timeout": cfg.heartbeat_timeout_s, "period_s": period_s,
+            "quick_stop_option": cfg.quick_stop_option}
+
+
 class CanLink(BringUp, Link):
+    what = "CANopen"   # for the run's messages
+
+    @classmethod
+    def from_run_file(cls, bus: can.BusABC, cfg, *, period_s: float, board_gains: dict | None) -> CanLink:
+        """The link a run file's [link] (caic.run_file.CanLinkConfig, profile "caic") describes,
+        on the host's bus; board_gains those of force_loop "board"."""
+        return cls(bus, rpdo_timeout_ms=int(cfg.rpdo_timeout_ms), force_loop=cfg.force_loop,
+                   board_gains=board_gains, **common_args(cfg, period_s))
+
     def __init__(self, bus: can.BusABC | None = None, node_ids=(1, 2, 3), eds=EDS,
                  heartbeat_timeout: float = 0.5, rpdo_timeout_ms: int = 100,
                  sync_during_bringup: float = 0.05, force_loop: str = "host",

@@ -39,7 +39,7 @@ import can
 import numpy as np
 
 from caic.drivers import DUTY, LinkError, TORQUE, VELOCITY
-from caic.drivers.can402 import CanLink
+from caic.drivers.can402 import CanLink, common_args
 from caic.protocol import epos4
 from caic.protocol.cia402 import CW_ENABLE, CW_QUICK_STOP, SYNC_COB
 
@@ -52,6 +52,18 @@ QUICK_STOP_DECEL = 10000     # [rpm/s] 0x6085 as the drive ships it (Motor1.dcf)
 
 class Epos4Link(CanLink):
     TPDO1 = epos4.TPDO1
+
+    @classmethod
+    def from_run_file(cls, bus, cfg, *, period_s: float, board_gains: dict | None = None) -> Epos4Link:
+        """The link a run file's [link] (profile "epos4") and [link.epos4] describe, on the host's
+        bus (the force loop on the host: no board gains)."""
+        e = cfg.epos4
+        return cls(bus, mode=e.mode, m_per_count=e.m_per_count, tension_N_per_mV=e.tension_N_per_mV,
+                   tension_offset_mV=e.tension_offset_mV, full_scale_rpm=e.full_scale_rpm,
+                   torque_full_scale_mNm=e.torque_full_scale_mNm, host_node_id=e.host_node_id,
+                   host_heartbeat_ms=e.host_heartbeat_ms, consumer_heartbeat_ms=e.consumer_heartbeat_ms,
+                   abort_option=e.abort_option, quick_stop_decel_rpm_per_s=e.quick_stop_decel_rpm_per_s,
+                   zero_analog=e.zero_analog, travel_limit_m=e.travel_limit_m, **common_args(cfg, period_s))
 
     def __init__(self, bus=None, node_ids=(1, 2, 3), eds=None, mode: str = "csv", *,
                  m_per_count: float, tension_N_per_mV: float, tension_offset_mV: float = 0.0,
@@ -91,6 +103,7 @@ class Epos4Link(CanLink):
         self.mode = mode
         self.command = VELOCITY if mode == "csv" else TORQUE
         self._mode_code, self._mode_label = epos4.MODES[mode], mode.upper()
+        self.what = f"EPOS4 {self._mode_label} over CANopen"
         self._eds = eds
         super().__init__(bus, node_ids, eds=eds, **kwargs)
         self.m_per_count = m_per_count

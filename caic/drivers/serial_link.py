@@ -27,6 +27,14 @@ def state_of(status: int) -> str:
 
 
 class SerialLink(Link):
+    @classmethod
+    def from_run_file(cls, port, cfg, *, n: int, m_per_count: float, N_per_code: float,
+                      board_gains: dict | None) -> SerialLink:
+        """The link to one board of a run file's [link] (caic.run_file.SerialLinkConfig) on an open
+        port: its n actuators, the scales (the run file's, or an emulated board's own)."""
+        return cls(port, n=n, m_per_count=m_per_count, N_per_code=N_per_code, force_loop=cfg.force_loop,
+                   board_gains=board_gains)
+
     def __init__(self, port, n: int, m_per_count: float, N_per_code: float, force_loop: str = "host",
                  board_gains: dict | None = None):
         """port: an open pyserial port (serial.Serial or serial_for_url), read timeouts short.

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import can
 
 from caic.run_file import CanLinkConfig, RunFile
-from caic.drivers import Link, LinkError, LinkGroup, LockStep, describe
+from caic.drivers import Link, LinkError, LinkGroup, LockStep, describe, links
 from caic.drivers.canbuses import WARN_LOAD
 from caic.experiments import section6
 from caic.experiments.metrics import metrics
@@ -53,17 +53,21 @@ def connect(rf: RunFile, setup: section6.Setup, can_log=None, mode: str | None =
                               f"got {len(cfg.node_ids)} node ids")
     # the gains the boards' own loops get, where they run the force loop
     gains = section6.board_gains(setup, mode or rf.run.mode) if cfg.force_loop == "board" else None
+    # what opens the link: the host's side and the emulated drives, by the run file's type and
+    # profile (caic.drivers.links); what carries it (buses or ports), by its type
+    name = links.key(cfg)
+    HostLink = links.host_link(name)
+    Drives = links.emulation(name) if cfg.emulate else None
     cleanup = contextlib.ExitStack()
     with cleanup:
-        make = _can_connection if isinstance(cfg, CanLinkConfig) else _serial_connection
-        yield make(rf, setup, gains, can_log, own_clock, cleanup)
+        yield _TRANSPORTS[cfg.type](rf, setup, gains, can_log, own_clock, cleanup, HostLink, Drives)
 
 
 def _can_connection(rf: RunFile, setup: section6.Setup, gains, can_log, own_clock: bool,
-                    cleanup: contextlib.ExitStack) -> Connection:
+                    cleanup: contextlib.ExitStack, HostLink, Drives) -> Connection:
     """connect's CAN link: the buses (emulated in this process, or adapters), the emulated drives
-    if any, the CAN log, the host's CanLink or Epos4Link (a LockStep over it in lock-step)."""
-    from caic.drivers.can402 import CanLink, open_bus
+    (Drives) if any, the CAN log, the host's link (HostLink; a LockStep over it in lock-step)."""
+    from caic.drivers.can402 import open_bus
     from caic.drivers.canbuses import CanBuses
     cfg = rf.link
     buses = cfg.bus_list   # ((python-can keyword arguments, node ids), ...)
@@ -97,10 +101,6 @@ def _can_connection(rf: RunFile, setup: section6.Setup, gains, can_log, own_cloc
 
     if cfg.emulate:
         net = canopen.Network(side("drives", merged=timed.DrivesOnBuses))
-        if cfg.profile == "epos4":
-            Drives = plant("epos4").EmulatedEpos4
-        else:
-            Drives = plant("boards").EmulatedBoards
         conn.boards = Drives(conn.rig, net, node_ids=cfg.node_ids, own_clock=own_clock,
                              hold_until_detached=not own_clock)   # lock-step: the LockStep detaches them
         conn.boards.start()
@@ -123,36 +123,20 @@ def _can_connection(rf: RunFile, setup: section6.Setup, gains, can_log, own_cloc
         HostBus = plant("inject").HostBus
         return HostBus(bus, conn.rig)
 
-    common = {"node_ids": cfg.node_ids, "heartbeat_timeout": cfg.heartbeat_timeout_s,
-              "period_s": setup.config.controller.period_s,
-              "quick_stop_option": cfg.quick_stop_option}
-    if cfg.profile == "epos4":
-        from caic.drivers.epos4 import Epos4Link
-        e = cfg.epos4
-        conn.where = f"EPOS4 {e.mode.upper()} over CANopen ({_where(buses)})"
-        conn.link = Epos4Link(host_bus(), mode=e.mode, m_per_count=e.m_per_count,
-                              tension_N_per_mV=e.tension_N_per_mV, tension_offset_mV=e.tension_offset_mV,
-                              full_scale_rpm=e.full_scale_rpm, torque_full_scale_mNm=e.torque_full_scale_mNm,
-                              host_node_id=e.host_node_id, host_heartbeat_ms=e.host_heartbeat_ms,
-                              consumer_heartbeat_ms=e.consumer_heartbeat_ms, abort_option=e.abort_option,
-                              quick_stop_decel_rpm_per_s=e.quick_stop_decel_rpm_per_s,
-                              zero_analog=e.zero_analog, travel_limit_m=e.travel_limit_m,
-                              **common)
-    else:
-        conn.link = CanLink(host_bus(), rpdo_timeout_ms=int(cfg.rpdo_timeout_ms),
-                            force_loop=cfg.force_loop, board_gains=gains, **common)
+    conn.link = HostLink.from_run_file(host_bus(), cfg, period_s=setup.config.controller.period_s,
+                                    board_gains=gains)
+    conn.where = f"{conn.link.what} ({_where(buses)})"
     if conn.boards is not None and not own_clock:   # lock-step: the drives run in this thread
         conn.link = LockStep(conn.link, conn.boards)
     return conn
 
 
 def _serial_connection(rf: RunFile, setup: section6.Setup, gains, can_log, own_clock: bool,
-                       cleanup: contextlib.ExitStack) -> Connection:
-    """connect's serial link: the emulated board if any, a SerialLink per port (a LinkGroup of
-    several boards)."""
+                       cleanup: contextlib.ExitStack, HostLink, Drives) -> Connection:
+    """connect's serial link: the emulated boards (Drives) if any, a host link (HostLink) per port (a
+    LinkGroup of several boards)."""
     import serial
 
-    from caic.drivers.serial_link import SerialLink
     cfg, n_cables = rf.link, setup.config.n_cables
     if can_log:
         raise ValueError("--can-log: the run file's link is serial, there is no CAN bus to log")
@@ -165,26 +149,28 @@ def _serial_connection(rf: RunFile, setup: section6.Setup, gains, can_log, own_c
     rig = None
     if cfg.emulate:
         Rig = plant("rig").Rig
-        SerialBoard = plant("serial_board").SerialBoard
         rig = Rig(setup.plant())
-        board = SerialBoard(rig, watchdog_s=cfg.watchdog_ms / 1000.0, sizes=sizes, lockstep=not own_clock)
+        board = Drives(rig, watchdog_s=cfg.watchdog_ms / 1000.0, sizes=sizes, lockstep=not own_clock)
         board.start()
         cleanup.callback(board.stop)
         names = board.paths
         m_per_count = m_per_count or board.m_per_count   # the board's own scales
         N_per_code = N_per_code or board.N_per_code
-    links = []
+    ports = []
     for name, k in zip(names, sizes):
         try:
             port = serial.Serial(name, baudrate=cfg.baudrate, timeout=0.05)
         except (serial.SerialException, OSError, ValueError) as exc:
             raise LinkError(f"cannot open the serial port {name}: {describe(exc)}") from exc
         cleanup.callback(port.close)
-        links.append(SerialLink(port, n=k, m_per_count=m_per_count, N_per_code=N_per_code,
-                                force_loop=cfg.force_loop, board_gains=gains))
-    link = links[0] if len(links) == 1 else LinkGroup(links)
+        ports.append(HostLink.from_run_file(port, cfg, n=k, m_per_count=m_per_count, N_per_code=N_per_code,
+                                         board_gains=gains))
+    link = ports[0] if len(ports) == 1 else LinkGroup(ports)
     conn = Connection(link, f"serial {', '.join(names)}", rig)
     return conn
+
+
+_TRANSPORTS = {"can": _can_connection, "serial": _serial_connection}   # by [link] type (caic.run_file.LINKS)
 
 
 def _where(buses) -> str:
@@ -283,7 +269,7 @@ def check_bus_load(rf: RunFile, period_s: float, status=None) -> list:
     cfg = rf.link
     if not isinstance(cfg, CanLinkConfig):
         return []
-    e = cfg.epos4 if cfg.profile == "epos4" else None
+    e = cfg.epos4   # [link.epos4]: only with profile "epos4" (caic.run_file.load_run)
     out = plan(cfg.bus_list, cfg.profile, period_s, e.host_heartbeat_ms if e is not None else None)
     for p in out:
         text = describe_plan(p, period_s)

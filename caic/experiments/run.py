@@ -15,7 +15,7 @@ from dataclasses import replace
 import numpy as np
 
 from caic.config import for_command
-from caic.drivers import Link, LinkError
+from caic.drivers import Link, LinkError, links
 from caic.errors import CaicError
 from caic.plugins import plant
 from caic.runtime import Observer, Pacer, Recorder, RunEnd, Runtime, Terminated, ending
@@ -54,7 +54,7 @@ def simulate(setup: Setup, sc: Scenario, progress=None, io_delay_cycles: int = 0
     io_delay_cycles 0 is the paper's myRIO tick, 1 a SYNC-based drive (see firmware_sim.direct);
     force_loop "board": the boards' own 1 kHz tension loops ([controller.board]: the presets they take); drive
     "csv"/"cst": a servo drive on each motor (the rig's [servo]) instead of the H-bridge."""
-    DirectLink = plant("direct").DirectLink
+    DirectLink = links.host_link("direct")   # firmware_sim.direct's, by name
     Rig = plant("rig").Rig
     check_io_delay(io_delay_cycles, setup.config.controller.period_s)
     gains = board_gains(setup, sc.mode) if force_loop == "board" else None
