@@ -2,7 +2,7 @@
 
 firmware_sim registers its modules under the `caic.plant` entry-point group (pyproject.toml), as
 python-can's interfaces come in through `can.interface`: `plant("rig")` is the module registered
-as "rig", loaded on first use. A run against real drives asks for none of them, so neither
+as "rig", loaded on first use (the emulated drives of a link come through caic.drivers.links). A run against real drives asks for none of them, so neither
 firmware_sim nor MuJoCo is loaded; an installation without them says which name is missing.
 Only the standard library.
 """

@@ -6,7 +6,8 @@ emulator:
 - `caic.links`: the host's side, a Link class with `from_run_file(io, cfg, **context)`: on a CAN
   link io is the host's bus and the context period_s and board_gains; on a serial link io is one
   open port and the context n, m_per_count, N_per_code and board_gains. "direct", the plant in
-  this process driven as a board would be (firmware_sim.direct.DirectLink), is one too.
+  this process driven as a board would be (firmware_sim.direct.DirectLink, its own arguments: no
+  run file names it, `caic sim` opens it), is registered there too.
 - `caic.emulations` (registered by firmware_sim): the drives' side, emulated over a plant: on a
   CAN link a class taking (rig, canopen network, node_ids=, own_clock=, hold_until_detached=)
   whose `start()` puts the drives on the network; on a serial link one taking (rig, watchdog_s=,
