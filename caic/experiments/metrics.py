@@ -202,7 +202,7 @@ def metrics(run: Run) -> dict:
         "ended": run.ended.as_dict() if run.ended is not None else None,
         "plant_truth": ("recorded in this process" if run.truth else
                         "not in this process: the true angles, lengths, tensions and antag are in "
-                        "the plant process's own timeseries.csv (caic boards --out)"),
+                        "the plant process's own timeseries.csv (in the emulated boards' output folder)"),
     }
     doc["missing"] = _reasons(run, fig, late, doc["duration_s"])
     return doc
@@ -241,7 +241,7 @@ def _reasons(run: Run, fig: _Figures, late: bool, duration: float) -> dict:
         if getattr(sc, key) is None:
             why[f"scenario.{key}"] = "not given: the segment's, [caic]'s or the mode's preset value"
     if sc.push is None:
-        why["scenario.push"] = "no push (--push)"
+        why["scenario.push"] = "no push in this scenario"
     if run.after_stop is None:
         why["after_stop"] = ("no supervisor STOP" if run.fault is None or run.fault.get("state") != "STOP" else
                              "the plant is not in this process: what the stopped drives let the cables reach "
@@ -249,7 +249,7 @@ def _reasons(run: Run, fig: _Figures, late: bool, duration: float) -> dict:
     if run.target is None:
         why["target"] = "the controller ran in this process (caic's C library, one call a cycle), not on a target"
     if sc.impedance_change is None:
-        why["impedance_change"] = "no impedance change (--impedance-change)"
+        why["impedance_change"] = "no impedance change in this scenario"
     if run.stability is None and run.truth:
         why["stability"] = "the plant's margins were not computed"
     if not (run.wall_s > 0 and run.simulated_s > 0):

@@ -68,7 +68,7 @@ def plot(run: Run, path: pathlib.Path, title: str | None = None) -> None:
     ax[-1].set_xlabel("t [s]")
     ended = "" if run.ended is None or run.ended.how == "completed" else \
         f" (stopped: {run.ended.how} at t = {run.ended.t_s if run.ended.t_s is not None else 0:.2f} s)"
-    _finish_panels(fig, ax, (title or f"caic sim rig --mode {run.mode}") + ended, path)
+    _finish_panels(fig, ax, (title or f"Section VI, {run.mode} mode") + ended, path)
 
 
 def _finish_panels(fig, ax, title: str, path) -> None:
