@@ -15,7 +15,7 @@ from caic.experiments.section6 import DEFAULT_RIG, Scenario, board_gains, load
 from caic.drivers import Feedback, FeedbackTimeout, Link, LinkError, LockStep
 from caic.drivers.can402 import CanLink
 from caic.drivers.can402 import EDS
-from firmware_sim.boards import EMCY_OVER_CURRENT, EmulatedBoards
+from firmware_sim.boards import EMCY_FOLLOWING_ERROR, EMCY_OVER_CURRENT, EmulatedBoards
 from firmware_sim.rig import Rig
 from rigs import NODE_IDS
 
@@ -172,15 +172,17 @@ def test_a_board_faults_past_its_screws_travel_not_before():
         net.disconnect()
 
 
-def test_an_emcy_stops_the_run_naming_node_and_code(bench):
+@pytest.mark.parametrize("code,meaning", [(EMCY_OVER_CURRENT, "over current: the drive at its current limit"),
+                                          (EMCY_FOLLOWING_ERROR, "travel: the nut left its travel")])
+def test_an_emcy_stops_the_run_naming_node_code_and_what_it_means_on_the_board(bench, code, meaning):
     rig, boards, link, _ = bench
     link.open()
     for _ in range(3):
         link.read(0.5)
         link.write(np.zeros(3))
-    boards.nodes[1].emcy.send(EMCY_OVER_CURRENT, 0x01)
+    boards.nodes[1].emcy.send(code, 0x01)
     time.sleep(0.05)
-    with pytest.raises(LinkError, match=r"node 2: EMCY 0x2310"):
+    with pytest.raises(LinkError, match=rf"node 2: EMCY 0x{code:04X} \({meaning}"):
         link.read(0.5)
     time.sleep(0.05)
     assert all(s == "QUICK STOP ACTIVE" for s in boards.states())  # the master quick-stopped all

@@ -30,7 +30,7 @@ from canopen.profiles.p402 import BaseNode402
 from caic.drivers import DUTY, FORCE_LOOPS, Feedback, FeedbackTimeout, Link, LinkError, describe
 from caic.drivers.can402_bringup import BringUp
 from caic.protocol import check_loop_gains
-from caic.protocol.cia402 import (CST, CW_ENABLE, CW_QUICK_STOP, EDS, RPDO1, SW_FOLLOWS, TENSION_MAX_N,
+from caic.protocol.cia402 import (CST, CW_ENABLE, CW_QUICK_STOP, EDS, EMCY_MEANING, RPDO1, SW_FOLLOWS, TENSION_MAX_N,
                                   TENSION_MODES, TENSION_UNIT_N, TPDO1, Feed, dispatch_pending,
                                   interpolation_period, state_of)
 from caic.stop import Terminated
@@ -98,6 +98,7 @@ def common_args(cfg, period_s: float) -> dict:
 
 class CanLink(BringUp, Link):
     what = "CANopen"   # for the run's messages
+    EMCY_MEANING = EMCY_MEANING   # what the board's EMCY codes mean (canopen's class names otherwise)
 
     @classmethod
     def from_run_file(cls, bus: can.BusABC, cfg, *, period_s: float, board_gains: dict | None) -> CanLink:
@@ -180,7 +181,8 @@ class CanLink(BringUp, Link):
     def _on_emcy(self, nid, err):
         with self._lock:
             if err.code != 0 and self._fault is None:
-                self._fault = f"node {nid}: EMCY 0x{err.code:04X} ({err.get_desc() or 'drive fault'})"
+                what = self.EMCY_MEANING.get(err.code) or err.get_desc() or "drive fault"
+                self._fault = f"node {nid}: EMCY 0x{err.code:04X} ({what})"
                 log.error(self._fault)
 
     def _now(self) -> float:

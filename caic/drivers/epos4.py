@@ -51,6 +51,7 @@ QUICK_STOP_DECEL = 10000     # [rpm/s] 0x6085 as the drive ships it (Motor1.dcf)
 
 
 class Epos4Link(CanLink):
+    EMCY_MEANING = {}   # maxon's codes: canopen's class names (the firmware specification names each)
     TPDO1 = epos4.TPDO1
 
     @classmethod

@@ -29,6 +29,10 @@ RPDO1 = struct.Struct("<Hbhh")  # 1600: controlword, mode, target torque [per mi
 TPDO1 = struct.Struct("<HiH")  # 1A00: statusword, position actual [counts], cable tension [code]
 TPDO2 = struct.Struct("<ih")   # 1A01: velocity actual [counts/s], torque actual [per mille]
 
+# the board's own faults, as its EMCY error codes (CiA 301's classes: 0x23xx current at the output,
+# 0x86xx control, monitoring): what each means on this board, for the master's messages
+EMCY_MEANING = {0x2310: "over current: the drive at its current limit for 0.5 s",
+                0x8611: "travel: the nut left its travel either way from where its encoder was zeroed"}
 CST = 10              # 0x6060 modes of operation: cyclic synchronous torque (duty, per mille)
 TENSION_UNIT_N = 0.1  # 0x2110 target tension, per unit
 # 0x2110 is signed (I16): it is the set-point of the board's force loop, which takes whatever the host's
