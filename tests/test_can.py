@@ -151,7 +151,6 @@ def test_a_tension_set_point_below_zero_reaches_the_boards_loop_as_sent(bench):
 def test_a_board_faults_past_its_screws_travel_not_before():
     """The boards' travel fault (EMCY 0x8611) is the rig's [screw] travel_m (+-40 mm): the snake's
     tip cables run up to 22.3 mm, past the 20 mm the boards had."""
-    from firmware_sim.boards import EMCY_FOLLOWING_ERROR
     rig = Rig(PLANT)
     net = canopen.Network(can.Bus(interface="virtual", channel=f"caic-test-{next(_channels)}"))
     boards = EmulatedBoards(rig, net, node_ids=NODE_IDS)
