@@ -63,6 +63,9 @@ def check_bus(bus: dict, src: str) -> None:
         # CAN 2.0's bit rates: 10 kbit/s to 1 Mbit/s (ISO 11898); the bus load is planned on it
         raise ConfigFileError(f"{src}: [link.bus] bitrate: must be a number of bit/s in 10000..1000000 "
                               f"(CAN 2.0), got {rate!r}")
+    port = bus.get("port")   # a TCP or UDP port (socketcand, udp_multicast): 16 bits
+    if port is not None and (isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535):
+        raise ConfigFileError(f"{src}: [link.bus] port: must be an integer in 0..65535 (a TCP/UDP port), got {port!r}")
     interface = bus.get("interface")
     if interface is None:
         import can

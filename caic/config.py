@@ -303,6 +303,10 @@ def load_rig(path) -> RigConfig:
     declared by another (RIG_TABLES); a rig runs without a supervisor only when the file says so
     (a top-level `supervisor = false`: then `supervisor` is None)."""
     doc = schema.load_toml(path)
+    if "controller" not in doc and ("link" in doc or "run" in doc):   # a run file given for a rig file
+        rig = (doc.get("run") or {}).get("rig") if isinstance(doc.get("run"), dict) else None
+        raise ConfigFileError(f"{path}: a run file ([link], [run]), where a rig file is asked for"
+                              + (f": the rig it runs is {rig!r} (beside it)" if isinstance(rig, str) else ""))
     sup = doc.get("supervisor")
     if sup is False:
         doc = {k: v for k, v in doc.items() if k != "supervisor"}

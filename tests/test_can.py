@@ -860,3 +860,13 @@ def test_a_bitrate_that_is_no_can_bit_rate_is_the_run_files_error(tmp_path, caps
     assert main(["run", "--config", str(run_file), "--duration", "1", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert str(run_file) in err and "[link.bus] bitrate: must be a number of bit/s in 10000..1000000" in err
+
+
+@pytest.mark.parametrize("port", ["99999", "-1", '"29536"', "1.5"])
+def test_a_port_that_is_no_tcp_port_is_the_run_files_error(tmp_path, capsys, port):
+    """[link.bus] port: 0..65535, as `caic hub --port` says; 99999 reached the bring-up as a
+    connection refused (exit 3)."""
+    run_file = _run_file(tmp_path / "r.toml", f'interface = "socketcand"\nhost = "127.0.0.1"\nchannel = "caic"\nport = {port}')
+    assert main(["run", "--config", str(run_file), "--duration", "1", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert str(run_file) in err and "[link.bus] port: must be an integer in 0..65535" in err

@@ -169,6 +169,9 @@ def test_a_run_whose_bring_up_fails_leaves_no_folder_it_made(tmp_path, capsys):
     (tmp_path / "mine").mkdir()
     assert main([*argv, str(tmp_path / "mine")]) == 3 and (tmp_path / "mine").is_dir()
     assert "cannot reach the socketcand server" in capsys.readouterr().err
+    # and the boards' process likewise
+    assert main(["boards", "--config", str(RIGS / "run_hub.toml"), "--out", str(tmp_path / "b")]) == 3
+    assert not (tmp_path / "b").exists() and "cannot reach the socketcand server" in capsys.readouterr().err
 
 
 def test_the_library_names_the_argument_and_the_command_its_flag(tmp_path, capsys):
@@ -197,3 +200,13 @@ def test_the_library_names_the_argument_and_the_command_its_flag(tmp_path, capsy
                 if re.search(r"(^|[\s(])--[a-z]", text):
                     spelt.append((path.name, node.lineno, text[:40]))
     assert spelt == []
+
+
+def test_a_run_file_where_a_rig_file_is_asked_for_says_so(tmp_path, capsys):
+    """`caic faults` and `caic sim rig` take a rig file; a run file named instead is refused as one
+    (it said 'missing table [supervisor]'), with the rig file it runs."""
+    for argv in (["faults"], ["sim", "rig", "--mode", "tension", "--duration", "1"]):
+        assert main([*argv, "--config", str(RIGS / "run_virtual.toml"), "--out", str(tmp_path / "o")]) == 2
+        err = capsys.readouterr().err
+        assert "a run file ([link], [run]), where a rig file is asked for: the rig it runs is 'caic2dof.toml'" in err
+        assert not (tmp_path / "o").exists()

@@ -196,6 +196,7 @@ def test_ctrl_c_stops_the_cluster_keeps_the_finished_rows_and_resume_runs_the_re
     assert not group_alive(proc.pid)
     p = subprocess.run([*argv, "--resume"], capture_output=True, text=True, timeout=400)
     assert p.returncode == 0, p.stderr
-    assert f"{8 - len(kept)} jobs run, {len(kept)} already in runs.jsonl" in p.stderr
+    n = 8 - len(kept)
+    assert f"{n} job{'s' * (n != 1)} run, {len(kept)} already in runs.jsonl" in p.stderr
     doc = json.loads((out / "gain.json").read_text())
     assert [r["value"] for r in doc["rows"]] == list(VALUES)

@@ -67,7 +67,7 @@ def test_a_tune_study_has_its_front_resumes_and_each_trial_replays(tmp_path, cap
     assert main([*argv, "--trials", "4", "--resume"]) == 0
     again = json.loads((out / "tune.json").read_text())
     assert again["rows"][:3] == doc["rows"] and again["jobs_run"] == 1 and len(again["rows"]) == 4
-    assert "1 jobs run" in capsys.readouterr().err
+    assert "1 job run, 4 already in runs.jsonl" in capsys.readouterr().err
     # resumed with another seed: refused, the study left as it was
     assert main([*argv, "--trials", "4", "--resume", "--seed", "4"]) == 2
     assert "--resume:" in capsys.readouterr().err and json.loads((out / "tune.json").read_text()) == again

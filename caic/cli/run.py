@@ -64,7 +64,7 @@ def run(args) -> int:
     quiet_bus_threads()
     # what the links log as they stop (logging's last resort would print it) is raised to here too,
     # and printed once below ("caic run: stopped: ...")
-    logging.getLogger("caic.drivers").addHandler(logging.NullHandler())
+    logging.getLogger("caic.can").addHandler(logging.NullHandler())
     try:
         rf = load_run(args.config or DEFAULT_RUN)
         mode = args.mode or rf.run.mode
@@ -163,8 +163,12 @@ def boards(args) -> int:
     STOP.check()
     # the latch's event stops the boards (their orderly shutdown), and says with which signal; the
     # folder is made once the run file is read and checked
+    fresh = not pathlib.Path(args.out).exists()
     status = serve_boards(args.config, args.out, own_clock=args.plant_clock == "own", stop=STOP.event,
                           claim_out=out_dir)
+    out = pathlib.Path(args.out)
+    if status != 0 and fresh and out.is_dir() and not any(out.iterdir()):
+        out.rmdir()   # a folder these boards made and, refused or faulted at the start, left empty
     if status == 0 and STOP.requested:
         say(f"caic boards: {STOP.how}")
         return EXIT[STOP.how]

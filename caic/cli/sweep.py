@@ -87,6 +87,7 @@ def main(args) -> int:
     try:
         if args.scheduler and args.jobs:
             raise ValueError("--jobs: the cluster at --scheduler has its own workers (leave --jobs out)")
+        study.check_scheduler(args.scheduler)   # before the folder and anything in it is touched
         out = out_dir(args.out)
         doc = GRIDS[args.grid](args, config, out, progress, on)
     except (ConfigFileError, ValueError) as exc:
@@ -99,7 +100,7 @@ def main(args) -> int:
         say(f"caic sweep {args.grid}: interrupted; {out}/runs.jsonl keeps the {kept} finished runs "
             f"(--resume runs the rest)")
         return 130
-    say(f"sweep: {doc['jobs_run']} jobs run, {doc['jobs_skipped']} already in runs.jsonl")
+    say(f"sweep: {doc['jobs_run']} job{'s' * (doc['jobs_run'] != 1)} run, {doc['jobs_skipped']} already in runs.jsonl")
     if doc["failed"]:
         say(f"sweep: {len(doc['failed'])} jobs failed ({', '.join(f['key'] for f in doc['failed'])}): the table "
             f"lacks their rows; runs.jsonl names their errors and --resume runs them again")
@@ -201,10 +202,12 @@ def tune(args, config, out, progress, on) -> dict:
     from caic.experiments import tune as tn
     push = parse_push(args.push)
     tradeoff = tn.parse_tradeoff(args.tradeoff)
-    say(f"sweep: tuning {args.mode} with Optuna: {args.trials} trials in batches of {args.batch} (seed "
-        f"{args.seed}), each a {args.duration:g} s run and a push, the force loop on the {args.force_loop}")
+    header = (f"sweep: tuning {args.mode} with Optuna: {args.trials} trials in batches of "
+              f"{min(args.batch, args.trials)} (seed {args.seed}), each a {args.duration:g} s run and a push, the "
+              f"force loop on the {args.force_loop}")
     doc = tn.tune(config, args.mode, args.trials, args.seed, args.duration, out, push, tradeoff,
-                  batch=args.batch, force_loop=args.force_loop, workers=args.jobs, progress=progress, **on)
+                  batch=args.batch, force_loop=args.force_loop, workers=args.jobs, progress=progress,
+                  announce=lambda: say(header), **on)   # said once every argument is checked
     names = list(doc["space"])
     say(f"{'trial':>5} {'state':>8} {doc['objectives'][0]['row_key']:>21} {'antag range N':>13} "
         f"{'spread N':>8} {'stiffness':>9} {'front':>5}  " + " ".join(f"{n:>12}" for n in names))
@@ -241,8 +244,9 @@ def faults(args) -> int:
     try:
         if args.scheduler and args.jobs:
             raise ValueError("--jobs: the cluster at --scheduler has its own workers (leave --jobs out)")
-        out = out_dir(args.out)
+        study.check_scheduler(args.scheduler)
         fm.check(config)
+        out = out_dir(args.out)
         own = sum(1 for row in fm.ROWS if len(row) > 6)
         say(f"faults: {len(fm.ROWS) - own} rows on {config} and {own} on the snake, each beside its unfaulted run")
         doc = fm.matrix(config, out, args.jobs, progress, scheduler=args.scheduler, resume=args.resume,

@@ -178,6 +178,13 @@ IDLE_CONFIG = {"distributed.admin.tick.interval": "1s", "distributed.admin.syste
                "distributed.worker.memory.monitor-interval": "1s", "distributed.scheduler.work-stealing": False}
 
 
+def check_scheduler(scheduler: str | None) -> None:
+    """ValueError naming the argument for a scheduler address that is not tcp://HOST:PORT (or
+    tls://), before anything of a study is touched."""
+    if scheduler and not re.fullmatch(r"(tcp|tls)://[^\s:/]+:\d+", scheduler):
+        raise ValueError(f"scheduler: expected tcp://HOST:PORT, got {scheduler!r}")
+
+
 @contextlib.contextmanager
 def client(scheduler: str | None = None, workers: int = 0):
     """A dask.distributed Client: on the cluster at `scheduler`, or on a LocalCluster of
@@ -187,8 +194,7 @@ def client(scheduler: str | None = None, workers: int = 0):
     except ImportError:
         raise ValueError(f"a study runs on Dask, which is not installed here: {INSTALL}") from None
     if scheduler:
-        if not re.fullmatch(r"(tcp|tls)://[^\s:/]+:\d+", scheduler):
-            raise ValueError(f"scheduler: expected tcp://HOST:PORT, got {scheduler!r}")
+        check_scheduler(scheduler)
         try:
             c = Client(scheduler, timeout=10)
         except OSError as exc:
@@ -256,35 +262,37 @@ def run(jobs, out: pathlib.Path, *, scheduler: str | None = None, workers: int =
     if progress:
         progress(0, len(todo), 0.0)
     mode = "a" if resume else "w"
-    with open(path, mode) as fh:
-        if not todo:
-            return {"ran": 0, "skipped": len(planned), "failed": failed}
-        from distributed import as_completed
-        with (contextlib.nullcontext(on) if on is not None else client(scheduler, workers)) as c:
-            futures, by_key = {}, {}
-            for job, digest in todo:   # in order: a job's dependencies are submitted before it
-                deps = {k: by_key[key] for k, key in job.needs.items() if key in by_key}
-                f = c.submit(call, job.fn, job.kwargs, job.config, digest, deps,
-                             key=f"{job.key}-{digest[:16]}", pure=False)
-                futures[f], by_key[job.key] = (job, digest), f
-            for n, f in enumerate(as_completed(futures), 1):
-                job, digest = futures[f]
-                line = line_of(job, digest, hashes[job.config], seeds[job.config])
-                try:   # a job that raised, or was lost with its worker (Dask's KilledWorker)
-                    result = f.result()
-                except Exception as exc:   # noqa: BLE001 (the study goes on; the line says what)
-                    line["error"] = f"{type(exc).__name__}: {exc}"
-                    failed.append(line)
-                    if report:
-                        report(line)
-                else:
-                    line["row"] = plain(result["row"])
-                    if job.keep and result.get("trace") is not None:
-                        _trace_path(out, job.key).parent.mkdir(exist_ok=True)
-                        np.save(_trace_path(out, job.key), np.asarray(result["trace"]))
-                fh.write(json.dumps(line, allow_nan=False, separators=(",", ":")) + "\n")
-                fh.flush()
-                os.fsync(fh.fileno())
-                if progress:
-                    progress(n, len(todo), time.perf_counter() - t0)
+    if not todo:
+        if not resume:
+            path.write_text("")
+        return {"ran": 0, "skipped": len(planned), "failed": failed}
+    from distributed import as_completed
+    # the cluster first: a scheduler that does not answer leaves runs.jsonl as it was
+    with (contextlib.nullcontext(on) if on is not None else client(scheduler, workers)) as c, open(path, mode) as fh:
+        futures, by_key = {}, {}
+        for job, digest in todo:   # in order: a job's dependencies are submitted before it
+            deps = {k: by_key[key] for k, key in job.needs.items() if key in by_key}
+            f = c.submit(call, job.fn, job.kwargs, job.config, digest, deps,
+                         key=f"{job.key}-{digest[:16]}", pure=False)
+            futures[f], by_key[job.key] = (job, digest), f
+        for n, f in enumerate(as_completed(futures), 1):
+            job, digest = futures[f]
+            line = line_of(job, digest, hashes[job.config], seeds[job.config])
+            try:   # a job that raised, or was lost with its worker (Dask's KilledWorker)
+                result = f.result()
+            except Exception as exc:   # noqa: BLE001 (the study goes on; the line says what)
+                line["error"] = f"{type(exc).__name__}: {exc}"
+                failed.append(line)
+                if report:
+                    report(line)
+            else:
+                line["row"] = plain(result["row"])
+                if job.keep and result.get("trace") is not None:
+                    _trace_path(out, job.key).parent.mkdir(exist_ok=True)
+                    np.save(_trace_path(out, job.key), np.asarray(result["trace"]))
+            fh.write(json.dumps(line, allow_nan=False, separators=(",", ":")) + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+            if progress:
+                progress(n, len(todo), time.perf_counter() - t0)
     return {"ran": len(todo), "skipped": len(planned) - len(todo), "failed": failed}

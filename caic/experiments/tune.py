@@ -204,21 +204,23 @@ def _open_study(optuna, out: pathlib.Path, settings: dict, resume: bool):
             (out / name).unlink(missing_ok=True)
     s = optuna.create_study(study_name=STUDY_NAME, storage=_storage(optuna, out), directions=directions,
                             load_if_exists=True)
-    had = s.user_attrs.get("settings")
-    if had is None:
+    if s.user_attrs.get("settings") is None:
         s.set_user_attr("settings", settings)
-    elif had != settings:
-        diff = ", ".join(f"{k} {had.get(k)!r} there, {settings[k]!r} here" for k in settings if had.get(k) != settings[k])
-        raise ValueError(f"resume: {out}'s study was started otherwise ({diff}): start it anew (without "
-                         f"resuming), or give its settings")
+    _same_settings(s, out, settings)
     return s
 
 
-def tune(config: str, mode: str, trials: int, seed: int, duration: float, out: pathlib.Path, push,
-         tradeoff: dict | None = None, batch: int = 4, force_loop: str = "host", workers: int = 0,
-         scheduler: str | None = None, resume: bool = False, progress=None, report=None) -> dict:
-    """The study; writes runs.jsonl, optuna.journal, tune.json and tune.png to out, returns
-    tune.json's document."""
+def _same_settings(s, out: pathlib.Path, settings: dict) -> None:
+    """ValueError naming resume where the study in out was started with other settings."""
+    had = s.user_attrs.get("settings")
+    if had is not None and had != settings:
+        diff = ", ".join(f"{k} {had.get(k)!r} there, {settings[k]!r} here" for k in settings if had.get(k) != settings[k])
+        raise ValueError(f"resume: {out}'s study was started otherwise ({diff}): start it anew (without "
+                         f"resuming), or give its settings")
+
+
+def check(config: str, mode: str, trials: int, batch: int, duration: float, push) -> None:
+    """ValueError naming the argument for a study that cannot run, before anything is touched."""
     if mode not in MODES:
         raise ValueError(f"mode: one of {', '.join(MODES)}, got {mode!r}")
     if trials < 1:
@@ -227,6 +229,16 @@ def tune(config: str, mode: str, trials: int, seed: int, duration: float, out: p
         raise ValueError(f"batch: at least 1, got {batch}")
     _settles(duration)
     push_window(push, push_duration(push))
+    load(config)
+    _optuna()
+
+
+def tune(config: str, mode: str, trials: int, seed: int, duration: float, out: pathlib.Path, push,
+         tradeoff: dict | None = None, batch: int = 4, force_loop: str = "host", workers: int = 0,
+         scheduler: str | None = None, resume: bool = False, progress=None, report=None, announce=None) -> dict:
+    """The study; writes runs.jsonl, optuna.journal, tune.json and tune.png to out, returns
+    tune.json's document. A study in out with more trials than `trials` (resumed) reports all."""
+    check(config, mode, trials, batch, duration, push)
     tradeoff = parse_tradeoff(None) if tradeoff is None else tradeoff
     optuna = _optuna()
     config = str(pathlib.Path(config).resolve())
@@ -235,13 +247,17 @@ def tune(config: str, mode: str, trials: int, seed: int, duration: float, out: p
     path = _force_loop_path(force_loop)
     settings = {"config": config, "mode": mode, "seed": seed, "batch": batch, "duration_s": duration,
                 "push": list(push), "path": path}
+    if resume and (out / JOURNAL).exists():   # a study started otherwise is refused before anything starts
+        _same_settings(optuna.load_study(study_name=STUDY_NAME, storage=_storage(optuna, out)), out, settings)
+    if announce:
+        announce()
     out.mkdir(parents=True, exist_ok=True)
-    s = _open_study(optuna, out, settings, resume)
     ref_job = _job(config, mode, None, duration, push, path, -1, "the rig file's preset")
     TrialState = optuna.trial.TrialState
-    ran = skipped = 0
+    ran = 0
     failed = []
-    with study.client(scheduler, workers) as c:
+    with study.client(scheduler, workers) as c:   # first: a cluster that does not answer leaves OUT as it was
+        s = _open_study(optuna, out, settings, resume)
         first = True
         while True:
             done = s.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.FAIL))
@@ -264,7 +280,7 @@ def tune(config: str, mode: str, trials: int, seed: int, duration: float, out: p
             base = len(done) + (0 if jobs[0] is ref_job else 1)   # jobs before: the reference and the trials told
             got = study.run(jobs, out, resume=True, on=c, report=report,
                             progress=(lambda k, total, el, b=base: progress(b + k, trials + 1, el)) if progress else None)
-            ran, skipped, failed = ran + got["ran"], skipped + got["skipped"], failed + got["failed"]
+            ran, failed = ran + got["ran"], failed + got["failed"]
             rows = {r["trial"]: r for r in study.rows(out, jobs)}
             for t in sorted(pending, key=lambda t: t.number):
                 v = _values(rows.get(t.number))
@@ -272,9 +288,11 @@ def tune(config: str, mode: str, trials: int, seed: int, duration: float, out: p
                     s.tell(t.number, state=TrialState.FAIL)
                 else:
                     s.tell(t.number, v)
-    doc = _table(s, optuna, out, bounds, settings, tradeoff, trials)
+    doc = _table(s, optuna, out, bounds, settings, tradeoff)
     ref = next(iter(study.rows(out, [ref_job])), None)
-    doc.update({"reference": ref, "jobs_run": ran, "jobs_skipped": skipped, "runs": study.RUNS,
+    # the study's jobs whose rows were there before this command: its reference and trials, less those run now
+    there = sum(1 for ln in study.read_lines(out / study.RUNS) if ln.get("row") is not None)
+    doc.update({"reference": ref, "jobs_run": ran, "jobs_skipped": max(there - ran, 0), "runs": study.RUNS,
                 "failed": [{k: ln[k] for k in ("key", "scenario", "error")} for ln in failed]})
     (out / "tune.json").write_text(json.dumps(study.plain(doc), indent=2) + "\n")
     _plot(doc, out / "tune.png")
@@ -299,12 +317,12 @@ def chosen(front: list, tradeoff: dict):
     return best
 
 
-def _table(s, optuna, out, bounds, settings, tradeoff, trials) -> dict:
+def _table(s, optuna, out, bounds, settings, tradeoff) -> dict:
     TrialState = optuna.trial.TrialState
     rows = {ln["row"]["trial"]: ln["row"] for ln in study.read_lines(out / study.RUNS) if ln.get("row")}
     every = [{"number": t.number, "state": t.state.name, "params": dict(t.params), "values": t.values,
               "row": rows.get(t.number)} for t in s.get_trials(deepcopy=False)
-             if t.state in (TrialState.COMPLETE, TrialState.FAIL)][:trials]
+             if t.state in (TrialState.COMPLETE, TrialState.FAIL)]
     on_front = {t.number for t in s.best_trials}
     front = [t for t in every if t["number"] in on_front]
     pick = chosen(front, tradeoff)
