@@ -76,7 +76,7 @@ ROWS = (
     ("drift:tension1,at=3,rate=5", "tension", "statics", 200, "STOP",
      "the offset grows 5 N/s; the residual shows it once it is past what the holes' capstan band can "
      "explain (about 3% of the tension, ~3 N) by the 0.05 N m bound (about 1.5 N through J'): ~1.3 s, "
-     "the 0.2 s filter's lag, then 20 cycles of debounce (150 measured)"),
+     "the 0.2 s filter's lag, then 20 cycles of debounce (169 measured)"),
     ("stuck:tension2,at=20", "position", "statics", 200, "STOP",
      "issue 18's target, 2 s: position-based CAIC barely moves the duty (the stuck check waits for it), "
      "but the true tension leaves the frozen one as the wave moves it (84-118 N over a period), so the "
