@@ -11,3 +11,8 @@ class ConfigError(CaicError, ValueError):
 
 class NonFiniteError(CaicError, ValueError):
     """An input (or a result) is NaN or infinite; the controller state is as it was."""
+
+
+class TargetError(CaicError, RuntimeError):
+    """The target could not be started, stopped answering or answered what the protocol has not
+    (caic.pil; raised by the runners registered in caic.targets too)."""

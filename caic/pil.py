@@ -2,26 +2,23 @@
 config fields and gives its `step()` -> caic.ctl.Step, but the step runs at the far end of a serial
 link (the protocol of csrc/pil/caic_pil.h, caic.protocol.pil), in the code a target is flashed with:
 
-- runner "m4f": csrc/build/arm/pil.elf on qemu-system-arm's mps2-an386 (a Cortex-M4F; float build,
-  -O2), its CMSDK UART0 on qemu's stdio, under -icount shift=0 so that the instructions each cycle
-  takes (SysTick) are deterministic; the stack each step wrote is measured by painting;
+- runner "m4f": csrc/build/arm/pil.elf on an emulated Cortex-M4F (qemu; firmware_sim.target) whose
+  replies carry the instructions each cycle took; the stack each step wrote is measured by painting;
 - runner "host": csrc/build/float/pil_host, the host's float build of the same C, the reference the
   target's outputs are compared with (`agreement`).
 
-Both are built by `make -C csrc pil`. The process is stopped on close(), at the end of a with
-block (an exception or Ctrl-C included) and when the object is collected. `target` holds the
-figures of the cycles run: instructions per cycle (max, p99) and the stack's high-water mark.
+Both are built by `make -C csrc pil`; what runs each is found by name in the `caic.targets` entry
+points (caic.drivers.links.target), so that this package names no emulator. The process is
+stopped on close(), at the end of a with block (an exception or Ctrl-C included) and when the
+object is collected. `target` holds the figures of the cycles run: instructions per cycle (max,
+p99) and the stack's high-water mark.
 """
 from __future__ import annotations
 
-import ctypes
 import os
 import pathlib
 import select
-import shutil
-import signal
 import subprocess
-import sys
 import tempfile
 import weakref
 
@@ -29,7 +26,8 @@ import numpy as np
 
 from caic._native import check, ffi, lib
 from caic.ctl import CAUSES, PHASES, UNITS, Step, _fill, sup_record
-from caic.errors import CaicError, ConfigError
+from caic.drivers import links
+from caic.errors import ConfigError, TargetError
 from caic.kin import CABLES_PER_SEGMENT, JOINTS_PER_SEGMENT
 from caic.protocol import pil as proto
 from caic.sup import STATES
@@ -41,44 +39,27 @@ PROGRAMS = {"m4f": ROOT / "csrc" / "build" / "arm" / "pil.elf",
 # builds that show which part of the two ends' disagreement is their libm's float trig
 TRIG_PROGRAMS = {"m4f": ROOT / "csrc" / "build" / "arm" / "pil_trig.elf",
                  "host": ROOT / "csrc" / "build" / "float" / "pil_host_trig"}
-QEMU = "qemu-system-arm"
 PAINT_BYTES = 16384   # csrc/arm/pil_main.c's painted region: a figure this large means it overflowed
 
 
-class TargetError(CaicError, RuntimeError):
-    """The target could not be started, stopped answering or answered what the protocol has not."""
-
-
-def require(runner: str, program=None) -> pathlib.Path:
-    """The program a runner needs, checked before anything starts: TargetError naming what to
-    install (qemu-system-arm) or build (make -C csrc pil) where it is missing."""
-    if runner not in PROGRAMS:
-        raise ValueError(f"runner: one of {', '.join(PROGRAMS)}, got {runner!r}")
-    path = pathlib.Path(program) if program is not None else PROGRAMS[runner]
+def find_runner(name: str, program=None):
+    """The runner registered as name in caic.targets, made for program (default: PROGRAMS[name]) and
+    so checked before anything starts: TargetError naming what to build (make -C csrc pil) or
+    install (qemu-system-arm) where it is missing."""
+    if name not in PROGRAMS:
+        raise ValueError(f"runner: one of {', '.join(PROGRAMS)}, got {name!r}")
+    path = pathlib.Path(program) if program is not None else PROGRAMS[name]
     if not path.exists():
         raise TargetError(f"{path} not found: build it with make -C csrc pil")
-    if runner == "m4f":
-        qemu_command(path)
-    return path
-
-
-def qemu_command(elf) -> list:
-    """The qemu-system-arm command line that runs a pil.elf with its UART0 on stdio."""
-    qemu = shutil.which(QEMU)
-    if qemu is None:
-        raise TargetError(f"{QEMU} not found on PATH: install the package qemu-system-arm")
-    return [qemu, "-M", "mps2-an386", "-cpu", "cortex-m4", "-icount", "shift=0", "-display", "none",
-            "-monitor", "none", "-serial", "stdio", "-semihosting-config", "enable=on,target=native",
-            "-kernel", str(elf)]
-
-
-def _die_with_parent() -> None:
-    """In the child before exec (Linux): SIGTERM it when this process dies, so that a host killed
-    outright leaves no qemu behind (qemu does not stop when its stdin closes)."""
     try:
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
+        return links.target(name)(path)
+    except LookupError as exc:
+        raise TargetError(str(exc)) from None
+
+
+def require(name: str, program=None) -> pathlib.Path:
+    """The program a runner needs, checked before anything starts (see find_runner)."""
+    return find_runner(name, program).program
 
 
 def _stop(proc: subprocess.Popen) -> None:
@@ -94,6 +75,22 @@ def _stop(proc: subprocess.Popen) -> None:
             f.close()
 
 
+class Host:
+    """Runner "host": program (pil_host) as a child process, its stdin and stdout the link; it ends
+    when its stdin closes, as when this process dies. Its replies count no instructions."""
+
+    counted = False
+
+    def __init__(self, program):
+        self.program = pathlib.Path(program)
+
+    def start(self, stderr) -> subprocess.Popen:
+        return subprocess.Popen([str(self.program)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                stderr=stderr, start_new_session=True)
+
+    stop = staticmethod(_stop)
+
+
 class TargetController:
     """caic_ctl on a target (see the module doc): the fields of caic.ctl.Controller; runner "m4f"
     or "host"; program: the ELF or executable (default: PROGRAMS[runner]); timeout_s: the longest
@@ -101,7 +98,7 @@ class TargetController:
 
     def __init__(self, blackbox_rows: int = 0, *, runner: str = "m4f", program=None,
                  timeout_s: float = 60.0, **fields):
-        path = require(runner, program)
+        self._runner = find_runner(runner, program)
         if blackbox_rows:
             raise ConfigError("blackbox_rows: the target keeps no black box (0)")
         self._cfg = ffi.new("caic_ctl_cfg *")
@@ -109,12 +106,9 @@ class TargetController:
         check(lib.caic_ctl_check(self._cfg))   # the bad field named before anything is started
         self.m, self.n_joints = CABLES_PER_SEGMENT * int(self._cfg.n_seg), JOINTS_PER_SEGMENT * int(self._cfg.n_seg)
         self.runner, self.timeout_s = runner, float(timeout_s)
-        cmd = qemu_command(path) if runner == "m4f" else [str(path)]
         self._err = tempfile.TemporaryFile()
-        self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._err,
-                                      start_new_session=True,
-                                      preexec_fn=_die_with_parent if sys.platform == "linux" else None)
-        self._finalizer = weakref.finalize(self, _stop, self._proc)
+        self._proc = self._runner.start(self._err)
+        self._finalizer = weakref.finalize(self, self._runner.stop, self._proc)
         self._rx = proto.Receiver()
         self._pending: list = []
         self.instructions: list = []
@@ -205,7 +199,7 @@ class TargetController:
     def target(self) -> dict:
         """The cycles' figures on the target: instructions per cycle (max, p99; None where not
         counted, the host runner) and the stack's high-water mark [bytes]."""
-        counted = self.runner == "m4f" and bool(self.instructions)
+        counted = self._runner.counted and bool(self.instructions)
         ins = np.asarray(self.instructions, dtype=float)
         return {"runner": self.runner, "cycles": len(self.instructions),
                 "instructions_per_cycle_max": int(ins.max()) if counted else None,

@@ -1,6 +1,6 @@
 """One way to open a link: the run file's [link] type and profile name a host link (caic.links)
 and an emulation of its drives (caic.emulations, firmware_sim's), both entry points; nothing
-else picks them."""
+else picks them. What runs a processor-in-the-loop controller is found the same way (caic.targets)."""
 import dataclasses
 import pathlib
 
@@ -63,3 +63,16 @@ def test_connect_asks_the_factory_before_it_starts_anything():
     with pytest.raises(LookupError, match=r"'can:nope'.*registered: can:caic, can:epos4"):
         with hardware.connect(rf, section6.load(rf.rig_path)):
             pass
+
+
+def test_every_target_runner_is_registered_and_the_emulated_target_is_firmware_sims():
+    from caic.pil import PROGRAMS
+    assert set(links.registered(links.TARGETS)) == set(PROGRAMS)
+    assert links.target("host").__module__ == "caic.pil"   # the host's build of the C: the controller's
+    m4f = links.target("m4f")
+    assert m4f.__module__.startswith("firmware_sim.") and m4f.counted   # qemu: the emulator's
+
+
+def test_the_factory_refuses_an_unknown_target_naming_it_and_what_is_registered():
+    with pytest.raises(LookupError, match=r"'nope'.*'caic.targets'.*registered: host, m4f"):
+        links.target("nope")

@@ -12,6 +12,11 @@ emulator:
   CAN link a class taking (rig, canopen network, node_ids=, own_clock=, hold_until_detached=)
   whose `start()` puts the drives on the network; on a serial link one taking (rig, watchdog_s=,
   sizes=, lockstep=) that serves its boards on pseudo-terminals (`paths`).
+- `caic.targets`: what runs the controller's program in the loop (caic.pil's runners): a class
+  taking the program's path, checked when made (TargetError naming what to install), with
+  `start(stderr)` -> the process (its stdin and stdout the target's link), `stop(proc)` and
+  `counted` (the replies carry instructions per cycle). "host", the host's build, is caic's;
+  "m4f", the emulated Cortex-M4F, firmware_sim's.
 
 Each name is loaded on first use, so a run against real drives loads no emulator. Only the
 standard library.
@@ -21,7 +26,7 @@ from __future__ import annotations
 import functools
 from importlib import metadata
 
-LINKS, EMULATIONS = "caic.links", "caic.emulations"
+LINKS, EMULATIONS, TARGETS = "caic.links", "caic.emulations", "caic.targets"
 
 
 def key(cfg) -> str:
@@ -41,10 +46,10 @@ def _load(group: str, name: str):
         if ep.name == name:
             return ep.load()
     known = registered(group)
-    raise LookupError(f"no link is registered as {name!r} in the {group!r} entry points (registered: "
-                      f"{', '.join(known) if known else 'none'})"
-                      + ("; the emulated drives are firmware_sim's: is it installed (pip install -e .)?"
-                         if group == EMULATIONS else ""))
+    raise LookupError(f"no {'target' if group == TARGETS else 'link'} is registered as {name!r} in the "
+                      f"{group!r} entry points (registered: {', '.join(known) if known else 'none'})"
+                      + (f"; the emulated {'target is' if group == TARGETS else 'drives are'} firmware_sim's: "
+                         f"is it installed (pip install -e .)?" if group in (EMULATIONS, TARGETS) else ""))
 
 
 def host_link(name: str):
@@ -57,3 +62,9 @@ def emulation(name: str):
     """The emulated drives registered as name: LookupError naming name and what is registered
     (none: firmware_sim is not installed) when none is."""
     return _load(EMULATIONS, name)
+
+
+def target(name: str):
+    """The runner registered as name ("host", "m4f"): LookupError naming name and what is
+    registered when none is."""
+    return _load(TARGETS, name)
