@@ -15,7 +15,8 @@ import pytest
 from caic._native import ffi
 from caic.ctl import Controller
 from caic.errors import ConfigError
-from caic.pil import PROGRAMS, ROOT, TRIG_PROGRAMS, TargetController, TargetError, agreement, first_difference, ulps
+from caic.pil import (PROGRAMS, ROOT, TRIG_PROGRAMS, TargetController, TargetError, agreement, first_difference,
+                      require, ulps)
 from caic.protocol import pil as proto
 
 sys.path.insert(0, str(ROOT / "bench"))
@@ -219,3 +220,9 @@ def test_a_non_finite_tension_is_named_and_the_target_keeps_stepping(built):
             ctl.step(np.zeros(3, dtype=np.int32), [20.0, np.nan, 20.0])
         s = ctl.step(np.zeros(3, dtype=np.int32), np.full(3, 20.0))
         assert s.cycle == 1 and s.phase == "pretension"
+
+
+def test_a_program_not_built_is_named_with_the_make_that_builds_it(tmp_path):
+    for runner in ("m4f", "host"):
+        with pytest.raises(TargetError, match=r"pil\.elf not found: build it with make -C csrc pil"):
+            require(runner, tmp_path / "pil.elf")
