@@ -83,8 +83,10 @@ class BusStats:
                 self.late_rpdos += 1
         for k in [k for k in self._bursts if k < frame.burst - 1]:   # bursts that are done
             first, last, _ = self._bursts.pop(k)
-            if first is not None:
-                self.burst_delays.append(last - first)
+            if first is not None:   # to the ns: the same burst's delay, a difference of two frames' ends
+                # on the plant's clock, came out a few ulps apart in five lock-step runs of the snake (its
+                # cause not found); a ns is a thousandth of a bit at 1 Mbit/s
+                self.burst_delays.append(round(last - first, 9))
 
     def summary(self, bitrate: float, period_s: float | None = None) -> dict:
         """Loads (share of the bus's time) per SYNC period (period_s, or None: each period as long
