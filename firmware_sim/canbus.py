@@ -28,6 +28,7 @@ after their SYNC.
 from __future__ import annotations
 
 import collections
+import itertools
 import math
 import threading
 import time
@@ -104,10 +105,11 @@ class BusStats:
 
 
 class _Frame:
-    __slots__ = ("msg", "ready", "seq", "burst")
+    __slots__ = ("msg", "ready", "seq", "burst", "key")
 
     def __init__(self, msg, ready, seq, burst):
         self.msg, self.ready, self.seq, self.burst = msg, ready, seq, burst
+        self.key = (msg.arbitration_id, ready, seq)   # arbitration order: id, then who waited longest
 
 
 class BusSchedule:
@@ -188,26 +190,25 @@ class BusSchedule:
                         bus._burst += 1
             self._seq += 1
             bus._tx.append(_Frame(msg, ready, self._seq, burst))
-            self._cond.notify_all()
+            self._wake()
 
     def _next(self):
         """The frame that wins the next arbitration and when it starts, or None."""
-        heads = []
-        for p in self._parties:
-            if p._tx:
-                heads.append(p._tx[0].ready)
-        if not heads:
+        waiting = [p for p in self._parties if p._tx]
+        if not waiting:
             return None
-        start = max(self.free_at, min(heads))
-        best, owner = None, None
-        for p in self._parties:
-            k = len(p._tx) if p.tx_buffers is None else min(p.tx_buffers, len(p._tx))
-            for j in range(k):
-                f = p._tx[j]
+        start = min(p._tx[0].ready for p in waiting)
+        if self.free_at > start:
+            start = self.free_at
+        best, owner, best_key = None, None, None
+        for p in waiting:
+            tx = p._tx
+            k = len(tx) if p.tx_buffers is None else min(p.tx_buffers, len(tx))
+            for f in itertools.islice(tx, k):
                 if f.ready > start:
                     break
-                if best is None or (f.msg.arbitration_id, f.ready, f.seq) < (best.msg.arbitration_id, best.ready, best.seq):
-                    best, owner = f, p
+                if best_key is None or f.key < best_key:
+                    best, owner, best_key = f, p, f.key
         return start, best, owner
 
     _BITS_KEPT = 4096   # frames whose length is remembered (SYNCs, heartbeats, repeated commands)
@@ -238,7 +239,14 @@ class BusSchedule:
         for p in self._parties:
             if p is not sender and not p.closing:
                 p._rx.append((got, end))
-        self._cond.notify_all()   # a listener waiting on its own queue
+        self._wake()   # a listener waiting on its own queue
+
+    def _wake(self) -> None:
+        """notify_all, left out when no thread waits: lock-step, the parties that send mostly read
+        in the same thread, and Condition.notify_all first checks that the caller holds the lock
+        (an acquire and a release of it) even with nobody to wake; it runs for every frame."""
+        if self._cond._waiters:
+            self._cond.notify_all()
 
     def _advance(self, bus, ahead: float = 0.0) -> float | None:
         """Moves the bus on (under the lock); the wall-clock time of its next event, if any. ahead
