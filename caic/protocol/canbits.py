@@ -111,6 +111,23 @@ def _stuff_table() -> list:
 _STUFF = _stuff_table()
 
 
+def _lead_table() -> list:
+    """Per value of a frame's first two bits (START OF FRAME, the identifier's first; 34 + 8n
+    stuffed bits leave two in front of whole bytes): the state after them from the state before
+    START OF FRAME, and the stuff bits they took."""
+    table = []
+    for bits in range(4):
+        st, n = 5, 0
+        for k in (1, 0):
+            st, c = _stuff_step(st, (bits >> k) & 1)
+            n += c
+        table.append((st, n))
+    return table
+
+
+_LEAD = _lead_table()
+
+
 def frame_bits(arbitration_id: int, data: bytes = b"", remote: bool = False) -> int:
     """Bits a CAN 2.0A frame holds the bus for, stuff bits and the 3-bit intermission included
     (stuffed_bits and stuff_count, byte by byte through a table: the emulated bus counts every
@@ -129,13 +146,11 @@ def frame_bits(arbitration_id: int, data: bytes = b"", remote: bool = False) -> 
     crc = crc15(value.to_bytes((width + 7) // 8, "big"))
     value = (value << 15) | crc
     width += 15
-    state, count = 5, 0   # "last bit 1, run 0": the first bit (SOF, 0) starts a run
-    lead = width % 8
-    for k in range(width - 1, width - 1 - lead, -1):
-        state, c = _stuff_step(state, (value >> k) & 1)
-        count += c
+    # from "last bit 1, run 0" (the first bit, SOF 0, starts a run), the two bits in front of
+    # whole bytes (width is 34 + 8n) through _LEAD, then byte by byte
+    state, count = _LEAD[value >> (width - 2)]
     table = _STUFF
-    for byte in (value & ((1 << (width - lead)) - 1)).to_bytes((width - lead) // 8, "big"):
+    for byte in (value & ((1 << (width - 2)) - 1)).to_bytes((width - 2) // 8, "big"):
         state, c = table[state][byte]
         count += c
     return width + count + FIXED_TAIL_BITS
