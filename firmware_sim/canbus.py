@@ -352,22 +352,28 @@ class OnBuses(CanBuses):
         cond = self._shared()
         if cond is None:
             return super()._recv_internal(timeout)
-        n = len(self.buses)
+        buses, ready = self.buses, self._ready
+        n = len(buses)
         deadline = None if timeout is None else time.monotonic() + timeout
         with cond:
             while True:
                 events, taken = [], False
+                turn = self._turn
                 for j in range(n):
-                    k = (self._turn + j) % n
-                    if not self._ready(k):
+                    k = turn + j
+                    if k >= n:
+                        k -= n
+                    if not ready(k):
                         continue
-                    b = self.buses[k]
+                    b = buses[k]
                     sched = b._schedule
                     event = sched._advance(b)
-                    if b._rx:
-                        msg, end = b._rx.popleft()
-                        b._last_end = max(b._last_end, end)
-                        self._turn = (k + 1) % n
+                    rx = b._rx
+                    if rx:
+                        msg, end = rx.popleft()
+                        if end > b._last_end:
+                            b._last_end = end
+                        self._turn = k + 1 if k + 1 < n else 0
                         out = self._take(k, msg)
                         if out is not None:
                             return self._label(k, out), False
