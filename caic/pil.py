@@ -24,6 +24,7 @@ import weakref
 
 import numpy as np
 
+from caic import child
 from caic._native import check, ffi, lib
 from caic.ctl import CAUSES, PHASES, UNITS, Step, _fill, sup_record
 from caic.drivers import links
@@ -62,19 +63,6 @@ def require(name: str, program=None) -> pathlib.Path:
     return find_runner(name, program).program
 
 
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(5.0)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    for f in (proc.stdin, proc.stdout):
-        if f is not None:
-            f.close()
-
-
 class Host:
     """Runner "host": program (pil_host) as a child process, its stdin and stdout the link; it ends
     when its stdin closes, as when this process dies. Its replies count no instructions."""
@@ -88,7 +76,7 @@ class Host:
         return subprocess.Popen([str(self.program)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                 stderr=stderr, start_new_session=True)
 
-    stop = staticmethod(_stop)
+    stop = staticmethod(child.stop)
 
 
 class TargetController:

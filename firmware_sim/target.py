@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 
+from caic import child
 from caic.errors import TargetError
 
 QEMU = "qemu-system-arm"
@@ -54,15 +55,4 @@ class M4F:
                                 start_new_session=True,
                                 preexec_fn=_die_with_parent if sys.platform == "linux" else None)
 
-    @staticmethod
-    def stop(proc: subprocess.Popen) -> None:
-        if proc.poll() is None:
-            proc.terminate()   # its stdin closing does not stop qemu
-            try:
-                proc.wait(5.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        for f in (proc.stdin, proc.stdout):
-            if f is not None:
-                f.close()
+    stop = staticmethod(child.stop)
