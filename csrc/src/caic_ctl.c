@@ -345,6 +345,9 @@ static int statics_residual(caic_ctl *s, const caic_real *th, const caic_real *T
     if (mu > CAIC_R(0.0)) {   /* each cable's capstan margin, max(T, 0) (e^(mu bend) - 1) */
         if (caic_kin_hole_bends_sc(&s->chain, th, s->fw.sc, s->poses, s->bend) != CAIC_OK) return 0;
         for (i = 0; i < s->m; ++i) s->bend[i] = (T[i] > CAIC_R(0.0) ? T[i] : CAIC_R(0.0)) * CAIC_EXPM1(mu * s->bend[i]);
+        /* a tension near the real's largest overflows its margin: no residual rather than a band of
+           infinity that would zero it (fuzz_ctl: T ~ 1e308 N gave r = -0 for -1.2e306 N m) */
+        if (!all_finite(s->bend, s->m)) return 0;
     }
     for (j = 0; j < nj; ++j) {   /* J is block lower triangular: joint j moves the cables from its segment's on */
         caic_real v = CAIC_R(0.0), band = CAIC_R(0.0);
