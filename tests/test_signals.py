@@ -68,6 +68,9 @@ def _quick_stopped(log) -> set:
 
 # --- the latch itself -------------------------------------------------------------------------------
 def test_a_signal_only_latches_and_the_next_check_raises_the_ending_it_names():
+    # the handlers there before (Python's own; SIGINT ignored where the tests were started as a
+    # background job of a shell without job control, which ignores it for them)
+    before = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     with STOP.installed():
         os.kill(os.getpid(), signal.SIGTERM)
         for _ in range(3):   # the handler has run (the next bytecodes) and raised nothing
@@ -77,8 +80,8 @@ def test_a_signal_only_latches_and_the_next_check_raises_the_ending_it_names():
         assert STOP.how == "terminated" and STOP.count == 2
         with pytest.raises(Terminated):
             STOP.check()
-    assert STOP.how is None   # cleared, and Python's own handlers back
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert STOP.how is None   # cleared, and the handlers that were there back
+    assert {sig: signal.getsignal(sig) for sig in before} == before
 
 
 def test_a_signal_that_lands_inside_a_destructor_is_still_honoured_at_the_next_check():
