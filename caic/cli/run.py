@@ -13,7 +13,7 @@ from importlib.util import find_spec
 
 from caic.cli import CAN_LOG_SUFFIXES   # python-can's writers by suffix, named in --can-log's help
 from caic.cli.parsers import flagged
-from caic.cli.sim import clear_out, out_dir, report, say
+from caic.cli.sim import clear_out, drop_if_made_empty, out_dir, report, say
 from caic.run_file import load_run
 from caic.drivers import LinkError
 from caic.runtime import EXIT, Terminated
@@ -59,7 +59,7 @@ def quiet_bus_threads() -> None:
 
 
 def run(args) -> int:
-    from caic.experiments import hardware, section6
+    from caic.experiments import section6
     from caic.experiments.checks import check_faults, check_room, check_scenario
     quiet_bus_threads()
     # what the links log as they stop (logging's last resort would print it) is raised to here too,
@@ -99,8 +99,7 @@ def run(args) -> int:
     try:
         return _run(args, rf, mode, sc, setup, out)
     finally:   # a folder this run made and a bring-up that failed left empty goes again
-        if fresh and out.is_dir() and not any(out.iterdir()):
-            out.rmdir()
+        drop_if_made_empty(out, fresh)
 
 
 def _run(args, rf, mode, sc, setup, out) -> int:
@@ -166,9 +165,8 @@ def boards(args) -> int:
     fresh = not pathlib.Path(args.out).exists()
     status = serve_boards(args.config, args.out, own_clock=args.plant_clock == "own", stop=STOP.event,
                           claim_out=out_dir)
-    out = pathlib.Path(args.out)
-    if status != 0 and fresh and out.is_dir() and not any(out.iterdir()):
-        out.rmdir()   # a folder these boards made and, refused or faulted at the start, left empty
+    if status != 0:   # refused or faulted at the start
+        drop_if_made_empty(args.out, fresh)
     if status == 0 and STOP.requested:
         say(f"caic boards: {STOP.how}")
         return EXIT[STOP.how]

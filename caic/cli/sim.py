@@ -35,6 +35,14 @@ def out_dir(text: str, flag: str = "--out") -> pathlib.Path:
     return path
 
 
+def drop_if_made_empty(path, fresh: bool) -> None:
+    """The output folder this command made (fresh: it was not there before) and left empty, taken
+    away again: a run stopped at its start leaves no folder behind; one that was there stays."""
+    path = pathlib.Path(path)
+    if fresh and path.is_dir() and not any(path.iterdir()):
+        path.rmdir()
+
+
 def clear_out(out: pathlib.Path, prefix: str, keep=None) -> None:
     """A run owns its folder: what an earlier run wrote there goes (caic.experiments.outputs),
     but `keep` (this run's own CAN log, written as it ran)."""
